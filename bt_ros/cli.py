@@ -1,0 +1,204 @@
+"""The ``bt_ros`` command: validate, show, draw and dry-run tree files without ROS."""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from typing import Sequence
+
+from bt_ros.clock import ManualClock, monotonic
+from bt_ros.diagnostics import TreeLoadError
+from bt_ros.display import render_dot, render_text, tick_record
+from bt_ros.loader import load_file
+from bt_ros.node import Node
+from bt_ros.status import FAILURE, RUNNING, SUCCESS
+from bt_ros.tree import Tree
+
+EXIT_SUCCESS, EXIT_FAILURE, EXIT_USAGE, EXIT_RUNNING = 0, 1, 2, 3
+
+
+def _load(path: str) -> Tree | None:
+    try:
+        tree = load_file(path)
+    except TreeLoadError as exc:
+        for d in exc.errors + exc.warnings:
+            print(d, file=sys.stderr)
+        return None
+    for d in tree.warnings:
+        print(d, file=sys.stderr)
+    return tree
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    bad = 0
+    for path in args.files:
+        try:
+            tree = load_file(path)
+        except TreeLoadError as exc:
+            bad += 1
+            for d in exc.errors + exc.warnings:
+                print(d)
+            n = len(exc.errors)
+            print(f"{path}: INVALID ({n} error{'s' if n != 1 else ''})")
+            continue
+        for d in tree.warnings:
+            print(d)
+        ros = " (uses ROS leaves)" if tree.needs_ros() else ""
+        print(f"{path}: OK, {len(tree.nodes)} nodes{ros}")
+    return EXIT_FAILURE if bad else EXIT_SUCCESS
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    tree = _load(args.file)
+    if tree is None:
+        return EXIT_FAILURE
+    print(render_text(tree, unicode=not args.ascii))
+    return EXIT_SUCCESS
+
+
+def cmd_dot(args: argparse.Namespace) -> int:
+    tree = _load(args.file)
+    if tree is None:
+        return EXIT_FAILURE
+    sys.stdout.write(render_dot(tree))
+    return EXIT_SUCCESS
+
+
+def cmd_schema(args: argparse.Namespace) -> int:
+    from bt_ros.schema import schema_text
+
+    text = schema_text()
+    if args.output:
+        with open(args.output, "w", encoding="utf-8") as f:
+            f.write(text)
+    else:
+        sys.stdout.write(text)
+    return EXIT_SUCCESS
+
+
+def cmd_tick(args: argparse.Namespace) -> int:
+    tree = _load(args.file)
+    if tree is None:
+        return EXIT_FAILURE
+    ros = tree.needs_ros()
+    if ros:
+        kinds = sorted({n.KIND for n in ros})
+        print(
+            f"{args.file}: this tree uses ROS leaves ({', '.join(kinds)}; first at {ros[0].path}); "
+            "'bt_ros tick' runs trees without ROS only. Run it with the executor: "
+            f"bt_executor --ros-args -p tree_file:={args.file}",
+            file=sys.stderr,
+        )
+        return EXIT_FAILURE
+    clock = monotonic if args.realtime else ManualClock()
+    tree.bind(clock=clock, logger=logging.getLogger("bt_ros.tick"))
+    ticked: list[str] = []
+    halted: list[str] = []
+    status = tree.status
+
+    def on_tick(node: Node) -> None:
+        ticked.append(node.path)
+
+    def on_halt(node: Node) -> None:
+        halted.append(node.path)
+
+    with tree.traced(on_tick, on_halt):
+        for i in range(1, args.ticks + 1):
+            ticked.clear()
+            halted.clear()
+            status = tree.tick()
+            if args.json:
+                print(json.dumps(tick_record(tree, i, status, list(ticked), list(halted)), ensure_ascii=False), flush=True)
+            else:
+                running = ", ".join(n.path for n in tree.running_leaves())
+                extra = f"  running: {running}" if running else ""
+                if status is FAILURE:
+                    cause = tree.failure()
+                    if cause:
+                        extra = f"  failed at {cause[0]}: {cause[1]}"
+                print(f"tick {i}: {status.name}{extra}", flush=True)
+            if status is not RUNNING:
+                break
+            if args.realtime:
+                time.sleep(args.period)
+            else:
+                clock.advance(args.period)  # type: ignore[union-attr]
+    if not args.json:
+        print(render_text(tree, tree.statuses(), unicode=not args.ascii))
+    if status is SUCCESS:
+        return EXIT_SUCCESS
+    return EXIT_FAILURE if status is FAILURE else EXIT_RUNNING
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="bt_ros",
+        description="Validate, show, draw and dry-run bt_ros behavior-tree files.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("validate", help="check tree files; exit 1 if any is invalid")
+    p.add_argument("files", nargs="+", metavar="FILE")
+    p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("show", help="print a tree as indented text (→ sequence, ? fallback, ⇒ parallel)")
+    p.add_argument("file", metavar="FILE")
+    p.add_argument("--ascii", action="store_true", help="ASCII symbols only")
+    p.set_defaults(func=cmd_show)
+
+    p = sub.add_parser("dot", help="print a tree as Graphviz DOT")
+    p.add_argument("file", metavar="FILE")
+    p.set_defaults(func=cmd_dot)
+
+    p = sub.add_parser(
+        "tick",
+        help="run a tree that has no ROS leaves, on a simulated clock",
+        description=(
+            "Tick a tree (no ROS leaves) until its root finishes or N ticks pass. The clock "
+            "advances --period seconds per tick without sleeping unless --realtime. Exit status: "
+            "0 SUCCESS, 1 FAILURE or invalid file, 3 still RUNNING after N ticks."
+        ),
+    )
+    p.add_argument("file", metavar="FILE")
+    p.add_argument("--ticks", type=_positive_int, default=100, metavar="N", help="at most N ticks (default 100)")
+    p.add_argument("--period", type=_nonnegative_float, default=0.1, metavar="S", help="seconds per tick (default 0.1)")
+    p.add_argument("--json", action="store_true", help="one JSON object per tick (see README)")
+    p.add_argument("--realtime", action="store_true", help="sleep --period between ticks, use the wall clock")
+    p.add_argument("--ascii", action="store_true", help="ASCII symbols only")
+    p.set_defaults(func=cmd_tick)
+
+    p = sub.add_parser("schema", help="print the JSON Schema of tree files (for editors)")
+    p.add_argument("-o", "--output", metavar="FILE", help="write to FILE instead of stdout")
+    p.set_defaults(func=cmd_schema)
+    return parser
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError("must be at least 1")
+    return value
+
+
+def _nonnegative_float(text: str) -> float:
+    value = float(text)
+    if not value >= 0:
+        raise argparse.ArgumentTypeError("must be a number >= 0")
+    return value
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="[%(levelname)s] %(message)s", stream=sys.stderr)
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except KeyboardInterrupt:
+        return 130
+    except BrokenPipeError:  # e.g. piped into head
+        return EXIT_SUCCESS
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

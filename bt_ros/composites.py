@@ -1,0 +1,284 @@
+"""Control nodes: sequences, fallbacks and the parallel.
+
+Semantics follow BehaviorTree.CPP v4 (which Nav2 users know); the docstring of each
+class gives its row of the README's semantics table. The loops are written for
+speed: statuses are compared with ``is`` against module globals and every tick
+touches only the children it needs.
+"""
+from __future__ import annotations
+
+from typing import Sequence as Seq
+
+from bt_ros.fields import INTEGER, Field
+from bt_ros.node import Control, Node
+from bt_ros.status import FAILURE, RUNNING, SUCCESS, Status
+
+
+class Sequence(Control):
+    """Ticks children in order; "→" in the seed paper.
+
+    FAILURE or RUNNING as soon as a child returns it, SUCCESS when all succeed.
+    While a child is RUNNING the next tick resumes at that child (earlier children
+    are not re-checked; use :class:`ReactiveSequence` for that). After the sequence
+    finishes, either way, its next tick starts again from the first child.
+    """
+
+    KIND = "sequence"
+
+    def tick(self) -> Status:
+        children = self.children
+        i = self.index if self.status is RUNNING else 0
+        n = len(children)
+        while i < n:
+            status = children[i].tick()
+            if status is SUCCESS:
+                i += 1
+                continue
+            self.index = i
+            self.status = status
+            return status
+        self.index = n - 1
+        self.status = SUCCESS
+        return SUCCESS
+
+
+class SequenceWithMemory(Control):
+    """A sequence that does not start over after a failure.
+
+    Like :class:`Sequence`, but after a child FAILS (or the sequence is halted) the
+    next activation resumes at that child instead of the first; the earlier children
+    are not run again. Only a SUCCESS sends it back to the first child. Use it for
+    missions that must not repeat completed steps after a recovery.
+    """
+
+    KIND = "sequence_with_memory"
+
+    def __init__(self, name: str, children: Seq[Node]) -> None:
+        super().__init__(name, children)
+        self.resume = 0
+
+    def tick(self) -> Status:
+        children = self.children
+        i = self.resume
+        n = len(children)
+        while i < n:
+            status = children[i].tick()
+            if status is SUCCESS:
+                i += 1
+                continue
+            self.index = self.resume = i
+            self.status = status
+            return status
+        self.index = n - 1
+        self.resume = 0
+        self.status = SUCCESS
+        return SUCCESS
+
+    def child_active(self, index: int) -> bool:
+        return index <= self.index
+
+
+class ReactiveSequence(Control):
+    """A sequence that re-checks every child from the first on every tick.
+
+    The seed paper's Algorithm 1 (py_trees: ``Sequence(memory=False)``). When an
+    earlier child fails or returns RUNNING, a later child that was RUNNING is halted
+    in the same tick, so a condition placed first guards the actions after it.
+    """
+
+    KIND = "reactive_sequence"
+
+    def tick(self) -> Status:
+        children = self.children
+        n = len(children)
+        for i in range(n):
+            status = children[i].tick()
+            if status is not SUCCESS:
+                for j in range(i + 1, n):
+                    if children[j].status is RUNNING:
+                        children[j].halt()
+                self.index = i
+                self.status = status
+                return status
+        self.index = n - 1
+        self.status = SUCCESS
+        return SUCCESS
+
+
+class Fallback(Control):
+    """Tries children in order until one does not fail; "?" in the seed paper.
+
+    SUCCESS or RUNNING as soon as a child returns it, FAILURE when all fail. While a
+    child is RUNNING the next tick resumes at that child; after the fallback
+    finishes its next tick starts from the first child again.
+    """
+
+    KIND = "fallback"
+    ALIASES = ("selector",)
+
+    def tick(self) -> Status:
+        children = self.children
+        i = self.index if self.status is RUNNING else 0
+        n = len(children)
+        while i < n:
+            status = children[i].tick()
+            if status is FAILURE:
+                i += 1
+                continue
+            self.index = i
+            self.status = status
+            return status
+        self.index = n - 1
+        self.status = FAILURE
+        return FAILURE
+
+
+class ReactiveFallback(Control):
+    """A fallback that re-checks higher-priority children on every tick.
+
+    The seed paper's Algorithm 2. When a higher-priority child succeeds or returns
+    RUNNING, a lower-priority child that was RUNNING is halted in the same tick.
+    """
+
+    KIND = "reactive_fallback"
+
+    def tick(self) -> Status:
+        children = self.children
+        n = len(children)
+        for i in range(n):
+            status = children[i].tick()
+            if status is not FAILURE:
+                for j in range(i + 1, n):
+                    if children[j].status is RUNNING:
+                        children[j].halt()
+                self.index = i
+                self.status = status
+                return status
+        self.index = n - 1
+        self.status = FAILURE
+        return FAILURE
+
+
+class Parallel(Control):
+    """Ticks all children; "⇒" in the seed paper (its Algorithm 3).
+
+    Each tick, every child that has not finished in this activation is ticked.
+    Then the parallel returns SUCCESS if at least ``success_threshold`` (M) children
+    have succeeded, else FAILURE if at least ``failure_threshold`` have failed, else
+    RUNNING. When it decides, children still RUNNING are halted. The defaults (M = N,
+    failure threshold N - M + 1) make it fail as soon as success becomes impossible.
+    """
+
+    KIND = "parallel"
+    FIELDS = (
+        Field("success_threshold", INTEGER, "Successes needed (default: all; -1 = all)."),
+        Field("failure_threshold", INTEGER, "Failures that fail it (default: N - M + 1; -1 = all)."),
+    )
+
+    @classmethod
+    def check(cls, values: dict, n_children: int) -> list[str]:
+        return threshold_problems(
+            n_children, values.get("success_threshold"), values.get("failure_threshold")
+        )
+
+    def __init__(
+        self,
+        name: str,
+        children: Seq[Node],
+        success_threshold: int | None = None,
+        failure_threshold: int | None = None,
+    ) -> None:
+        super().__init__(name, children)
+        n = len(self.children)
+        m = n if success_threshold is None else _absolute(success_threshold, n)
+        f = n - m + 1 if failure_threshold is None else _absolute(failure_threshold, n)
+        self.success_threshold = m
+        self.failure_threshold = f
+        self._done = [False] * n
+        self.successes = 0
+        self.failures = 0
+
+    def tick(self) -> Status:
+        children = self.children
+        done = self._done
+        if self.status is not RUNNING:
+            for i in range(len(done)):
+                done[i] = False
+            self.successes = self.failures = 0
+            self.reason = None
+        successes = self.successes
+        failures = self.failures
+        for i, child in enumerate(children):
+            if done[i]:
+                continue
+            status = child.tick()
+            if status is SUCCESS:
+                done[i] = True
+                successes += 1
+            elif status is FAILURE:
+                done[i] = True
+                failures += 1
+        self.successes = successes
+        self.failures = failures
+        self.index = len(children) - 1
+        if successes >= self.success_threshold:
+            result = SUCCESS
+        elif failures >= self.failure_threshold:
+            result = FAILURE
+            self.reason = (
+                f"{failures} of {len(children)} children failed "
+                f"(failure_threshold {self.failure_threshold})"
+            )
+        else:
+            self.status = RUNNING
+            return RUNNING
+        self.halt_running_children()
+        self.status = result
+        return result
+
+    def details(self) -> str:
+        return f"{self.success_threshold}/{len(self.children)}"
+
+
+def _absolute(threshold: int, n: int) -> int:
+    """Negative thresholds count from the end like Python indices: -1 means all N."""
+    return n + 1 + threshold if threshold < 0 else threshold
+
+
+def threshold_problems(n: int, success: int | None, failure: int | None) -> list[str]:
+    """Why a parallel's thresholds are unusable (empty when they are fine).
+
+    Both thresholds must lie in 1..N (after negative counting), and
+    M + F <= N + 1, else some run of the children meets neither and the parallel
+    would stay RUNNING with nothing left to tick.
+    """
+    problems: list[str] = []
+    m = n if success is None else _absolute(success, n)
+    if not 1 <= m <= n:
+        problems.append(
+            f"success_threshold {success} is out of range for {n} children (1..{n}, or -1 for all)"
+        )
+    if problems and failure is None:
+        return problems
+    f = n - m + 1 if failure is None else _absolute(failure, n)
+    if not 1 <= f <= n:
+        problems.append(
+            f"failure_threshold {failure} is out of range for {n} children (1..{n}, or -1 for all)"
+        )
+    if not problems and m + f > n + 1:
+        problems.append(
+            f"success_threshold {m} and failure_threshold {f} can both stay unmet with "
+            f"{n} children ({m - 1} successes and {n - m + 1} failures meet neither); "
+            f"use a failure_threshold of at most {n - m + 1}"
+        )
+    return problems
+
+
+CONTROLS: tuple[type[Control], ...] = (
+    Sequence,
+    SequenceWithMemory,
+    ReactiveSequence,
+    Fallback,
+    ReactiveFallback,
+    Parallel,
+)

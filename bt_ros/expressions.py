@@ -1,0 +1,727 @@
+"""Safe, fast expressions for tree files (``battery < 0.2``, ``len(path.poses) > 0``).
+
+Tree files are untrusted input, so an expression is parsed with :mod:`ast`, checked
+against a whitelist and compiled ONCE into nested closures; no Python code object is
+ever built from user text. Every operation that could take long or allocate a lot is
+bounded: at compile time when its operands are constant, otherwise when evaluated.
+Evaluation runs on every tick, so the closures are specialised to keep it cheap.
+"""
+from __future__ import annotations
+
+import array
+import ast
+import collections
+import difflib
+import operator
+import re
+import warnings
+from collections.abc import Callable, Mapping
+from typing import Any
+
+__all__ = [
+    "ALLOWED_FUNCTIONS",
+    "EvaluationError",
+    "Expression",
+    "ExpressionError",
+    "compile_expression",
+]
+
+MAX_SOURCE_LENGTH = 2000
+MAX_DEPTH = 50
+MAX_NODES = 500
+MAX_INT_BITS = 4096
+MAX_SEQUENCE_LENGTH = 10_000
+MAX_ROUND_DIGITS = 1000
+
+ALLOWED_FUNCTIONS: frozenset[str] = frozenset({"abs", "len", "max", "min", "round"})
+_ALLOWED_TEXT = ", ".join(sorted(ALLOWED_FUNCTIONS))
+# YAML authors write true/false/null; Python spellings are ast.Constant already.
+_NAMED_CONSTANTS: dict[str, Any] = {"true": True, "false": False, "null": None}
+_SHOWN_SOURCE = 200  # longer sources are shortened in error text
+
+
+def _shorten(source: str) -> str:
+    """Keep error text readable even for megabyte-long untrusted input."""
+    return source if len(source) <= _SHOWN_SOURCE else source[:_SHOWN_SOURCE] + "..."
+
+
+class ExpressionError(ValueError):
+    """A compile-time problem in an expression."""
+
+    def __init__(self, message: str, source: str, column: int | None = None) -> None:
+        super().__init__(message, source, column)  # all args, so it pickles
+        self.message = message
+        self.source = source
+        self.column = column
+
+    def __str__(self) -> str:
+        text = f"{self.message} in expression {_shorten(self.source)!r}"
+        if self.column is not None:
+            text += f" at column {self.column + 1}"
+        return text
+
+
+class EvaluationError(Exception):
+    """A run-time problem (unknown name, missing key/attribute, type error, bound exceeded)."""
+
+    def __init__(self, message: str, source: str) -> None:
+        super().__init__(message, source)
+        self.message = message
+        self.source = source
+
+    def __str__(self) -> str:
+        return f"{self.message} (expression {_shorten(self.source)!r})"
+
+
+class _Fault(Exception):
+    """Raised inside the closures, which do not know the source; evaluate() adds it."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+        self.message = message
+
+
+class _Refusal(_Fault):
+    """An operation refused for its cost or danger: a compile error when constant."""
+
+
+Evaluator = Callable[[Mapping[str, Any]], Any]
+
+
+class _Const:
+    """A compile-time value; parents specialise on it instead of calling a closure."""
+
+    __slots__ = ("value",)
+
+    def __init__(self, value: Any) -> None:
+        self.value = value
+
+
+_Compiled = Evaluator | _Const
+_NO_NAMES: Mapping[str, Any] = {}
+
+
+# --- bounded operations ----------------------------------------------------------
+
+# Types whose ``* int`` repeats them (numpy arrays multiply element-wise, so not those).
+_REPEATABLE = (str, bytes, bytearray, list, tuple, array.array, collections.deque)
+
+
+def _check_repeat(sequence: Any, count: int) -> None:
+    size = len(sequence) * count
+    if size > MAX_SEQUENCE_LENGTH:
+        raise _Refusal(
+            f"repetition would create {size} items (limit {MAX_SEQUENCE_LENGTH})"
+        )
+
+
+def _mul(a: Any, b: Any) -> Any:
+    """``a * b`` refusing huge integers and long repetitions."""
+    if isinstance(a, int):
+        if isinstance(b, int):
+            if a.bit_length() + b.bit_length() > MAX_INT_BITS:
+                raise _Refusal(f"integer product would exceed {MAX_INT_BITS} bits")
+        elif isinstance(b, _REPEATABLE):
+            _check_repeat(b, a)
+    elif isinstance(b, int) and isinstance(a, _REPEATABLE):
+        _check_repeat(a, b)
+    return a * b
+
+
+def _pow(a: Any, b: Any) -> Any:
+    """``a ** b`` refusing integer results over the bit limit (float pow is O(1))."""
+    if isinstance(a, int) and isinstance(b, int) and b > 0 and (a > 1 or a < -1):
+        if a.bit_length() * b > MAX_INT_BITS:
+            raise _Refusal(f"power would exceed {MAX_INT_BITS} bits")
+    return a ** b
+
+
+def _mod(a: Any, b: Any) -> Any:
+    """Numeric ``%`` only: printf-style widths like ``'%*d'`` can allocate gigabytes."""
+    if isinstance(a, (str, bytes, bytearray)):
+        raise _Refusal("string formatting with '%' is not allowed")
+    return a % b
+
+
+def _round_to(number: Any, ndigits: Any) -> Any:
+    """``round(n, d)`` computes ``10 ** |d|`` for ints, so bound ``d``."""
+    if isinstance(ndigits, int) and not -MAX_ROUND_DIGITS <= ndigits <= MAX_ROUND_DIGITS:
+        raise _Refusal(f"round() digits must be within ±{MAX_ROUND_DIGITS}")
+    return round(number, ndigits)
+
+
+def _contains(a: Any, b: Any) -> bool:
+    return a in b
+
+
+def _not_contains(a: Any, b: Any) -> bool:
+    return a not in b
+
+
+_BINARY_SYMBOLS: dict[type[ast.operator], str] = {
+    ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.FloorDiv: "//",
+    ast.Mod: "%", ast.Pow: "**", ast.MatMult: "@", ast.BitAnd: "&", ast.BitOr: "|",
+    ast.BitXor: "^", ast.LShift: "<<", ast.RShift: ">>",
+}
+_BINARY_OPS: dict[type[ast.operator], Callable[[Any, Any], Any]] = {
+    ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: _mul,
+    ast.Div: operator.truediv, ast.FloorDiv: operator.floordiv, ast.Mod: _mod,
+    ast.Pow: _pow,
+}
+_UNARY_OPS: dict[type[ast.unaryop], Callable[[Any], Any]] = {
+    ast.USub: operator.neg, ast.UAdd: operator.pos, ast.Not: operator.not_,
+}
+_COMPARE_OPS: dict[type[ast.cmpop], Callable[[Any, Any], Any]] = {
+    ast.Eq: operator.eq, ast.NotEq: operator.ne, ast.Lt: operator.lt,
+    ast.LtE: operator.le, ast.Gt: operator.gt, ast.GtE: operator.ge,
+    ast.In: _contains, ast.NotIn: _not_contains, ast.Is: operator.is_,
+    ast.IsNot: operator.is_not,
+}
+_FUNCTIONS: dict[str, Callable[..., Any]] = {
+    "abs": abs, "len": len, "max": max, "min": min, "round": round,
+}
+_ARITY: dict[str, tuple[int, int | None]] = {
+    "abs": (1, 1), "len": (1, 1), "round": (1, 2), "min": (1, None), "max": (1, None),
+}
+_REFUSED_NAMES: dict[type[ast.AST], str] = {
+    ast.Lambda: "lambda", ast.ListComp: "list comprehension",
+    ast.SetComp: "set comprehension", ast.DictComp: "dict comprehension",
+    ast.GeneratorExp: "generator expression", ast.NamedExpr: "assignment expression (:=)",
+    ast.JoinedStr: "f-string", ast.FormattedValue: "f-string", ast.Await: "await",
+    ast.Yield: "yield", ast.YieldFrom: "yield from", ast.Starred: "starred expression (*)",
+    ast.Slice: "slice outside [...]",
+}
+
+
+# --- closure builders ------------------------------------------------------------
+
+_IMMUTABLE_TYPES = (bool, int, float, complex, str, type(None))
+
+
+def _is_immutable(value: Any) -> bool:
+    if isinstance(value, tuple):
+        return all(_is_immutable(item) for item in value)
+    return isinstance(value, _IMMUTABLE_TYPES)
+
+
+def _fresh(value: Any) -> Any:
+    """Copy a folded list/dict/set so no caller can mutate a shared constant."""
+    if isinstance(value, list):
+        return [_fresh(item) for item in value]
+    if isinstance(value, dict):
+        return {key: _fresh(item) for key, item in value.items()}
+    if isinstance(value, set):
+        return set(value)
+    if isinstance(value, tuple):
+        return tuple(_fresh(item) for item in value)
+    return value
+
+
+def _as_fn(node: _Compiled) -> Evaluator:
+    """An evaluator for a child whose value may escape to the caller."""
+    if not isinstance(node, _Const):
+        return node
+    value = node.value
+    if _is_immutable(value):
+        def constant(ns: Mapping[str, Any]) -> Any:
+            return value
+        return constant
+
+    def fresh_constant(ns: Mapping[str, Any]) -> Any:
+        return _fresh(value)
+    return fresh_constant
+
+
+def _binary(op: Callable[[Any, Any], Any], left: _Compiled, right: _Compiled) -> Evaluator:
+    """``op(left, right)`` with a constant side used directly (ops never return it)."""
+    if isinstance(right, _Const) and not isinstance(left, _Const):
+        right_value = right.value
+
+        def with_constant_right(ns: Mapping[str, Any]) -> Any:
+            return op(left(ns), right_value)
+        return with_constant_right
+    if isinstance(left, _Const) and not isinstance(right, _Const):
+        left_value = left.value
+
+        def with_constant_left(ns: Mapping[str, Any]) -> Any:
+            return op(left_value, right(ns))
+        return with_constant_left
+    left_fn, right_fn = _as_fn(left), _as_fn(right)
+
+    def binary(ns: Mapping[str, Any]) -> Any:
+        return op(left_fn(ns), right_fn(ns))
+    return binary
+
+
+def _chain(ops: list[Callable[[Any, Any], Any]], operands: list[Evaluator]) -> Evaluator:
+    """``a < b <= c``: each operand evaluated once, stopping at the first false result."""
+    first, rest = operands[0], list(zip(ops, operands[1:]))
+
+    def chain(ns: Mapping[str, Any]) -> Any:
+        left = first(ns)
+        result: Any = True
+        for op, operand in rest:
+            right = operand(ns)
+            result = op(left, right)
+            if not result:
+                return result
+            left = right
+        return result
+    return chain
+
+
+def _and(operands: list[Evaluator]) -> Evaluator:
+    if len(operands) == 2:
+        first, second = operands
+
+        def both(ns: Mapping[str, Any]) -> Any:
+            return first(ns) and second(ns)
+        return both
+    *leading, last = operands
+
+    def all_of(ns: Mapping[str, Any]) -> Any:
+        for operand in leading:
+            value = operand(ns)
+            if not value:
+                return value
+        return last(ns)
+    return all_of
+
+
+def _or(operands: list[Evaluator]) -> Evaluator:
+    if len(operands) == 2:
+        first, second = operands
+
+        def either(ns: Mapping[str, Any]) -> Any:
+            return first(ns) or second(ns)
+        return either
+    *leading, last = operands
+
+    def any_of(ns: Mapping[str, Any]) -> Any:
+        for operand in leading:
+            value = operand(ns)
+            if value:
+                return value
+        return last(ns)
+    return any_of
+
+
+_MAPPING_TYPES: dict[type, bool] = {dict: True}  # isinstance(x, Mapping) costs ~300 ns
+
+
+def _is_mapping_type(cls: type) -> bool:
+    known = issubclass(cls, Mapping)
+    if len(_MAPPING_TYPES) < 1024:
+        _MAPPING_TYPES[cls] = known
+    return known
+
+
+def _keys_hint(mapping: Any) -> str:
+    try:
+        keys = [repr(key) for key, _ in zip(mapping, range(11))]
+    except Exception:  # a hint must never hide the real error
+        return ""
+    if not keys:
+        return " (it is empty)"
+    shown = ", ".join(keys[:10]) + (", ..." if len(keys) > 10 else "")
+    return f" (keys: {shown})"
+
+
+def _attribute(value: Evaluator, attr: str, what: str) -> Evaluator:
+    """``a.b``: a key of a Mapping (blackboard dicts), else an attribute (ROS messages)."""
+    def get_attribute(ns: Mapping[str, Any]) -> Any:
+        obj = value(ns)
+        is_mapping = _MAPPING_TYPES.get(type(obj))
+        if is_mapping is None:
+            is_mapping = _is_mapping_type(type(obj))
+        if is_mapping:
+            try:
+                return obj[attr]
+            except KeyError:
+                raise _Fault(f"no key {attr!r} in {what}{_keys_hint(obj)}") from None
+        try:
+            return getattr(obj, attr)
+        except AttributeError:
+            raise _Fault(
+                f"{what} ({type(obj).__name__}) has no attribute {attr!r}"
+            ) from None
+    return get_attribute
+
+
+def _lookup_failure(error: LookupError, container: Any, key: Any, what: str) -> _Fault:
+    if isinstance(error, KeyError):
+        return _Fault(f"no key {key!r} in {what}{_keys_hint(container)}")
+    try:
+        length = f" (length {len(container)})"
+    except Exception:  # a hint must never hide the real error
+        length = ""
+    return _Fault(f"index {key!r} out of range for {what}{length}")
+
+
+def _index(container: Evaluator, index: _Compiled, what: str) -> Evaluator:
+    if isinstance(index, _Const):
+        key = index.value
+
+        def get_constant_item(ns: Mapping[str, Any]) -> Any:
+            obj = container(ns)
+            try:
+                return obj[key]
+            except LookupError as error:
+                raise _lookup_failure(error, obj, key, what) from None
+        return get_constant_item
+
+    def get_item(ns: Mapping[str, Any]) -> Any:
+        obj = container(ns)
+        item = index(ns)
+        try:
+            return obj[item]
+        except LookupError as error:
+            raise _lookup_failure(error, obj, item, what) from None
+    return get_item
+
+
+def _none(ns: Mapping[str, Any]) -> None:
+    return None
+
+
+def _slice(container: Evaluator, lower: Evaluator, upper: Evaluator, step: Evaluator) -> Evaluator:
+    def get_slice(ns: Mapping[str, Any]) -> Any:
+        return container(ns)[lower(ns):upper(ns):step(ns)]
+    return get_slice
+
+
+def _call(name: str, args: list[Evaluator]) -> Evaluator:
+    function = _round_to if name == "round" and len(args) == 2 else _FUNCTIONS[name]
+    if len(args) == 1:
+        (only,) = args
+
+        def call_one(ns: Mapping[str, Any]) -> Any:
+            return function(only(ns))
+        return call_one
+    if len(args) == 2:
+        first, second = args
+
+        def call_two(ns: Mapping[str, Any]) -> Any:
+            return function(first(ns), second(ns))
+        return call_two
+
+    def call_many(ns: Mapping[str, Any]) -> Any:
+        return function(*[arg(ns) for arg in args])
+    return call_many
+
+
+# --- compiler --------------------------------------------------------------------
+
+class _Compiler:
+    """Checks one parsed expression against the whitelist and builds its closures."""
+
+    def __init__(self, source: str, text: str, offset: int) -> None:
+        self.source = source  # as given, for error reports
+        self.text = text  # what is parsed: source without leading whitespace
+        self.offset = offset  # len(source) - len(text)
+        self.names: set[str] = set()
+        self.line_starts = [0] + [m.end() for m in re.finditer(r"\r\n|\r|\n", text)]
+
+    # positions: ast reports UTF-8 byte columns; errors report characters into source
+
+    def _position(self, lineno: int, byte_column: int) -> int:
+        start = self.line_starts[min(lineno, len(self.line_starts)) - 1]
+        chunk = self.text[start:start + byte_column].encode("utf-8")[:byte_column]
+        return start + len(chunk.decode("utf-8", "ignore"))
+
+    def start(self, node: ast.AST) -> int:
+        return self._position(node.lineno, node.col_offset)
+
+    def end(self, node: ast.AST) -> int:
+        return self._position(node.end_lineno, node.end_col_offset)
+
+    def segment(self, node: ast.AST) -> str:
+        return self.text[self.start(node):self.end(node)]
+
+    def error(self, message: str, at: ast.AST | int | None = None) -> ExpressionError:
+        if isinstance(at, ast.AST):
+            at = self.start(at)
+        return ExpressionError(message, self.source, None if at is None else self.offset + at)
+
+    def parse(self) -> ast.expr:
+        try:
+            with warnings.catch_warnings():  # e.g. SyntaxWarning for `x is 1`
+                warnings.simplefilter("ignore")
+                return ast.parse(self.text, mode="eval").body
+        except SyntaxError as exc:
+            at = None
+            if exc.lineno is not None and exc.offset is not None:
+                line = min(exc.lineno, len(self.line_starts)) - 1
+                at = min(self.line_starts[line] + max(exc.offset - 1, 0), len(self.text))
+            raise self.error(f"syntax error: {exc.msg}", at) from None
+        except RecursionError:
+            raise self.error("expression is nested too deeply to parse") from None
+        except (MemoryError, ValueError, OverflowError) as exc:  # ValueError: bad unicode
+            raise self.error(f"expression cannot be parsed ({type(exc).__name__}: {exc})") from None
+
+    def check_size(self, root: ast.expr) -> None:
+        """Iterative, since the tree may be far deeper than Python's recursion limit."""
+        count = 0
+        stack: list[tuple[ast.AST, int]] = [(root, 1)]
+        while stack:
+            node, depth = stack.pop()
+            if isinstance(node, ast.expr):
+                count += 1
+                if depth > MAX_DEPTH:
+                    raise self.error(
+                        f"expression is nested too deeply (more than {MAX_DEPTH} levels)", node
+                    )
+                if count > MAX_NODES:
+                    raise self.error(f"expression is too large (more than {MAX_NODES} nodes)")
+            stack.extend((child, depth + 1) for child in ast.iter_child_nodes(node))
+
+    def fold(self, fn: Evaluator, children: list[_Compiled], at: ast.AST | int) -> _Compiled:
+        """Evaluate once now when every input is constant; bounds become compile errors."""
+        if not all(isinstance(child, _Const) for child in children):
+            return fn
+        try:
+            return _Const(fn(_NO_NAMES))
+        except _Refusal as exc:
+            raise self.error(exc.message, at) from None
+        except Exception:  # e.g. 1/0: like Python, fail when (if ever) evaluated
+            return fn
+
+    def compile(self, node: ast.expr) -> _Compiled:
+        visit = getattr(self, "visit_" + type(node).__name__, None)
+        if visit is None:
+            what = _REFUSED_NAMES.get(type(node), type(node).__name__)
+            raise self.error(f"{what} is not allowed", node)
+        return visit(node)
+
+    def visit_Constant(self, node: ast.Constant) -> _Compiled:
+        if node.value is None or type(node.value) in (bool, int, float, str):
+            return _Const(node.value)
+        kinds = {bytes: "bytes literal", complex: "complex number"}
+        what = kinds.get(type(node.value), repr(node.value))
+        raise self.error(f"{what} is not allowed", node)
+
+    def visit_Name(self, node: ast.Name) -> _Compiled:
+        name = node.id
+        if name in _NAMED_CONSTANTS:
+            return _Const(_NAMED_CONSTANTS[name])
+        if name.startswith("_"):
+            raise self.error(
+                f"name {name!r} is not allowed (names starting with '_' are private)", node
+            )
+        self.names.add(name)
+        # A C-level lookup saves a Python frame per name; evaluate() explains its KeyError.
+        return operator.itemgetter(name)
+
+    def visit_Attribute(self, node: ast.Attribute) -> _Compiled:
+        if node.attr.startswith("_"):
+            raise self.error(
+                f"attribute {node.attr!r} is not allowed (names starting with '_' are private)",
+                self.end(node) - len(node.attr),
+            )
+        value = self.compile(node.value)
+        fn = _attribute(_as_fn(value), node.attr, self.segment(node.value))
+        return self.fold(fn, [value], node)
+
+    def visit_Subscript(self, node: ast.Subscript) -> _Compiled:
+        container = self.compile(node.value)
+        if isinstance(node.slice, ast.Slice):
+            bounds = [
+                None if part is None else self.compile(part)
+                for part in (node.slice.lower, node.slice.upper, node.slice.step)
+            ]
+            fn = _slice(_as_fn(container), *(_none if b is None else _as_fn(b) for b in bounds))
+            children = [container, *(b for b in bounds if b is not None)]
+        else:
+            index = self.compile(node.slice)
+            fn = _index(_as_fn(container), index, self.segment(node.value))
+            children = [container, index]
+        return self.fold(fn, children, node)
+
+    def visit_BinOp(self, node: ast.BinOp) -> _Compiled:
+        symbol = _BINARY_SYMBOLS[type(node.op)]
+        found = self.text.find(symbol, self.end(node.left), self.start(node.right))
+        at = found if found >= 0 else self.start(node)
+        op = _BINARY_OPS.get(type(node.op))
+        if op is None:
+            raise self.error(f"operator {symbol!r} is not allowed", at)
+        left, right = self.compile(node.left), self.compile(node.right)
+        if op is _mod and isinstance(left, _Const) and isinstance(left.value, str):
+            raise self.error("string formatting with '%' is not allowed", at)
+        return self.fold(_binary(op, left, right), [left, right], at)
+
+    def visit_UnaryOp(self, node: ast.UnaryOp) -> _Compiled:
+        op = _UNARY_OPS.get(type(node.op))
+        if op is None:
+            raise self.error("operator '~' is not allowed", node)
+        operand = self.compile(node.operand)
+        operand_fn = _as_fn(operand)
+
+        def unary(ns: Mapping[str, Any]) -> Any:
+            return op(operand_fn(ns))
+        return self.fold(unary, [operand], node)
+
+    def visit_BoolOp(self, node: ast.BoolOp) -> _Compiled:
+        values = [self.compile(value) for value in node.values]
+        combine = _and if isinstance(node.op, ast.And) else _or
+        return self.fold(combine([_as_fn(value) for value in values]), values, node)
+
+    def visit_Compare(self, node: ast.Compare) -> _Compiled:
+        operands = [self.compile(node.left), *(self.compile(c) for c in node.comparators)]
+        ops = [_COMPARE_OPS[type(op)] for op in node.ops]
+        if len(ops) > 1:
+            fn = _chain(ops, [_as_fn(operand) for operand in operands])
+        else:
+            fn = _binary(ops[0], operands[0], operands[1])
+        return self.fold(fn, operands, node)
+
+    def visit_IfExp(self, node: ast.IfExp) -> _Compiled:
+        parts = [self.compile(node.test), self.compile(node.body), self.compile(node.orelse)]
+        test, body, orelse = (_as_fn(part) for part in parts)
+
+        def choose(ns: Mapping[str, Any]) -> Any:
+            return body(ns) if test(ns) else orelse(ns)
+        return self.fold(choose, parts, node)
+
+    def visit_Call(self, node: ast.Call) -> _Compiled:
+        func = node.func
+        if not isinstance(func, ast.Name):
+            if isinstance(func, ast.Attribute):
+                what = f"method {func.attr!r}"
+            else:
+                what = _REFUSED_NAMES.get(type(func), repr(self.segment(func)))
+            raise self.error(
+                f"calling {what} is not allowed (only {_ALLOWED_TEXT} can be called)", func
+            )
+        name = func.id
+        if name not in ALLOWED_FUNCTIONS:
+            message = f"unknown function {name!r}"
+            close = difflib.get_close_matches(name, ALLOWED_FUNCTIONS, n=1)
+            if close:
+                message += f"; did you mean {close[0]!r}?"
+            raise self.error(f"{message} (allowed: {_ALLOWED_TEXT})", func)
+        for keyword in node.keywords:
+            what = "'**' argument" if keyword.arg is None else f"keyword argument {keyword.arg!r}"
+            raise self.error(f"{what} is not allowed in {name}()", keyword)
+        for arg in node.args:
+            if isinstance(arg, ast.Starred):
+                raise self.error(f"'*' argument is not allowed in {name}()", arg)
+        least, most = _ARITY[name]
+        given = len(node.args)
+        if given < least or (most is not None and given > most):
+            if most is None:
+                expected = f"at least {least}"
+            elif most == least:
+                expected = str(least)
+            else:
+                expected = f"{least} or {most}"
+            raise self.error(f"{name}() takes {expected} argument(s), {given} given", func)
+        args = [self.compile(arg) for arg in node.args]
+        return self.fold(_call(name, [_as_fn(arg) for arg in args]), args, node)
+
+    def visit_List(self, node: ast.List) -> _Compiled:
+        items = [self.compile(item) for item in node.elts]
+        fns = [_as_fn(item) for item in items]
+
+        def build_list(ns: Mapping[str, Any]) -> list[Any]:
+            return [fn(ns) for fn in fns]
+        return self.fold(build_list, items, node)
+
+    def visit_Tuple(self, node: ast.Tuple) -> _Compiled:
+        items = [self.compile(item) for item in node.elts]
+        fns = [_as_fn(item) for item in items]
+
+        def build_tuple(ns: Mapping[str, Any]) -> tuple[Any, ...]:
+            return tuple([fn(ns) for fn in fns])
+        return self.fold(build_tuple, items, node)
+
+    def visit_Set(self, node: ast.Set) -> _Compiled:
+        items = [self.compile(item) for item in node.elts]
+        fns = [_as_fn(item) for item in items]
+
+        def build_set(ns: Mapping[str, Any]) -> set[Any]:
+            return {fn(ns) for fn in fns}
+        return self.fold(build_set, items, node)
+
+    def visit_Dict(self, node: ast.Dict) -> _Compiled:
+        for key, value in zip(node.keys, node.values):
+            if key is None:
+                raise self.error("dict unpacking (**) is not allowed", value)
+        keys = [self.compile(key) for key in node.keys]
+        values = [self.compile(value) for value in node.values]
+        pairs = [(_as_fn(key), _as_fn(value)) for key, value in zip(keys, values)]
+
+        def build_dict(ns: Mapping[str, Any]) -> dict[Any, Any]:
+            return {key(ns): value(ns) for key, value in pairs}
+        return self.fold(build_dict, keys + values, node)
+
+
+# --- public API ------------------------------------------------------------------
+
+def _merge(env: Mapping[str, Any], local: Mapping[str, Any], names: tuple[str, ...]) -> dict:
+    """``local`` plus the names read from ``env``: costs O(names), not O(len(env)).
+
+    A name in neither stays missing, so it fails only if it is actually read.
+    """
+    merged = dict(local)
+    for name in names:
+        if name not in merged and name in env:
+            merged[name] = env[name]
+    return merged
+
+
+def _describe(exc: Exception) -> str:
+    text = str(exc)
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+class Expression:
+    """A compiled expression: evaluate it on every tick against the blackboard."""
+
+    __slots__ = ("source", "names", "is_constant", "_fn", "_names")
+
+    def __init__(self, source: str, fn: Evaluator, names: frozenset[str]) -> None:
+        self.source = source
+        self.names = names  # free top-level names read, e.g. {"msg", "attempts"}
+        self.is_constant = not names
+        self._fn = fn
+        self._names = tuple(names)
+
+    def evaluate(self, env: Mapping[str, Any], local: Mapping[str, Any] | None = None) -> Any:
+        """Names resolve in ``local`` first (e.g. ``{"msg": m}``), then in ``env``."""
+        if local:
+            env = local if self.names <= local.keys() else _merge(env, local, self._names)
+        try:
+            return self._fn(env)
+        except _Fault as exc:
+            raise EvaluationError(exc.message, self.source) from None
+        except KeyError as exc:  # names are bare itemgetters; other lookups raise _Fault
+            name = exc.args[0] if len(exc.args) == 1 else None
+            if isinstance(name, str) and name in self.names:
+                raise EvaluationError(f"name {name!r} is not defined", self.source) from None
+            raise EvaluationError(_describe(exc), self.source) from exc
+        except Exception as exc:  # values from env may raise anything from __lt__ etc.
+            raise EvaluationError(_describe(exc), self.source) from exc
+
+    def __repr__(self) -> str:
+        return f"Expression({self.source!r})"
+
+
+def compile_expression(source: str) -> Expression:
+    """Parse, check and compile ``source``; raises only :class:`ExpressionError`."""
+    if not isinstance(source, str):
+        raise ExpressionError(
+            f"an expression must be a string, not {type(source).__name__}", repr(source)
+        )
+    if len(source) > MAX_SOURCE_LENGTH:  # before ast.parse, which is the costly part
+        raise ExpressionError(
+            f"expression is too long ({len(source)} characters, limit {MAX_SOURCE_LENGTH})",
+            source,
+        )
+    text = source.lstrip()  # ast.parse refuses leading indentation
+    if not text.strip():
+        raise ExpressionError("expression is empty", source)
+    compiler = _Compiler(source, text, len(source) - len(text))
+    root = compiler.parse()
+    compiler.check_size(root)
+    fn = _as_fn(compiler.compile(root))
+    return Expression(source, fn, frozenset(compiler.names))

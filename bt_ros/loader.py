@@ -1,0 +1,536 @@
+"""Turns a YAML tree file into a :class:`~bt_ros.tree.Tree`, validating everything first.
+
+The loader never stops at the first problem: it reports every error it can find,
+each with file:line:column and the node's path, and builds a tree only when there
+are none. Nothing here touches ROS; kinds that need ROS check their own fields
+(message types, expressions) through the same :class:`~bt_ros.fields.Field` path.
+
+File format (see README): optional ``blackboard:``, ``subtrees:``, ``include:``,
+and a required ``root:``. A node is a mapping with exactly one key, its kind.
+"""
+from __future__ import annotations
+
+import difflib
+import os
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from bt_ros.diagnostics import Diagnostic, TreeLoadError
+from bt_ros.fields import NAME, FieldError, check_key
+from bt_ros.node import Node
+from bt_ros.registry import Registry, default_registry
+from bt_ros.tree import Tree
+from bt_ros.yaml_source import NOWHERE, Mark, MarkedDict, MarkedList, YamlProblem, parse
+
+TOP_LEVEL = ("blackboard", "subtrees", "include", "root")
+#: Hard limits that keep loading bounded on hostile input.
+MAX_NODES = 100_000
+MAX_DEPTH = 200
+MAX_INCLUDE_DEPTH = 32
+_BAD_NAME_CHARS = set("/[]\n\r\t")
+
+Resolver = Callable[[str, str], str]
+"""(path as written, directory of the including file) -> filesystem path."""
+
+
+def resolve_relative(path: str, base_dir: str) -> str:
+    """Default resolver: paths are relative to the file that names them."""
+    return path if os.path.isabs(path) else os.path.normpath(os.path.join(base_dir, path))
+
+
+@dataclass
+class _Subtree:
+    name: str
+    body: Any
+    mark: Mark
+    file: str
+    broken: bool = False
+
+
+@dataclass
+class _Collected:
+    """Everything gathered from one file and what it includes."""
+
+    blackboard: dict[str, Any] = field(default_factory=dict)
+    subtrees: dict[str, _Subtree] = field(default_factory=dict)
+
+
+class _Loader:
+    def __init__(self, registry: Registry, resolve: Resolver) -> None:
+        self.registry = registry
+        self.resolve = resolve
+        self.problems: list[Diagnostic] = []
+        self._seen: set[tuple[str, int, int, str]] = set()
+        self.node_count = 0
+        self.reads: list[tuple[frozenset[str], str, Mark, str]] = []
+        self.writes: set[str] = set()
+
+    # -- reporting ---------------------------------------------------------------
+    def error(self, file: str, mark: Mark, message: str, path: str = "", severity: str = "error") -> None:
+        key = (file, mark.line, mark.column, message)
+        if key in self._seen:  # a subtree used twice reports its problems once
+            return
+        self._seen.add(key)
+        self.problems.append(Diagnostic(file, mark.line, mark.column, message, path, severity))
+
+    @property
+    def errors(self) -> list[Diagnostic]:
+        return [d for d in self.problems if d.severity == "error"]
+
+    # -- files ---------------------------------------------------------------------
+    def read_file(self, path: str, stack: tuple[str, ...], mark_in_parent: tuple[str, Mark] | None) -> Any:
+        where = mark_in_parent or (path, NOWHERE)
+        try:
+            with open(path, encoding="utf-8") as f:
+                text = f.read()
+        except FileNotFoundError:
+            self.error(where[0], where[1], f"file not found: {path}")
+            return None
+        except (OSError, UnicodeDecodeError) as exc:
+            self.error(where[0], where[1], f"cannot read {path}: {exc}")
+            return None
+        return self.parse_text(text, path)
+
+    def parse_text(self, text: str, file: str) -> Any:
+        try:
+            data, duplicates = parse(text)
+        except YamlProblem as exc:
+            self.error(file, exc.mark, exc.message)
+            return None
+        for message, mark in duplicates:
+            self.error(file, mark, message)
+        return data
+
+    def collect(self, data: Any, file: str, stack: tuple[str, ...], top: bool) -> tuple[_Collected, Any, Mark]:
+        """Read the top-level sections of one file (and, recursively, its includes)."""
+        out = _Collected()
+        root_body: Any = None
+        root_mark = NOWHERE
+        if data is None:
+            if top:
+                self.error(file, NOWHERE, "the file is empty; it needs at least 'root:'")
+            return out, None, NOWHERE
+        if not isinstance(data, MarkedDict):
+            self.error(file, getattr(data, "mark", Mark(1, 1)), "a tree file is a mapping with 'root:' (and optionally blackboard, subtrees, include)")
+            return out, None, NOWHERE
+        for key in data:
+            if key not in TOP_LEVEL:
+                self.error(file, data.key_mark(key), f"unknown top-level key {key!r}{_did_you_mean(key, TOP_LEVEL)}; expected one of {', '.join(TOP_LEVEL)}")
+        for inc_path, inc_mark in self._include_list(data, file):
+            target = self.resolve(inc_path, os.path.dirname(os.path.abspath(file)))
+            real = os.path.realpath(target)
+            if real in stack:
+                chain = " -> ".join([*(os.path.basename(s) for s in stack), os.path.basename(real)])
+                self.error(file, inc_mark, f"include cycle: {chain}")
+                continue
+            if len(stack) >= MAX_INCLUDE_DEPTH:
+                self.error(file, inc_mark, f"includes nested deeper than {MAX_INCLUDE_DEPTH}")
+                continue
+            included = self.read_file(target, stack, (file, inc_mark))
+            if included is None:
+                continue
+            sub, _, _ = self.collect(included, target, (*stack, real), top=False)
+            for key, value in sub.blackboard.items():
+                out.blackboard.setdefault(key, value)
+            for name, st in sub.subtrees.items():
+                self._add_subtree(out, st, file, inc_mark)
+        if "blackboard" in data:
+            board = data["blackboard"]
+            if board is None:
+                pass
+            elif not isinstance(board, MarkedDict):
+                self.error(file, data.value_mark("blackboard"), "'blackboard' must be a mapping of key: initial value")
+            else:
+                for key, value in board.items():
+                    try:
+                        check_key(key)
+                    except FieldError as exc:
+                        self.error(file, board.key_mark(key), exc.message)
+                        continue
+                    out.blackboard[key] = _plain(value)
+        if "subtrees" in data:
+            subs = data["subtrees"]
+            if subs is None:
+                pass
+            elif not isinstance(subs, MarkedDict):
+                self.error(file, data.value_mark("subtrees"), "'subtrees' must be a mapping of name: node")
+            else:
+                for name, body in subs.items():
+                    mark = subs.key_mark(name)
+                    problem = _name_problem(name)
+                    if problem:
+                        self.error(file, mark, f"subtree name {problem}")
+                        continue
+                    self._add_subtree(out, _Subtree(name, body, subs.value_mark(name), file), file, mark)
+        if "root" in data:
+            root_body = data
+            root_mark = data.key_mark("root")
+        elif top:
+            self.error(file, data.mark, "missing 'root:' (the node the tree starts from)")
+        return out, root_body, root_mark
+
+    def _include_list(self, data: MarkedDict, file: str) -> list[tuple[str, Mark]]:
+        if "include" not in data or data["include"] is None:
+            return []
+        inc = data["include"]
+        if isinstance(inc, str):
+            return [(inc, data.value_mark("include"))]
+        if not isinstance(inc, MarkedList):
+            self.error(file, data.value_mark("include"), "'include' must be a list of file paths")
+            return []
+        out = []
+        for i, item in enumerate(inc):
+            if isinstance(item, str) and item:
+                out.append((item, inc.item_mark(i)))
+            else:
+                self.error(file, inc.item_mark(i), f"an include must be a file path, got {item!r}")
+        return out
+
+    def _add_subtree(self, out: _Collected, st: _Subtree, file: str, mark: Mark) -> None:
+        old = out.subtrees.get(st.name)
+        if old is not None and (old.file, old.mark) != (st.file, st.mark):
+            self.error(file, mark, f"subtree {st.name!r} is defined twice ({old.file}:{old.mark.line} and {st.file}:{st.mark.line})")
+            return
+        out.subtrees[st.name] = st
+
+    # -- nodes ---------------------------------------------------------------------
+    def build(self, raw: Any, mark: Mark, file: str, parent_path: str, index: int | None,
+              subtrees: dict[str, _Subtree], expanding: tuple[str, ...], depth: int,
+              default_name: str | None = None) -> Node | None:
+        """Build one node (and its children); None when it has errors (reported)."""
+        where = parent_path or "root"
+        if depth > MAX_DEPTH:
+            self.error(file, mark, f"tree nested deeper than {MAX_DEPTH} levels", where)
+            return None
+        self.node_count += 1
+        if self.node_count > MAX_NODES:
+            if self.node_count == MAX_NODES + 1:
+                self.error(file, mark, f"tree has more than {MAX_NODES} nodes", where)
+            return None
+        if not isinstance(raw, MarkedDict) or len(raw) != 1:
+            self._bad_node_shape(raw, mark, file, where)
+            return None
+        kind, body = next(iter(raw.items()))
+        kmark, vmark = raw.key_mark(kind), raw.value_mark(kind)
+        if kind == "subtree":
+            return self._subtree_use(body, kmark, vmark, file, parent_path, index, subtrees, expanding, depth)
+        cls = self.registry.get(kind) if isinstance(kind, str) else None
+        if cls is None:
+            hint = self.registry.suggest(kind)
+            self.error(file, kmark, f"unknown node kind {kind!r}" + (f" (did you mean {hint!r}?)" if hint else ""), where)
+            return None
+        options, children_raw, child_marks = self._split_body(cls, kind, body, kmark, vmark, file, where)
+        if options is None:
+            return None
+        name = self._name(options, kind, index, file, where, default_name)
+        path = f"{parent_path}/{name}" if parent_path else name
+        values, ok = self._fields(cls, kind, options, file, path, kmark)
+        if ok:  # combinations of fields, checked even when a child is broken
+            for problem in cls.check(values, len(children_raw)):
+                self.error(file, kmark, problem, path)
+                ok = False
+        children: list[Node] = []
+        names: dict[str, Mark] = {}
+        for i, child_raw in enumerate(children_raw):
+            cmark = child_marks[i]
+            child = self.build(child_raw, cmark, file, path, i if cls.CATEGORY == "control" else None,
+                               subtrees, expanding, depth + 1)
+            if child is None:
+                ok = False
+                continue
+            if child.name in names:
+                self.error(file, cmark, f"two children of {path!r} are named {child.name!r}; sibling names must differ", path)
+                ok = False
+            names[child.name] = cmark
+            children.append(child)
+        if not ok:
+            return None
+        try:
+            node = cls.create(name, values, children)
+        except Exception as exc:  # noqa: BLE001 - plugin constructors must not crash loading
+            self.error(file, kmark, f"{kind} could not be created: {type(exc).__name__}: {exc}", path)
+            return None
+        node.path = path
+        self.writes |= cls.writes(values)
+        return node
+
+    def _bad_node_shape(self, raw: Any, mark: Mark, file: str, where: str) -> None:
+        if isinstance(raw, MarkedDict) and raw:
+            keys = ", ".join(repr(k) for k in raw)
+            hint = ""
+            if "name" in raw or "children" in raw or "child" in raw:
+                hint = " (options such as name/children/child go inside the kind's mapping, indented under it)"
+            self.error(file, raw.mark, f"a node is a mapping with exactly one key, its kind; this one has {keys}{hint}", where)
+        elif isinstance(raw, str) and self.registry.get(raw):
+            self.error(file, mark, f"{raw!r} must be written as a mapping: {{{raw}: ...}}", where)
+        else:
+            self.error(file, getattr(raw, "mark", mark), f"expected a node (a mapping with one key, its kind, e.g. {{sequence: [...]}}), got {_kind_of(raw)}", where)
+
+    def _split_body(self, cls: type[Node], kind: str, body: Any, kmark: Mark, vmark: Mark,
+                    file: str, where: str) -> tuple[MarkedDict | None, list[Any], list[Mark]]:
+        """Split a node's body into its options and its children's YAML."""
+        category = cls.CATEGORY
+        if category == "control":
+            if isinstance(body, MarkedList) and not body:
+                self.error(file, vmark, f"{kind} needs a non-empty list of children", where)
+                return None, [], []
+            if isinstance(body, MarkedList):
+                opts = MarkedDict()
+                opts.mark = vmark
+                return opts, list(body), [body.item_mark(i) for i in range(len(body))]
+            if isinstance(body, MarkedDict):
+                if "children" not in body:
+                    self.error(file, kmark, f"{kind} needs 'children:' (a list of nodes), or write the list directly under {kind}:", where)
+                    return None, [], []
+                kids = body["children"]
+                if not isinstance(kids, MarkedList) or not kids:
+                    self.error(file, body.value_mark("children"), f"'children' of {kind} must be a non-empty list of nodes", where)
+                    return None, [], []
+                if "child" in body:
+                    self.error(file, body.key_mark("child"), f"{kind} takes 'children', not 'child'", where)
+                    return None, [], []
+                opts = _without(body, "children")
+                return opts, list(kids), [kids.item_mark(i) for i in range(len(kids))]
+            self.error(file, vmark, f"{kind} takes a list of children, or a mapping with 'children:'", where)
+            return None, [], []
+        if isinstance(body, MarkedList) and not body:
+            self.error(file, vmark, f"{kind} needs a non-empty list of children", where)
+            return None, [], []
+        if category == "decorator":
+            if not isinstance(body, MarkedDict):
+                self.error(file, vmark, f"{kind} is a decorator: it takes a mapping with its options and 'child:' (exactly one node)", where)
+                return None, [], []
+            if "children" in body:
+                kids = body["children"]
+                count = len(kids) if isinstance(kids, list) else "a non-list of"
+                self.error(file, body.key_mark("children"), f"{kind} is a decorator and takes exactly one child under 'child:', got 'children' with {count} entries", where)
+                return None, [], []
+            if "child" not in body:
+                self.error(file, kmark, f"{kind} needs 'child:' (exactly one node)", where)
+                return None, [], []
+            return _without(body, "child"), [body["child"]], [body.value_mark("child")]
+        # leaves
+        if body is None:
+            opts = MarkedDict()
+            opts.mark = vmark
+            return opts, [], []
+        if isinstance(body, MarkedDict):
+            for key in ("children", "child"):
+                if key in body:
+                    self.error(file, body.key_mark(key), f"{kind} is a leaf and takes no children", where)
+                    return None, [], []
+            return body, [], []
+        shorthand = _shorthand(cls)
+        if shorthand is not None and not isinstance(body, MarkedList):
+            opts = MarkedDict()
+            opts.mark = vmark
+            opts[shorthand] = body
+            opts.key_marks[shorthand] = vmark
+            opts.value_marks[shorthand] = vmark
+            return opts, [], []
+        self.error(file, vmark, f"{kind} takes a mapping of its fields, got {_kind_of(body)}", where)
+        return None, [], []
+
+    def _name(self, options: MarkedDict, kind: str, index: int | None, file: str, where: str,
+              default_name: str | None) -> str:
+        fallback = default_name or (kind if index is None else f"{kind}_{index}")
+        if "name" not in options:
+            return fallback
+        raw = options["name"]
+        try:
+            name = NAME.convert(raw)
+        except FieldError as exc:
+            self.error(file, options.value_mark("name"), f"'name': {exc.message}", where)
+            return fallback
+        problem = _name_problem(name)
+        if problem:
+            self.error(file, options.value_mark("name"), f"node name {problem}", where)
+            return fallback
+        return name
+
+    def _fields(self, cls: type[Node], kind: str, options: MarkedDict, file: str, path: str,
+                kmark: Mark) -> tuple[dict[str, Any], bool]:
+        values: dict[str, Any] = {}
+        ok = True
+        by_name = {f.name: f for f in cls.FIELDS}
+        for key in options:
+            if key == "name":
+                continue
+            spec = by_name.get(key)
+            if spec is None:
+                allowed = sorted(by_name) + ["name"]
+                self.error(file, options.key_mark(key), f"{kind} has no field {key!r}{_did_you_mean(key, allowed)} (fields: {', '.join(allowed)})", path)
+                ok = False
+                continue
+            try:
+                value = spec.convert(_plain(options[key]))
+            except FieldError as exc:
+                self.error(file, _column(options.value_mark(key), exc.column), f"{key!r}: {exc.message}", path)
+                ok = False
+                continue
+            values[spec.argument or spec.name] = value
+            names = _names_of(value)
+            if names:
+                self.reads.append((names, file, options.value_mark(key), path))
+        for spec in cls.FIELDS:
+            if spec.required and spec.name not in options:
+                self.error(file, kmark, f"{kind} needs {spec.name!r}" + (f" ({spec.doc})" if spec.doc else ""), path)
+                ok = False
+            elif spec.name not in options and spec.default is not None:
+                values.setdefault(spec.argument or spec.name, spec.default)
+        return values, ok
+
+    def _subtree_use(self, body: Any, kmark: Mark, vmark: Mark, file: str, parent_path: str,
+                     index: int | None, subtrees: dict[str, _Subtree], expanding: tuple[str, ...],
+                     depth: int) -> Node | None:
+        where = parent_path or "root"
+        name_override = None
+        if isinstance(body, MarkedDict):
+            unknown = [k for k in body if k not in ("tree", "name")]
+            if unknown or "tree" not in body:
+                self.error(file, vmark, "subtree takes a name (subtree: NAME) or a mapping {tree: NAME, name: ...}", where)
+                return None
+            target = body["tree"]
+            name_override = body.get("name")
+            if name_override is not None and (not isinstance(name_override, str) or _name_problem(name_override)):
+                self.error(file, body.value_mark("name"), f"invalid node name {name_override!r}", where)
+                return None
+        else:
+            target = body
+        if not isinstance(target, str):
+            self.error(file, vmark, f"subtree needs the name of a tree under 'subtrees:', got {_kind_of(target)}", where)
+            return None
+        st = subtrees.get(target)
+        if st is None:
+            known = sorted(subtrees)
+            hint = _did_you_mean(target, known)
+            listing = f" (defined: {', '.join(known)})" if known else " (this file defines no subtrees)"
+            self.error(file, vmark, f"unknown subtree {target!r}{hint}{listing}", where)
+            return None
+        if target in expanding:
+            chain = " -> ".join([*expanding[expanding.index(target):], target])
+            self.error(file, vmark, f"subtree cycle: {chain}", where)
+            return None
+        if st.broken:
+            return None
+        display = name_override or target
+        if index is not None and name_override is None:
+            display = target
+        return self.build(st.body, st.mark, st.file, parent_path, index, subtrees,
+                          (*expanding, target), depth + 1, default_name=display)
+
+    def read_warnings(self, blackboard: dict[str, Any], locals_: frozenset[str]) -> None:
+        known = set(blackboard) | self.writes | locals_
+        for names, file, mark, path in self.reads:
+            for name in sorted(names - known):
+                hint = _did_you_mean(name, sorted(known - locals_))
+                self.error(file, mark, f"reads {name!r}, which is not on the initial blackboard and no node writes it{hint}", path, "warning")
+
+
+def load_file(path: str, registry: Registry | None = None, resolve: Resolver | None = None) -> Tree:
+    """Load and validate a tree file; raises :class:`TreeLoadError` with every error."""
+    loader = _Loader(registry or default_registry(), resolve or resolve_relative)
+    real = os.path.realpath(path)
+    data = loader.read_file(path, (), None)
+    return _finish(loader, data, path, (real,))
+
+
+def load_string(text: str, filename: str = "<string>", registry: Registry | None = None,
+                resolve: Resolver | None = None) -> Tree:
+    """Like :func:`load_file` for text; includes are relative to the working directory."""
+    loader = _Loader(registry or default_registry(), resolve or resolve_relative)
+    data = loader.parse_text(text, filename)
+    return _finish(loader, data, filename, (os.path.realpath(filename),))
+
+
+def _finish(loader: _Loader, data: Any, file: str, stack: tuple[str, ...]) -> Tree:
+    if data is None and loader.errors:
+        raise TreeLoadError(loader.errors)
+    collected, root_holder, root_mark = loader.collect(data, file, stack, top=True)
+    # Validate every subtree definition once on its own, so unused ones are checked
+    # too and a broken one is reported at its definition, not at every use.
+    for st in collected.subtrees.values():
+        before = len(loader.errors)
+        loader.build(st.body, st.mark, st.file, "", None, collected.subtrees, (st.name,), 0, default_name=st.name)
+        st.broken = len(loader.errors) > before
+    root = None
+    if isinstance(root_holder, MarkedDict):
+        root = loader.build(root_holder["root"], root_holder.value_mark("root"), file, "", None,
+                            collected.subtrees, (), 0)
+    locals_ = frozenset().union(*(getattr(c, "LOCALS", frozenset()) for c in loader.registry.classes()))
+    loader.read_warnings(collected.blackboard, locals_)
+    errors = loader.errors
+    warnings = [d for d in loader.problems if d.severity == "warning"]
+    if errors or root is None:
+        if not errors:
+            errors = [Diagnostic(file, root_mark.line, root_mark.column, "no root node")]
+        raise TreeLoadError(errors, warnings)
+    return Tree(root, collected.blackboard, source=file, warnings=warnings)
+
+
+# -- helpers -----------------------------------------------------------------------
+def _did_you_mean(word: Any, options: Any) -> str:
+    close = difflib.get_close_matches(str(word), [str(o) for o in options], n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _name_problem(name: Any) -> str | None:
+    if not isinstance(name, str) or not name.strip():
+        return f"{name!r} must be a non-empty string"
+    if _BAD_NAME_CHARS & set(name):
+        return f"{name!r} may not contain '/', '[', ']' or line breaks (they separate status paths)"
+    if len(name) > 100:
+        return f"{name[:20]!r}... is longer than 100 characters"
+    return None
+
+
+def _without(body: MarkedDict, key: str) -> MarkedDict:
+    out = MarkedDict()
+    out.mark = body.mark
+    for k, v in body.items():
+        if k != key:
+            out[k] = v
+            out.key_marks[k] = body.key_mark(k)
+            out.value_marks[k] = body.value_mark(k)
+    return out
+
+
+def _shorthand(cls: type[Node]) -> str | None:
+    """A leaf with exactly one required field may be written ``kind: value``."""
+    required = [f.name for f in cls.FIELDS if f.required]
+    return required[0] if len(required) == 1 else None
+
+
+def _column(mark: Mark, offset: int | None) -> Mark:
+    """Point inside a one-line scalar when the problem's offset is known."""
+    if offset is None or mark.style not in (None, "'", '"'):
+        return mark
+    return Mark(mark.line, mark.column + offset + (1 if mark.style else 0), mark.style)
+
+
+def _names_of(value: Any) -> frozenset[str]:
+    names = getattr(value, "names", None)
+    if isinstance(names, frozenset):
+        return names
+    if isinstance(value, dict):
+        return frozenset().union(*(_names_of(v) for v in value.values())) if value else frozenset()
+    return frozenset()
+
+
+def _kind_of(value: Any) -> str:
+    if value is None:
+        return "nothing"
+    if isinstance(value, MarkedDict):
+        return "a mapping"
+    if isinstance(value, MarkedList):
+        return "a list"
+    return f"{type(value).__name__} {value!r}"
+
+
+def _plain(value: Any) -> Any:
+    """Strip position bookkeeping from YAML data (blackboard values)."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_plain(v) for v in value]
+    return value

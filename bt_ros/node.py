@@ -1,0 +1,246 @@
+"""The node base classes and the context every node runs in.
+
+Design rules, which every node kind in bt_ros follows:
+
+* ``tick()`` returns RUNNING, SUCCESS or FAILURE and stores it in ``self.status``.
+  A node whose status is not RUNNING when it is ticked starts a fresh activation.
+* ``halt()`` acts only on a RUNNING node: it halts its RUNNING children first
+  (deepest first), then calls the node's ``on_halt`` hook (cancel what it started),
+  then sets the status to IDLE. Halting a node that is not RUNNING does nothing, so
+  every RUNNING node is halted exactly once.
+* A node that returns SUCCESS or FAILURE leaves no RUNNING descendant behind.
+* Finished children are *not* reset when their parent finishes (that would double
+  the work of every tick). Which children count as part of a parent's current
+  activation is answered by :meth:`Node.child_active`; displays use it to show
+  the children that were not ticked as IDLE.
+"""
+from __future__ import annotations
+
+import logging
+from typing import Any, Callable, ClassVar, Iterator, Sequence
+
+from bt_ros.blackboard import Blackboard
+from bt_ros.clock import Clock, ManualClock
+from bt_ros.fields import Field
+from bt_ros.status import FAILURE, IDLE, RESULTS, RUNNING, SUCCESS, Status
+
+
+class Context:
+    """What nodes may use while they run; one per tree.
+
+    ``request_tick`` asks the driver for an early tick (a reply arrived, a
+    condition flipped); the engine's default does nothing. ``extras`` carries what a
+    driver adds for its own leaves (the ROS executor puts its rclpy node there).
+    """
+
+    def __init__(
+        self,
+        clock: Clock | None = None,
+        blackboard: Blackboard | None = None,
+        logger: Any = None,
+        request_tick: Callable[[], None] | None = None,
+        **extras: Any,
+    ) -> None:
+        self.clock: Clock = clock if clock is not None else ManualClock()
+        self.blackboard = blackboard if blackboard is not None else Blackboard()
+        self.logger = logger if logger is not None else logging.getLogger("bt_ros")
+        self.request_tick: Callable[[], None] = request_tick or _nothing
+        self.extras: dict[str, Any] = extras
+
+
+def _nothing() -> None:
+    return None
+
+
+_NO_CHILDREN: tuple["Node", ...] = ()
+
+
+class Node:
+    """Base of every node. Subclasses implement :meth:`tick`."""
+
+    #: The tree-file key of the kind ("sequence", "retry", "check", ...).
+    KIND: ClassVar[str] = "node"
+    #: "control", "decorator" or "leaf".
+    CATEGORY: ClassVar[str] = "leaf"
+    #: True for kinds that need a ROS node to run (``bt_ros tick`` refuses them).
+    NEEDS_ROS: ClassVar[bool] = False
+    #: The fields a tree file may give this kind (``name`` is always allowed).
+    FIELDS: ClassVar[tuple[Field, ...]] = ()
+    #: Other spellings of the kind accepted in tree files.
+    ALIASES: ClassVar[tuple[str, ...]] = ()
+
+    children: Sequence["Node"]
+    ctx: Context
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.path = name
+        self.status: Status = IDLE
+        #: Why the node last failed, when it was the one that decided to fail.
+        self.reason: str | None = None
+        self.children = _NO_CHILDREN
+        self.parent: Node | None = None
+
+    # -- loading ---------------------------------------------------------------
+    @classmethod
+    def check(cls, values: dict[str, Any], n_children: int) -> list[str]:
+        """Problems with a combination of field values (each field is checked alone first)."""
+        return []
+
+    @classmethod
+    def create(cls, name: str, values: dict[str, Any], children: list["Node"]) -> "Node":
+        """Build an instance from checked field values (keyed by argument name)."""
+        if cls.CATEGORY == "control":
+            return cls(name, children, **values)  # type: ignore[call-arg]
+        if cls.CATEGORY == "decorator":
+            return cls(name, children[0], **values)  # type: ignore[call-arg]
+        return cls(name, **values)  # type: ignore[call-arg]
+
+    @classmethod
+    def writes(cls, values: dict[str, Any]) -> set[str]:
+        """Blackboard keys an instance with these values may write."""
+        return set()
+
+    # -- running ---------------------------------------------------------------
+    def bind(self, ctx: Context) -> None:
+        """Attach the node to the context it will run in (called once, before ticks)."""
+        self.ctx = ctx
+
+    def tick(self) -> Status:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def halt(self) -> None:
+        """Stop a RUNNING node and everything it started; no-op otherwise."""
+        if self.status is RUNNING:
+            for child in self.children:
+                if child.status is RUNNING:
+                    child.halt()
+            self.on_halt()
+            self.status = IDLE
+
+    def on_halt(self) -> None:
+        """Hook: cancel work this node started (goals, requests). Must not block."""
+
+    def unbind(self) -> None:
+        """Hook: release what :meth:`bind` created (publishers, clients)."""
+
+    # -- introspection ---------------------------------------------------------
+    def child_active(self, index: int) -> bool:
+        """Whether child ``index`` was ticked in this node's current (or last) activation."""
+        return True
+
+    def details(self) -> str:
+        """A short human summary of the node's options, for displays."""
+        return ""
+
+    def iterate(self) -> Iterator["Node"]:
+        """This node and all its descendants, parents before children."""
+        stack: list[Node] = [self]
+        while stack:
+            node = stack.pop()
+            yield node
+            stack.extend(reversed(node.children))
+
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__} {self.path} {self.status.name}>"
+
+
+class Leaf(Node):
+    """Base for leaves that keep work across ticks (what BehaviorTree.CPP calls a
+    StatefulActionNode): override :meth:`on_start`, :meth:`on_running` and
+    :meth:`on_halt`.
+
+    ``tick`` guards against misbehaving leaves (plugins included): an exception or
+    a return value that is not RUNNING/SUCCESS/FAILURE becomes FAILURE with the
+    reason, so one bad leaf cannot crash the executor.
+    """
+
+    def tick(self) -> Status:
+        try:
+            if self.status is RUNNING:
+                status = self.on_running()
+            else:
+                self.reason = None
+                status = self.on_start()
+        except Exception as exc:  # noqa: BLE001 - a leaf must never take the tree down
+            self._abandon()
+            self.reason = f"raised {type(exc).__name__}: {exc}"
+            self.ctx.logger.error(f"{self.path}: {self.reason}")
+            status = FAILURE
+        else:
+            if status not in RESULTS or not isinstance(status, Status):
+                self._abandon()
+                self.reason = f"returned {status!r}, not RUNNING, SUCCESS or FAILURE"
+                status = FAILURE
+        self.status = status
+        return status
+
+    def _abandon(self) -> None:
+        """After an error while RUNNING, still give the leaf its chance to cancel."""
+        if self.status is RUNNING:
+            try:
+                self.on_halt()
+            except Exception:  # noqa: BLE001
+                pass
+
+    def on_start(self) -> Status:
+        """First tick of an activation. Default: same as a later tick."""
+        return self.on_running()
+
+    def on_running(self) -> Status:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def fail(self, reason: str) -> Status:
+        """Record why and return FAILURE: ``return self.fail("no server")``."""
+        self.reason = reason
+        return FAILURE
+
+
+class Decorator(Node):
+    """A node with exactly one child."""
+
+    CATEGORY = "decorator"
+
+    def __init__(self, name: str, child: Node) -> None:
+        super().__init__(name)
+        self.child = child
+        self.children = (child,)
+        child.parent = self
+
+
+class Control(Node):
+    """A node with one or more children, ticked in order."""
+
+    CATEGORY = "control"
+
+    def __init__(self, name: str, children: Sequence[Node]) -> None:
+        super().__init__(name)
+        self.children = tuple(children)
+        for child in self.children:
+            child.parent = self
+        #: Index of the last child ticked in the current activation.
+        self.index = -1
+
+    def child_active(self, index: int) -> bool:
+        return index <= self.index
+
+    def halt_running_children(self, start: int = 0) -> None:
+        """Halt every RUNNING child from ``start`` on."""
+        children = self.children
+        for i in range(start, len(children)):
+            if children[i].status is RUNNING:
+                children[i].halt()
+
+
+__all__ = [
+    "Context",
+    "Control",
+    "Decorator",
+    "FAILURE",
+    "IDLE",
+    "Leaf",
+    "Node",
+    "RUNNING",
+    "SUCCESS",
+    "Status",
+]
