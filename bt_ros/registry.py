@@ -44,9 +44,11 @@ class Registry:
             raise RegistryError(f"{cls.__qualname__}.KIND must be a new identifier, got {kind!r}")
         if cls.CATEGORY not in ("control", "decorator", "leaf"):
             raise RegistryError(f"{cls.__qualname__}.CATEGORY must be control, decorator or leaf")
+        if not isinstance(cls.FIELDS, tuple) or not all(isinstance(f, Field) for f in cls.FIELDS):
+            raise RegistryError(f"{cls.__qualname__}.FIELDS must be a tuple of bt_ros.fields.Field")
         names = [f.name for f in cls.FIELDS]
-        if not all(isinstance(f, Field) for f in cls.FIELDS) or len(set(names)) != len(names):
-            raise RegistryError(f"{cls.__qualname__}.FIELDS must be distinct bt_ros.fields.Field values")
+        if len(set(names)) != len(names):
+            raise RegistryError(f"{cls.__qualname__}.FIELDS has a name twice")
         if RESERVED & set(names):
             raise RegistryError(f"{cls.__qualname__}.FIELDS may not use {sorted(RESERVED & set(names))}")
         for name in (kind, *cls.ALIASES):
