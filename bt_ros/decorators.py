@@ -281,6 +281,7 @@ class Guard(Decorator):
             self.status = FAILURE
             return FAILURE
         self.blocked = False
+        self.reason = None
         status = self.child.tick()
         self.status = status
         return status

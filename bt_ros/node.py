@@ -115,7 +115,11 @@ class Node:
             for child in self.children:
                 if child.status is RUNNING:
                     child.halt()
-            self.on_halt()
+            try:
+                self.on_halt()
+            except Exception as exc:  # noqa: BLE001 - the rest of the tree must still halt
+                logger = getattr(getattr(self, "ctx", None), "logger", None) or logging.getLogger("bt_ros")
+                logger.error(f"{self.path}: on_halt raised {type(exc).__name__}: {exc}")
             self.status = IDLE
 
     def on_halt(self) -> None:

@@ -1,0 +1,267 @@
+"""parallel: success_threshold M (default N), failure_threshold F (default N - M + 1).
+
+Each tick every child that has not finished in this activation is ticked; then
+SUCCESS if >= M succeeded, else FAILURE if >= F failed, else RUNNING; on a decision
+the children still RUNNING are halted.
+
+Tables: per tick, every node's status as tree.statuses() shows it (S/F/R, "-" for
+IDLE) in tree order; then the ticked and halted nodes in order.
+"""
+from __future__ import annotations
+
+import pytest
+
+from engine_helpers import Harness, control, load_errors, queue
+
+from bt_ros import FAILURE, RUNNING, SUCCESS
+
+
+def par(*children: str, **thresholds) -> Harness:
+    return Harness(control("parallel", "p", *children, **thresholds))
+
+
+def test_parallel_by_default_succeeds_when_all_children_succeed_and_does_not_re_tick_finished_ones():
+    h = par(queue("a", "S"), queue("b", "R S"), queue("c", "R R S"))
+    #  tick | p | a | b | c
+    #    1  | R | S | R | R
+    #    2  | R | S | S | R     a not ticked again
+    #    3  | S | S | S | S     only c ticked
+    assert h.tick() == "R S R R"
+    assert h.ticked == ["p", "a", "b", "c"]
+    assert h.tick() == "R S S R"
+    assert h.ticked == ["p", "b", "c"]
+    assert h.tick() == "S S S S"
+    assert h.ticked == ["p", "c"]
+    assert h.halted == []
+
+
+def test_parallel_ticks_every_child_in_the_same_tick_even_after_one_fails():
+    h = par(queue("a", "F"), queue("b", "S"), queue("c", "S"), success_threshold=1)
+    #  tick | p | a | b | c     M = 1: b's success decides
+    #    1  | S | F | S | S
+    assert h.tick() == "S F S S"
+    assert h.ticked == ["p", "a", "b", "c"]
+
+
+def test_parallel_by_default_fails_as_soon_as_one_child_fails_and_halts_the_running_ones():
+    h = par(queue("a", "R"), queue("b", "R F"), queue("c", "R"))
+    #  tick | p | a | b | c     default M = 3, F = 1
+    #    1  | R | R | R | R
+    #    2  | F | - | F | -     a and c halted, in order
+    assert h.tick() == "R R R R"
+    assert h.tick() == "F - F -"
+    assert h.ticked == ["p", "a", "b", "c"]
+    assert h.halted == ["a", "c"]
+    path, reason = h.tree.failure()
+    assert path == "p"
+    assert "1" in reason and "fail" in reason
+
+
+def test_parallel_with_m_of_n_succeeds_once_m_children_succeed_and_halts_the_rest():
+    h = par(queue("a", "S"), queue("b", "R S"), queue("c", "R"), success_threshold=2)
+    #  tick | p | a | b | c     M = 2 of 3
+    #    1  | R | S | R | R
+    #    2  | S | S | S | -     c halted
+    assert h.tick() == "R S R R"
+    assert h.tick() == "S S S -"
+    assert h.ticked == ["p", "b", "c"]
+    assert h.halted == ["c"]
+
+
+def test_parallel_with_m_of_n_by_default_fails_once_success_becomes_impossible():
+    h = par(queue("a", "F"), queue("b", "R F"), queue("c", "R"), success_threshold=2)
+    #  tick | p | a | b | c     M = 2, default F = 3 - 2 + 1 = 2
+    #    1  | R | F | R | R     one failure: success still possible
+    #    2  | F | F | F | -     two failures: c halted
+    assert h.tick() == "R F R R"
+    assert h.tick() == "F F F -"
+    assert h.ticked == ["p", "b", "c"]
+    assert h.halted == ["c"]
+
+
+def test_parallel_fails_when_the_explicit_failure_threshold_is_reached():
+    h = par(
+        queue("a", "F"), queue("b", "R F"), queue("c", "R"), queue("d", "R"),
+        success_threshold=1, failure_threshold=2,
+    )
+    #  tick | p | a | b | c | d     M = 1, F = 2 of 4
+    #    1  | R | F | R | R | R
+    #    2  | F | F | F | - | -     c, d halted
+    assert h.tick() == "R F R R R"
+    assert h.tick() == "F F F - -"
+    assert h.ticked == ["p", "b", "c", "d"]
+    assert h.halted == ["c", "d"]
+
+
+def test_parallel_prefers_success_when_both_thresholds_are_met_in_the_same_tick():
+    h = par(queue("a", "F"), queue("b", "S"), success_threshold=1, failure_threshold=1)
+    #  tick | p | a | b
+    #    1  | S | F | S
+    assert h.tick() == "S F S"
+
+
+def test_parallel_success_threshold_minus_one_means_all_children():
+    h = par(queue("a", "S"), queue("b", "R S"), success_threshold=-1)
+    #  tick | p | a | b
+    #    1  | R | S | R
+    #    2  | S | S | S
+    assert h.tick() == "R S R"
+    assert h.tick() == "S S S"
+    assert h.tree.root.success_threshold == 2
+    assert h.tree.root.failure_threshold == 1
+
+
+def test_parallel_negative_thresholds_count_from_the_end_like_python_indices():
+    h = par(queue("a", "S"), queue("b", "R S"), queue("c", "R"), success_threshold=-2)
+    #  tick | p | a | b | c     -2 of 3 = 2
+    #    1  | R | S | R | R
+    #    2  | S | S | S | -
+    assert h.tick() == "R S R R"
+    assert h.tick() == "S S S -"
+    assert h.halted == ["c"]
+
+
+def test_parallel_with_one_success_and_failure_threshold_minus_one_fails_only_when_all_fail():
+    h = par(
+        queue("a", "F"), queue("b", "R F"), queue("c", "R R F"),
+        success_threshold=1, failure_threshold=-1,
+    )
+    #  tick | p | a | b | c     M = 1, F = 3
+    #    1  | R | F | R | R
+    #    2  | R | F | F | R
+    #    3  | F | F | F | F
+    assert h.tick() == "R F R R"
+    assert h.tick() == "R F F R"
+    assert h.ticked == ["p", "b", "c"]
+    assert h.tick() == "F F F F"
+    assert h.ticked == ["p", "c"]
+    assert h.halted == []
+
+
+def test_parallel_starts_a_fresh_activation_after_succeeding():
+    h = par(queue("a", "S"), queue("b", "R S R S"))
+    #  tick | p | a | b
+    #    1  | R | S | R
+    #    2  | S | S | S
+    #    3  | R | S | R     new activation: a ticked again
+    #    4  | S | S | S
+    assert h.tick() == "R S R"
+    assert h.tick() == "S S S"
+    assert h.ticked == ["p", "b"]
+    assert h.tick() == "R S R"
+    assert h.ticked == ["p", "a", "b"]
+    assert h.tick() == "S S S"
+    assert h.ticked == ["p", "b"]
+
+
+def test_parallel_starts_a_fresh_activation_after_failing():
+    h = par(queue("a", "F S"), queue("b", "R S"))
+    #  tick | p | a | b
+    #    1  | F | F | -     b halted
+    #    2  | S | S | S     fresh: both ticked, earlier failure forgotten
+    assert h.tick() == "F F -"
+    assert h.halted == ["b"]
+    assert h.tick() == "S S S"
+    assert h.ticked == ["p", "a", "b"]
+    assert h.tree.root.reason is None
+
+
+def test_parallel_starts_a_fresh_activation_after_being_halted():
+    h = par(queue("a", "S"), queue("b", "R"), queue("c", "R"))
+    assert h.tick() == "R S R R"
+    #  halt | - | - | - | -     halted: b, c, p
+    assert h.halt() == "- - - -"
+    assert h.halted == ["b", "c", "p"]
+    assert h.tick() == "R S R R"
+    assert h.ticked == ["p", "a", "b", "c"]
+
+
+def test_parallel_halts_running_subtrees_deepest_first_when_it_decides():
+    h = par(
+        control("sequence", "s1", queue("a", "S"), queue("b", "R")),
+        control("sequence", "s2", queue("c", "R")),
+        queue("d", "R F"),
+    )
+    #  tick | p | s1 | a | b | s2 | c | d
+    #    1  | R | R  | S | R | R  | R | R
+    #    2  | F | -  | - | - | -  | - | F     halted: b, s1, c, s2
+    assert h.tick() == "R R S R R R R"
+    assert h.tick() == "F - - - - - F"
+    assert h.halted == ["b", "s1", "c", "s2"]
+
+
+def test_parallel_with_a_single_child_returns_its_status():
+    h = par(queue("a", "R S F"))
+    assert h.tick() == "R R"
+    assert h.tick() == "S S"
+    assert h.tick() == "F F"
+
+
+# ---------------------------------------------------------------------------------
+# Thresholds that cannot work are load errors
+# ---------------------------------------------------------------------------------
+
+THREE = (queue("a", "S"), queue("b", "S"), queue("c", "S"))
+
+
+@pytest.mark.parametrize(
+    "thresholds, field, value",
+    [
+        ({"success_threshold": 0}, "success_threshold", "0"),
+        ({"success_threshold": 4}, "success_threshold", "4"),
+        ({"success_threshold": -4}, "success_threshold", "-4"),
+        ({"success_threshold": 1, "failure_threshold": 0}, "failure_threshold", "0"),
+        ({"success_threshold": 1, "failure_threshold": 4}, "failure_threshold", "4"),
+        ({"success_threshold": 1, "failure_threshold": -5}, "failure_threshold", "-5"),
+    ],
+)
+def test_parallel_thresholds_out_of_range_are_load_errors_that_name_the_threshold(thresholds, field, value):
+    errors = load_errors(f"root: {control('parallel', 'p', *THREE, **thresholds)}")
+    assert len(errors) == 1
+    message = errors[0].message
+    assert field in message
+    assert value in message
+    assert "3" in message  # the number of children the range depends on
+    assert "range" in message
+    assert errors[0].path == "p"
+    assert errors[0].line == 1
+
+
+@pytest.mark.parametrize("m, f", [(2, 3), (3, 2), (-1, -1), (3, 3)])
+def test_parallel_thresholds_that_some_run_could_meet_neither_of_are_load_errors(m, f):
+    # M + F > N + 1: with M - 1 successes and N - M + 1 failures, neither is met.
+    errors = load_errors(
+        f"root: {control('parallel', 'p', *THREE, success_threshold=m, failure_threshold=f)}"
+    )
+    assert len(errors) == 1
+    message = errors[0].message
+    assert "success_threshold" in message and "failure_threshold" in message
+    assert errors[0].path == "p"
+
+
+@pytest.mark.parametrize("m, f", [(1, 1), (1, 3), (2, 2), (3, 1), (-1, 1), (1, -1), (-2, -2)])
+def test_parallel_accepts_every_pair_of_thresholds_with_m_plus_f_at_most_n_plus_one(m, f):
+    h = par(*THREE, success_threshold=m, failure_threshold=f)
+    assert h.tick() == "S S S S"
+
+
+def test_parallel_threshold_must_be_a_whole_number():
+    errors = load_errors(f"root: {control('parallel', 'p', *THREE, success_threshold='two')}")
+    assert "success_threshold" in errors[0].message
+
+
+def test_parallel_default_thresholds_are_all_and_n_minus_m_plus_one():
+    root = par(*THREE).tree.root
+    assert (root.success_threshold, root.failure_threshold) == (3, 1)
+    root = par(*THREE, success_threshold=1).tree.root
+    assert (root.success_threshold, root.failure_threshold) == (1, 3)
+
+
+def test_parallel_is_running_until_a_threshold_is_met_with_children_still_running():
+    h = par(queue("a", "R"), queue("b", "R"))
+    for _ in range(5):
+        assert h.tick() == "R R R"
+        assert h.ticked == ["p", "a", "b"]
+    assert h.status is RUNNING
+    assert {n.name for n in h.tree.running_leaves()} == {"a", "b"}
+    assert h.tree.root.status not in (SUCCESS, FAILURE)
