@@ -27,9 +27,12 @@ class AlwaysFailure(Node):
 
     KIND = "always_failure"
 
+    def __init__(self, name: str) -> None:
+        super().__init__(name)
+        self.reason = "always_failure"  # set once: nothing else ever changes it
+
     def tick(self) -> Status:
         self.status = FAILURE
-        self.reason = "always_failure"
         return FAILURE
 
 

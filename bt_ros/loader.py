@@ -34,8 +34,10 @@ Resolver = Callable[[str, str], str]
 
 
 def resolve_relative(path: str, base_dir: str) -> str:
-    """Default resolver: paths are relative to the file that names them."""
-    return path if os.path.isabs(path) else os.path.normpath(os.path.join(base_dir, path))
+    """Default resolver: ``package://`` URLs, else paths relative to the naming file."""
+    from bt_ros.paths import resolve
+
+    return resolve(path, base_dir)
 
 
 @dataclass
@@ -226,8 +228,17 @@ class _Loader:
         path = f"{parent_path}/{name}" if parent_path else name
         values, ok = self._fields(cls, kind, options, file, path, kmark)
         if ok:  # combinations of fields, checked even when a child is broken
-            for problem in cls.check(values, len(children_raw)):
-                self.error(file, kmark, problem, path)
+            try:
+                problems = cls.check(values, len(children_raw))
+            except Exception as exc:  # noqa: BLE001 - a plugin's check must not crash loading
+                problems = [f"{kind} could not check its fields: {type(exc).__name__}: {exc}"]
+            for problem in problems:
+                if isinstance(problem, tuple):  # (field, path inside its value, message)
+                    field, inner, message = problem
+                    where_ = _mark_inside(options, field, inner) if field in options else kmark
+                    self.error(file, where_, f"{field!r}: {message}", path)
+                else:
+                    self.error(file, kmark, problem, path)
                 ok = False
         children: list[Node] = []
         names: dict[str, Mark] = {}
@@ -430,6 +441,13 @@ class _Loader:
 def load_file(path: str, registry: Registry | None = None, resolve: Resolver | None = None) -> Tree:
     """Load and validate a tree file; raises :class:`TreeLoadError` with every error."""
     loader = _Loader(registry or default_registry(), resolve or resolve_relative)
+    if path.startswith("package://"):
+        from bt_ros.paths import PackagePathError, resolve_package_url
+
+        try:
+            path = resolve_package_url(path)
+        except PackagePathError as exc:
+            raise TreeLoadError([Diagnostic(path, 0, 0, str(exc))]) from None
     real = os.path.realpath(path)
     data = loader.read_file(path, (), None)
     return _finish(loader, data, path, (real,))
@@ -493,6 +511,23 @@ def _without(body: MarkedDict, key: str) -> MarkedDict:
             out.key_marks[k] = body.key_mark(k)
             out.value_marks[k] = body.value_mark(k)
     return out
+
+
+def _mark_inside(options: MarkedDict, field: str, inner: tuple) -> Mark:
+    """The position of ``options[field][inner[0]][inner[1]]...``, as deep as it exists."""
+    mark = options.value_mark(field)
+    container: Any = options.get(field)
+    for i, step in enumerate(inner):
+        last = i == len(inner) - 1
+        if isinstance(container, MarkedDict) and step in container:
+            mark = container.key_mark(step) if last else container.value_mark(step)
+            container = container[step]
+        elif isinstance(container, MarkedList) and isinstance(step, int) and 0 <= step < len(container):
+            mark = container.item_mark(step)
+            container = container[step]
+        else:
+            break
+    return mark
 
 
 def _shorthand(cls: type[Node]) -> str | None:
