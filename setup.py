@@ -35,6 +35,8 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
+        # `ros2 run` looks in lib/<package>; pip does not honour setup.cfg's install_scripts.
+        ("lib/" + PACKAGE, sorted(glob("resource/scripts/*"))),
         *tree_files(),
     ],
     install_requires=["PyYAML>=5.4"],
@@ -50,6 +52,7 @@ setup(
     entry_points={
         "console_scripts": [
             "bt_ros = bt_ros.cli:main",
+            "bt_executor = bt_ros.ros.executor:main",
         ],
     },
 )

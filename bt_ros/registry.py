@@ -117,17 +117,12 @@ _default: Registry | None = None
 
 
 def default_registry() -> Registry:
-    """Built-in kinds, the ROS kinds when ROS is importable, and installed plugins."""
+    """Built-in kinds, the ROS kinds, and installed plugins."""
     global _default
     if _default is None:
-        registry = Registry(builtin_classes())
-        try:
-            from bt_ros.ros.kinds import ros_classes
-        except ImportError:
-            pass
-        else:
-            for cls in ros_classes():
-                registry.register(cls)
+        from bt_ros.ros.kinds import ros_classes  # imports no rclpy: types load lazily
+
+        registry = Registry([*builtin_classes(), *ros_classes()])
         registry.load_entry_points()
         _default = registry
     return _default

@@ -196,5 +196,11 @@ def _jsonable(value: Any, depth: int = 0) -> Any:
     if isinstance(value, dict):
         return {str(k): _jsonable(v, depth + 1) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_jsonable(v, depth + 1) for v in value]
+        return [_jsonable(v, depth + 1) for v in value[:1000]]
+    tolist = getattr(value, "tolist", None)  # array.array, numpy arrays (ROS sequences)
+    if callable(tolist):
+        return _jsonable(tolist(), depth + 1)
+    fields = getattr(value, "get_fields_and_field_types", None)  # ROS messages, duck-typed
+    if callable(fields):
+        return {name: _jsonable(getattr(value, name, None), depth + 1) for name in fields()}
     return repr(value)

@@ -1,0 +1,510 @@
+"""Leaves that talk to ROS: publish, call a service, send an action goal, read a topic.
+
+None of them blocks: each starts its work when activated, returns RUNNING while it
+is in flight, and cancels what it started when halted. Timeouts read the tree's
+clock (ROS time). Replies arriving for an activation that has ended (halted, timed
+out) are recognised by a per-activation token and change nothing, except that a
+goal accepted after its leaf was halted is cancelled at once, so no goal is ever
+left running on a server (the orphaned-goal trap of Nav2 #6426 / BT.ROS2 #18).
+
+Instances are created by :mod:`bt_ros.ros.kinds` from checked tree-file fields.
+"""
+from __future__ import annotations
+
+from typing import Any, Callable, Mapping
+
+from bt_ros.expressions import EvaluationError, Expression
+from bt_ros.node import Context, Leaf, Node
+from bt_ros.ros.binding import RosBinding
+from bt_ros.ros.interfaces import InterfaceError, build_message
+from bt_ros.status import FAILURE, RUNNING, SUCCESS, Status
+from bt_ros.templates import CompiledValue
+
+
+def _binding(ctx: Context, node: Node) -> RosBinding:
+    ros = ctx.extras.get("ros")
+    if ros is None:
+        raise RuntimeError(f"{node.path}: {node.KIND} needs the ROS executor (bt_executor) to run")
+    return ros
+
+
+class _Message:
+    """A message to build from field values, prebuilt once when they are all constant."""
+
+    def __init__(self, msg_type: type, values: CompiledValue | None) -> None:
+        self.msg_type = msg_type
+        self.values = values
+        self._fixed: Any = None
+        if values is None or values.is_constant:
+            self._fixed = build_message(msg_type, values.render({}) if values is not None else None)
+
+    def build(self, data: Mapping[str, Any]) -> Any:
+        if self._fixed is not None:
+            return self._fixed
+        return build_message(self.msg_type, self.values.render(data))  # type: ignore[union-attr]
+
+
+def _store(stores: Mapping[str, Expression], data: dict, blackboard: Any, local: Mapping[str, Any]) -> None:
+    """Evaluate every store expression first, then write them together."""
+    out = {key: expr.evaluate(data, local) for key, expr in stores.items()}
+    blackboard.update(out)
+
+
+class RosLeaf(Leaf):
+    """Shared parts of the ROS leaves."""
+
+    NEEDS_ROS = True
+    KIND = "action"
+
+    def bind(self, ctx: Context) -> None:
+        super().bind(ctx)
+        self.ros = _binding(ctx, self)
+        self.bb = ctx.blackboard
+
+    def _elapsed(self, since: float) -> float:
+        return self.ctx.clock() - since
+
+
+class TopicPublish(RosLeaf):
+    """Publishes one message, then SUCCESS."""
+
+    def __init__(self, name: str, topic: str, msg_type: type, msg: CompiledValue | None, qos: tuple) -> None:
+        super().__init__(name)
+        self.topic, self.qos = topic, qos
+        self.message = _Message(msg_type, msg)
+
+    def bind(self, ctx: Context) -> None:
+        super().bind(ctx)
+        self.publisher = self.ros.publisher(self.topic, self.message.msg_type, self.qos)
+
+    def on_start(self) -> Status:
+        try:
+            msg = self.message.build(self.bb.data)
+        except (EvaluationError, InterfaceError) as exc:
+            return self.fail(f"cannot build the message for {self.topic}: {exc}")
+        self.publisher.publish(msg)
+        return SUCCESS
+
+    def on_running(self) -> Status:  # pragma: no cover - never RUNNING
+        return SUCCESS
+
+    def details(self) -> str:
+        return f"publish {self.topic}"
+
+
+class ServiceCall(RosLeaf):
+    """Calls a service and judges the response."""
+
+    LOCALS = frozenset({"response"})
+
+    def __init__(self, name: str, service: str, srv_type: type, request: CompiledValue | None,
+                 success: Expression | None, store: Mapping[str, Expression], timeout: float,
+                 wait_timeout: float) -> None:
+        super().__init__(name)
+        self.service, self.srv_type = service, srv_type
+        self.request = _Message(srv_type.Request, request)
+        self.success = success
+        self.default_success = "success" in srv_type.Response.get_fields_and_field_types()
+        self.store = dict(store)
+        self.timeout, self.wait_timeout = timeout, wait_timeout
+        self.future: Any = None
+        self.token = 0
+
+    def bind(self, ctx: Context) -> None:
+        super().bind(ctx)
+        self.client = self.ros.service_client(self.service, self.srv_type)
+
+    def on_start(self) -> Status:
+        self.token += 1
+        self.future = None
+        self.started = self.ctx.clock()
+        return self.on_running()
+
+    def on_running(self) -> Status:
+        if self.future is None:
+            if not self.client.service_is_ready():
+                if self._elapsed(self.started) >= self.wait_timeout:
+                    return self.fail(f"service {self.ros.resolved(self.service, True)} not available "
+                                     f"after {self.wait_timeout:g} s")
+                return RUNNING
+            return self._send()
+        if not self.future.done():
+            if self._elapsed(self.sent) >= self.timeout:
+                self._withdraw()
+                return self.fail(f"no response from {self.ros.resolved(self.service, True)} "
+                                 f"within {self.timeout:g} s")
+            if not self.client.service_is_ready():
+                self._withdraw()
+                return self.fail(f"service {self.ros.resolved(self.service, True)} went away during the call")
+            return RUNNING
+        future, self.future = self.future, None
+        try:
+            response = future.result()
+        except Exception as exc:  # noqa: BLE001 - the call failed in rclpy
+            return self.fail(f"call to {self.service} failed: {exc}")
+        if response is None:
+            return self.fail(f"call to {self.service} was not answered")
+        return self._judge(response)
+
+    def _send(self) -> Status:
+        try:
+            request = self.request.build(self.bb.data)
+        except (EvaluationError, InterfaceError) as exc:
+            return self.fail(f"cannot build the request for {self.service}: {exc}")
+        self.sent = self.ctx.clock()
+        self.future = self.client.call_async(request)
+        token = self.token
+        self.future.add_done_callback(lambda _f: self._answered(token))
+        return RUNNING
+
+    def _answered(self, token: int) -> None:
+        if token == self.token and self.future is not None:
+            self.ros.request_tick()
+
+    def _judge(self, response: Any) -> Status:
+        local = {"response": response}
+        data = self.bb.data
+        try:
+            if self.success is not None:
+                ok = bool(self.success.evaluate(data, local))
+            else:
+                ok = bool(response.success) if self.default_success else True
+            if self.store:
+                _store(self.store, data, self.bb, local)
+        except EvaluationError as exc:
+            return self.fail(str(exc))
+        if ok:
+            return SUCCESS
+        message = getattr(response, "message", "")
+        why = f"{self.success.source!r} is false" if self.success is not None else "response.success is false"
+        return self.fail(f"{self.service}: {why}" + (f" ({message})" if message else ""))
+
+    def _withdraw(self) -> None:
+        if self.future is not None and not self.future.done():
+            self.client.remove_pending_request(self.future)
+        self.future = None
+        self.token += 1
+
+    def on_halt(self) -> None:
+        # A late response then finds no pending request and changes nothing.
+        self._withdraw()
+
+    def details(self) -> str:
+        return f"call {self.service}"
+
+
+class ActionGoal(RosLeaf):
+    """Sends a goal to a ROS 2 action server and follows it to its result."""
+
+    LOCALS = frozenset({"result", "feedback", "status"})
+
+    def __init__(self, name: str, action: str, action_type: type, goal: CompiledValue | None,
+                 success: Expression | None, store: Mapping[str, Expression],
+                 feedback: Mapping[str, Expression], timeout: float, ack_timeout: float,
+                 wait_timeout: float) -> None:
+        super().__init__(name)
+        self.action, self.action_type = action, action_type
+        self.goal = _Message(action_type.Goal, goal)
+        self.success = success
+        self.store, self.feedback_store = dict(store), dict(feedback)
+        self.timeout, self.ack_timeout, self.wait_timeout = timeout, ack_timeout, wait_timeout
+        self.token = 0
+        self.state = "idle"
+        self.handle: Any = None
+        self.result: Any = None
+        self.last_feedback: Any = None
+        #: Goal ids we asked to cancel, so each goal gets exactly one cancel request.
+        self.cancelled: set[bytes] = set()
+        self.cancel_log: list[str] = []
+
+    def bind(self, ctx: Context) -> None:
+        super().bind(ctx)
+        self.client = self.ros.action_client(self.action, self.action_type)
+
+    # -- ticks -------------------------------------------------------------------
+    def on_start(self) -> Status:
+        self.token += 1
+        self.state = "waiting for server"
+        self.handle = self.result = self.last_feedback = None
+        self.started = self.ctx.clock()
+        return self.on_running()
+
+    def on_running(self) -> Status:
+        state = self.state
+        if state == "waiting for server":
+            if self.client.server_is_ready():
+                return self._send()
+            if self._elapsed(self.started) >= self.wait_timeout:
+                return self.fail(f"action server {self.ros.resolved(self.action)} not available after {self.wait_timeout:g} s")
+            return RUNNING
+        if state == "sent":
+            if self._elapsed(self.sent) >= self.ack_timeout:
+                self.token += 1  # a late acceptance is cancelled on arrival
+                return self.fail(f"goal to {self.action} not acknowledged within {self.ack_timeout:g} s")
+            return RUNNING
+        if state == "rejected":
+            return self.fail(f"goal rejected by {self.ros.resolved(self.action)}")
+        if state == "error":
+            return self.fail(self.error)
+        if state == "running":
+            self._apply_feedback()
+            if self._elapsed(self.accepted) >= self.timeout:
+                self._cancel(self.handle)
+                self.token += 1
+                return self.fail(f"no result from {self.action} within {self.timeout:g} s (goal cancelled)")
+            if not self.client.server_is_ready():
+                self.token += 1
+                return self.fail(f"action server {self.ros.resolved(self.action)} went away during the goal")
+            return RUNNING
+        # done
+        self._apply_feedback()
+        return self._judge()
+
+    def _send(self) -> Status:
+        try:
+            goal = self.goal.build(self.bb.data)
+        except (EvaluationError, InterfaceError) as exc:
+            return self.fail(f"cannot build the goal for {self.action}: {exc}")
+        token = self.token
+        self.sent = self.ctx.clock()
+        self.state = "sent"
+        future = self.client.send_goal_async(goal, feedback_callback=lambda fb: self._on_feedback(token, fb))
+        future.add_done_callback(lambda f: self._on_response(token, f))
+        return RUNNING
+
+    # -- callbacks (executor thread, between ticks) ---------------------------------
+    def _on_response(self, token: int, future: Any) -> None:
+        try:
+            handle = future.result()
+        except Exception as exc:  # noqa: BLE001
+            if token == self.token:
+                self.state, self.error = "error", f"sending the goal to {self.action} failed: {exc}"
+                self.ros.request_tick()
+            return
+        if handle is None:
+            return
+        if token != self.token:
+            # The activation that sent this goal is over (halted or timed out before the
+            # acknowledgement): the goal must not run on unattended.
+            if handle.accepted:
+                self._cancel(handle)
+            return
+        if not handle.accepted:
+            self.state = "rejected"
+        else:
+            self.handle = handle
+            self.accepted = self.ctx.clock()
+            self.state = "running"
+            handle.get_result_async().add_done_callback(lambda f: self._on_result(token, f))
+        self.ros.request_tick()
+
+    def _on_result(self, token: int, future: Any) -> None:
+        if token != self.token:
+            return
+        try:
+            self.result = future.result()
+        except Exception as exc:  # noqa: BLE001
+            self.state, self.error = "error", f"getting the result of {self.action} failed: {exc}"
+        else:
+            self.state = "done"
+        self.ros.request_tick()
+
+    def _on_feedback(self, token: int, feedback: Any) -> None:
+        if token == self.token:
+            self.last_feedback = feedback.feedback
+
+    def _apply_feedback(self) -> None:
+        if self.last_feedback is not None and self.feedback_store:
+            try:
+                _store(self.feedback_store, self.bb.data, self.bb, {"feedback": self.last_feedback})
+            except EvaluationError as exc:
+                self.ctx.logger.warning(f"{self.path}: cannot store feedback: {exc}")
+            self.last_feedback = None
+
+    def _judge(self) -> Status:
+        from action_msgs.msg import GoalStatus
+
+        wrapped = self.result
+        status, result = wrapped.status, wrapped.result
+        names = {GoalStatus.STATUS_SUCCEEDED: "SUCCEEDED", GoalStatus.STATUS_ABORTED: "ABORTED",
+                 GoalStatus.STATUS_CANCELED: "CANCELED"}
+        if status == GoalStatus.STATUS_ABORTED:
+            return self.fail(f"goal aborted by {self.action}")
+        if status == GoalStatus.STATUS_CANCELED:
+            return self.fail(f"goal canceled by {self.action} (not by this tree)")
+        if status != GoalStatus.STATUS_SUCCEEDED:
+            return self.fail(f"goal ended with status {names.get(status, status)}")
+        local = {"result": result, "status": "SUCCEEDED"}
+        data = self.bb.data
+        try:
+            ok = True if self.success is None else bool(self.success.evaluate(data, local))
+            if self.store:
+                _store(self.store, data, self.bb, local)
+        except EvaluationError as exc:
+            return self.fail(str(exc))
+        return SUCCESS if ok else self.fail(f"{self.action}: {self.success.source!r} is false")  # type: ignore[union-attr]
+
+    # -- halting -------------------------------------------------------------------
+    def _cancel(self, handle: Any) -> None:
+        goal_id = bytes(handle.goal_id.uuid)
+        if goal_id in self.cancelled:
+            return
+        self.cancelled.add(goal_id)
+        future = handle.cancel_goal_async()
+        future.add_done_callback(lambda f: self._on_cancel_response(goal_id, f))
+
+    def _on_cancel_response(self, goal_id: bytes, future: Any) -> None:
+        try:
+            response = future.result()
+            ok = response is not None and len(response.goals_canceling) > 0
+        except Exception:  # noqa: BLE001
+            ok = False
+        note = "confirmed" if ok else "not confirmed (the goal may have finished already)"
+        self.cancel_log.append(note)
+        self.ctx.logger.debug(f"{self.path}: cancel of goal {goal_id.hex()[:8]} {note}")
+
+    def on_halt(self) -> None:
+        if self.state == "running" and self.handle is not None:
+            self._cancel(self.handle)
+        # "sent": the acknowledgement is still on its way; bumping the token makes
+        # _on_response cancel the goal the moment it is accepted.
+        self.token += 1
+        self.state = "idle"
+
+    def details(self) -> str:
+        return f"goal {self.action}"
+
+
+class TopicCondition(Node):
+    """SUCCESS when ``expr`` holds over the latest message of a topic; never RUNNING."""
+
+    NEEDS_ROS = True
+    KIND = "condition"
+    LOCALS = frozenset({"msg"})
+
+    def __init__(self, name: str, topic: str, msg_type: type, expr: Expression, qos: tuple,
+                 max_age: float | None) -> None:
+        super().__init__(name)
+        self.topic, self.msg_type, self.expr, self.qos, self.max_age = topic, msg_type, expr, qos, max_age
+        self.last: bool | None = None
+
+    def bind(self, ctx: Context) -> None:
+        super().bind(ctx)
+        self.ros = _binding(ctx, self)
+        self.data = ctx.blackboard.data
+        self.cache = self.ros.subscription(self.topic, self.msg_type, self.qos)
+        self.cache.listeners.append(self._on_message)
+
+    def unbind(self) -> None:
+        if self._on_message in self.cache.listeners:
+            self.cache.listeners.remove(self._on_message)
+
+    def _holds(self, msg: Any) -> bool:
+        try:
+            return bool(self.expr.evaluate(self.data, {"msg": msg}))
+        except EvaluationError:
+            return False
+
+    def _on_message(self, msg: Any) -> None:
+        # A message that flips the answer asks for an early tick, so the tree reacts
+        # in milliseconds even at a low tick rate.
+        if self.last is not None and self._holds(msg) != self.last:
+            self.ros.request_tick()
+
+    def tick(self) -> Status:
+        cache = self.cache
+        msg = cache.msg
+        if msg is None:
+            self.last = False
+            self.reason = f"no message on {self.ros.resolved(self.topic)} yet"
+            self.status = FAILURE
+            return FAILURE
+        if self.max_age is not None:
+            age = self.ctx.clock() - cache.stamp
+            if age > self.max_age:
+                self.last = False
+                self.reason = f"last message on {self.ros.resolved(self.topic)} is {age:.2f} s old (max_age {self.max_age:g} s)"
+                self.status = FAILURE
+                return FAILURE
+        try:
+            ok = bool(self.expr.evaluate(self.data, {"msg": msg}))
+        except EvaluationError as exc:
+            self.last = False
+            self.reason = str(exc)
+            self.status = FAILURE
+            return FAILURE
+        self.last = ok
+        if ok:
+            self.status = SUCCESS
+            return SUCCESS
+        self.reason = f"{self.expr.source!r} is false"
+        self.status = FAILURE
+        return FAILURE
+
+    def details(self) -> str:
+        return f"{self.topic}: {self.expr.source}"
+
+
+class WaitForTopic(RosLeaf):
+    """RUNNING until a message that arrives after activation satisfies ``expr``."""
+
+    KIND = "wait_for"
+    LOCALS = frozenset({"msg"})
+
+    def __init__(self, name: str, topic: str, msg_type: type, expr: Expression, qos: tuple,
+                 timeout: float, store: Mapping[str, Expression]) -> None:
+        super().__init__(name)
+        self.topic, self.msg_type, self.expr, self.qos = topic, msg_type, expr, qos
+        self.timeout, self.store = timeout, dict(store)
+        self.armed = False
+        self.matched: Any = None
+
+    def bind(self, ctx: Context) -> None:
+        super().bind(ctx)
+        self.cache = self.ros.subscription(self.topic, self.msg_type, self.qos)
+        self.cache.listeners.append(self._on_message)
+
+    def unbind(self) -> None:
+        if self._on_message in self.cache.listeners:
+            self.cache.listeners.remove(self._on_message)
+
+    def _on_message(self, msg: Any) -> None:
+        if not self.armed or self.matched is not None:
+            return
+        try:
+            ok = bool(self.expr.evaluate(self.bb.data, {"msg": msg}))
+        except EvaluationError:
+            ok = False
+        if ok:
+            self.matched = msg
+            self.ros.request_tick()
+
+    def on_start(self) -> Status:
+        self.armed, self.matched = True, None
+        self.started = self.ctx.clock()
+        return RUNNING
+
+    def on_running(self) -> Status:
+        if self.matched is not None:
+            self.armed = False
+            msg, self.matched = self.matched, None
+            if self.store:
+                try:
+                    _store(self.store, self.bb.data, self.bb, {"msg": msg})
+                except EvaluationError as exc:
+                    return self.fail(str(exc))
+            return SUCCESS
+        if self._elapsed(self.started) >= self.timeout:
+            self.armed = False
+            return self.fail(f"no message on {self.ros.resolved(self.topic)} satisfied "
+                             f"{self.expr.source!r} within {self.timeout:g} s")
+        return RUNNING
+
+    def on_halt(self) -> None:
+        self.armed, self.matched = False, None
+
+    def details(self) -> str:
+        return f"{self.topic}: {self.expr.source}"
+
+
+MakeLeaf = Callable[..., Node]

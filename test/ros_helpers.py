@@ -1,0 +1,77 @@
+"""Real rclpy plumbing for the ROS tests: an in-process BtExecutor, peer nodes that
+play servers and publishers, and spinning with deadlines (never an unbounded wait).
+
+Each harness uses its own rclpy Context, so tests cannot leak nodes into each other;
+DDS stays on localhost and on this run's domain (see conftest.py).
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+import textwrap
+import time
+from typing import Any, Callable
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+
+from bt_ros.ros.executor import BtExecutor
+
+
+class RosHarness:
+    """A BtExecutor running ``tree`` plus a ``peer`` node, spun by the test itself."""
+
+    def __init__(self, tree: str, name: str = "bt_executor", namespace: str = "", **params: Any) -> None:
+        self.context = Context()
+        rclpy.init(context=self.context)
+        fd, self.tree_path = tempfile.mkstemp(suffix=".yaml", prefix="bt_ros_test_")
+        with os.fdopen(fd, "w") as f:
+            f.write(textwrap.dedent(tree))
+        overrides = [Parameter("tree_file", value=self.tree_path)]
+        overrides += [Parameter(k, value=v) for k, v in params.items()]
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.peer = rclpy.create_node("peer", namespace=namespace or None, context=self.context)
+        self.executor.add_node(self.peer)
+        self.bt = BtExecutor(name, namespace=namespace, parameter_overrides=overrides, context=self.context)
+        self.executor.add_node(self.bt)
+
+    @property
+    def tree(self):
+        return self.bt.tree
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.01, max(0.0, end - time.monotonic())))
+
+    def spin_until(self, predicate: Callable[[], Any], timeout: float = 5.0) -> Any:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            value = predicate()
+            if value:
+                return value
+            self.executor.spin_once(timeout_sec=0.005)
+        value = predicate()
+        assert value, f"condition not met within {timeout} s"
+        return value
+
+    def status(self, path: str):
+        return self.tree.statuses()[path]
+
+    def close(self) -> None:
+        try:
+            self.bt.shutdown_tree(self.executor, grace=0.2)
+        finally:
+            self.executor.shutdown(timeout_sec=1.0)
+            self.bt.destroy_node()
+            self.peer.destroy_node()
+            rclpy.shutdown(context=self.context)
+            os.unlink(self.tree_path)
+
+    def __enter__(self) -> "RosHarness":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
