@@ -12,6 +12,7 @@ import array
 import ast
 import collections
 import difflib
+import itertools
 import operator
 import re
 import warnings
@@ -105,10 +106,33 @@ _NO_NAMES: Mapping[str, Any] = {}
 
 # Types whose ``* int`` repeats them (numpy arrays multiply element-wise, so not those).
 _REPEATABLE = (str, bytes, bytearray, list, tuple, array.array, collections.deque)
+_FLAT = (str, bytes, bytearray, array.array)
+_CONTAINERS = (list, tuple, collections.deque, set, frozenset, dict)
+
+
+def _weight(value: Any, seen: dict[int, int]) -> int:
+    """Items in ``value``, counting nested items and characters.
+
+    ``[[0] * 10000] * 10000`` is small in memory (one inner list, shared) but its str()
+    or a comparison walks 10**8 items, so shared objects count once per reference;
+    ``seen`` keeps the walk itself linear in the number of distinct objects.
+    """
+    if isinstance(value, _FLAT):
+        return max(1, len(value))
+    if not isinstance(value, _CONTAINERS):
+        return 1
+    known = seen.get(id(value))
+    if known is None:
+        seen[id(value)] = 1  # a reference cycle counts once instead of looping
+        items = itertools.chain.from_iterable(value.items()) if isinstance(value, dict) else value
+        known = seen[id(value)] = max(1, sum(_weight(item, seen) for item in items))
+    return known
 
 
 def _check_repeat(sequence: Any, count: int) -> None:
-    size = len(sequence) * count
+    if count <= 0:
+        return
+    size = _weight(sequence, {}) * count
     if size > MAX_SEQUENCE_LENGTH:
         raise _Refusal(
             f"repetition would create {size} items (limit {MAX_SEQUENCE_LENGTH})"
@@ -180,8 +204,10 @@ _COMPARE_OPS: dict[type[ast.cmpop], Callable[[Any, Any], Any]] = {
 _FUNCTIONS: dict[str, Callable[..., Any]] = {
     "abs": abs, "len": len, "max": max, "min": min, "round": round,
 }
-_ARITY: dict[str, tuple[int, int | None]] = {
-    "abs": (1, 1), "len": (1, 1), "round": (1, 2), "min": (1, None), "max": (1, None),
+_ARITY: dict[str, tuple[int, int | None, str]] = {
+    "abs": (1, 1, "1 argument"), "len": (1, 1, "1 argument"),
+    "round": (1, 2, "1 or 2 arguments"),
+    "min": (1, None, "at least 1 argument"), "max": (1, None, "at least 1 argument"),
 }
 _REFUSED_NAMES: dict[type[ast.AST], str] = {
     ast.Lambda: "lambda", ast.ListComp: "list comprehension",
@@ -457,7 +483,38 @@ class _Compiler:
         except RecursionError:
             raise self.error("expression is nested too deeply to parse") from None
         except (MemoryError, ValueError, OverflowError) as exc:  # ValueError: bad unicode
-            raise self.error(f"expression cannot be parsed ({type(exc).__name__}: {exc})") from None
+            raise self.error(
+                f"expression cannot be parsed ({type(exc).__name__}: {exc})"
+            ) from None
+
+    def check_brackets(self) -> None:
+        """Refuse deep bracket nesting, which ast cannot show: ``((((x))))`` is one Name.
+
+        Runs before ast.parse, whose parser recursion it also spares; strings and
+        comments are skipped so brackets inside them do not count.
+        """
+        text, depth, index = self.text, 0, 0
+        while index < len(text):
+            char = text[index]
+            if char in "'\"":
+                quote = char * 3 if text.startswith(char * 3, index) else char
+                index += len(quote)
+                while index < len(text) and not text.startswith(quote, index):
+                    index += 2 if text[index] == "\\" else 1
+                index += len(quote)
+                continue
+            if char == "#":
+                while index < len(text) and text[index] not in "\r\n":
+                    index += 1
+            elif char in "([{":
+                depth += 1
+                if depth > MAX_DEPTH:
+                    raise self.error(
+                        f"brackets are nested too deeply (more than {MAX_DEPTH} levels)", index
+                    )
+            elif char in ")]}":
+                depth -= 1
+            index += 1
 
     def check_size(self, root: ast.expr) -> None:
         """Iterative, since the tree may be far deeper than Python's recursion limit."""
@@ -486,7 +543,7 @@ class _Compiler:
         except Exception:  # e.g. 1/0: like Python, fail when (if ever) evaluated
             return fn
 
-    def compile(self, node: ast.expr) -> _Compiled:
+    def visit(self, node: ast.expr) -> _Compiled:
         visit = getattr(self, "visit_" + type(node).__name__, None)
         if visit is None:
             what = _REFUSED_NAMES.get(type(node), type(node).__name__)
@@ -512,39 +569,42 @@ class _Compiler:
         # A C-level lookup saves a Python frame per name; evaluate() explains its KeyError.
         return operator.itemgetter(name)
 
+    # Children are visited before a node's own checks, so the leftmost problem is reported.
+
     def visit_Attribute(self, node: ast.Attribute) -> _Compiled:
+        value = self.visit(node.value)
         if node.attr.startswith("_"):
             raise self.error(
                 f"attribute {node.attr!r} is not allowed (names starting with '_' are private)",
                 self.end(node) - len(node.attr),
             )
-        value = self.compile(node.value)
         fn = _attribute(_as_fn(value), node.attr, self.segment(node.value))
         return self.fold(fn, [value], node)
 
     def visit_Subscript(self, node: ast.Subscript) -> _Compiled:
-        container = self.compile(node.value)
+        container = self.visit(node.value)
         if isinstance(node.slice, ast.Slice):
             bounds = [
-                None if part is None else self.compile(part)
+                None if part is None else self.visit(part)
                 for part in (node.slice.lower, node.slice.upper, node.slice.step)
             ]
             fn = _slice(_as_fn(container), *(_none if b is None else _as_fn(b) for b in bounds))
             children = [container, *(b for b in bounds if b is not None)]
         else:
-            index = self.compile(node.slice)
+            index = self.visit(node.slice)
             fn = _index(_as_fn(container), index, self.segment(node.value))
             children = [container, index]
         return self.fold(fn, children, node)
 
     def visit_BinOp(self, node: ast.BinOp) -> _Compiled:
+        left = self.visit(node.left)
         symbol = _BINARY_SYMBOLS[type(node.op)]
         found = self.text.find(symbol, self.end(node.left), self.start(node.right))
         at = found if found >= 0 else self.start(node)
         op = _BINARY_OPS.get(type(node.op))
         if op is None:
             raise self.error(f"operator {symbol!r} is not allowed", at)
-        left, right = self.compile(node.left), self.compile(node.right)
+        right = self.visit(node.right)
         if op is _mod and isinstance(left, _Const) and isinstance(left.value, str):
             raise self.error("string formatting with '%' is not allowed", at)
         return self.fold(_binary(op, left, right), [left, right], at)
@@ -553,7 +613,7 @@ class _Compiler:
         op = _UNARY_OPS.get(type(node.op))
         if op is None:
             raise self.error("operator '~' is not allowed", node)
-        operand = self.compile(node.operand)
+        operand = self.visit(node.operand)
         operand_fn = _as_fn(operand)
 
         def unary(ns: Mapping[str, Any]) -> Any:
@@ -561,12 +621,12 @@ class _Compiler:
         return self.fold(unary, [operand], node)
 
     def visit_BoolOp(self, node: ast.BoolOp) -> _Compiled:
-        values = [self.compile(value) for value in node.values]
+        values = [self.visit(value) for value in node.values]
         combine = _and if isinstance(node.op, ast.And) else _or
         return self.fold(combine([_as_fn(value) for value in values]), values, node)
 
     def visit_Compare(self, node: ast.Compare) -> _Compiled:
-        operands = [self.compile(node.left), *(self.compile(c) for c in node.comparators)]
+        operands = [self.visit(node.left), *(self.visit(c) for c in node.comparators)]
         ops = [_COMPARE_OPS[type(op)] for op in node.ops]
         if len(ops) > 1:
             fn = _chain(ops, [_as_fn(operand) for operand in operands])
@@ -575,7 +635,7 @@ class _Compiler:
         return self.fold(fn, operands, node)
 
     def visit_IfExp(self, node: ast.IfExp) -> _Compiled:
-        parts = [self.compile(node.test), self.compile(node.body), self.compile(node.orelse)]
+        parts = [self.visit(node.test), self.visit(node.body), self.visit(node.orelse)]
         test, body, orelse = (_as_fn(part) for part in parts)
 
         def choose(ns: Mapping[str, Any]) -> Any:
@@ -599,27 +659,21 @@ class _Compiler:
             if close:
                 message += f"; did you mean {close[0]!r}?"
             raise self.error(f"{message} (allowed: {_ALLOWED_TEXT})", func)
-        for keyword in node.keywords:
-            what = "'**' argument" if keyword.arg is None else f"keyword argument {keyword.arg!r}"
-            raise self.error(f"{what} is not allowed in {name}()", keyword)
         for arg in node.args:
             if isinstance(arg, ast.Starred):
                 raise self.error(f"'*' argument is not allowed in {name}()", arg)
-        least, most = _ARITY[name]
+        args = [self.visit(arg) for arg in node.args]
+        for keyword in node.keywords:
+            what = "'**' argument" if keyword.arg is None else f"keyword argument {keyword.arg!r}"
+            raise self.error(f"{what} is not allowed in {name}()", keyword)
+        least, most, expected = _ARITY[name]
         given = len(node.args)
         if given < least or (most is not None and given > most):
-            if most is None:
-                expected = f"at least {least}"
-            elif most == least:
-                expected = str(least)
-            else:
-                expected = f"{least} or {most}"
-            raise self.error(f"{name}() takes {expected} argument(s), {given} given", func)
-        args = [self.compile(arg) for arg in node.args]
+            raise self.error(f"{name}() takes {expected}, {given} given", func)
         return self.fold(_call(name, [_as_fn(arg) for arg in args]), args, node)
 
     def visit_List(self, node: ast.List) -> _Compiled:
-        items = [self.compile(item) for item in node.elts]
+        items = [self.visit(item) for item in node.elts]
         fns = [_as_fn(item) for item in items]
 
         def build_list(ns: Mapping[str, Any]) -> list[Any]:
@@ -627,7 +681,7 @@ class _Compiler:
         return self.fold(build_list, items, node)
 
     def visit_Tuple(self, node: ast.Tuple) -> _Compiled:
-        items = [self.compile(item) for item in node.elts]
+        items = [self.visit(item) for item in node.elts]
         fns = [_as_fn(item) for item in items]
 
         def build_tuple(ns: Mapping[str, Any]) -> tuple[Any, ...]:
@@ -635,7 +689,7 @@ class _Compiler:
         return self.fold(build_tuple, items, node)
 
     def visit_Set(self, node: ast.Set) -> _Compiled:
-        items = [self.compile(item) for item in node.elts]
+        items = [self.visit(item) for item in node.elts]
         fns = [_as_fn(item) for item in items]
 
         def build_set(ns: Mapping[str, Any]) -> set[Any]:
@@ -646,8 +700,8 @@ class _Compiler:
         for key, value in zip(node.keys, node.values):
             if key is None:
                 raise self.error("dict unpacking (**) is not allowed", value)
-        keys = [self.compile(key) for key in node.keys]
-        values = [self.compile(value) for value in node.values]
+        keys = [self.visit(key) for key in node.keys]
+        values = [self.visit(value) for value in node.values]
         pairs = [(_as_fn(key), _as_fn(value)) for key, value in zip(keys, values)]
 
         def build_dict(ns: Mapping[str, Any]) -> dict[Any, Any]:
@@ -657,7 +711,9 @@ class _Compiler:
 
 # --- public API ------------------------------------------------------------------
 
-def _merge(env: Mapping[str, Any], local: Mapping[str, Any], names: tuple[str, ...]) -> dict:
+def _merge(
+    env: Mapping[str, Any], local: Mapping[str, Any], names: tuple[str, ...]
+) -> dict[str, Any]:
     """``local`` plus the names read from ``env``: costs O(names), not O(len(env)).
 
     A name in neither stays missing, so it fails only if it is actually read.
@@ -688,9 +744,9 @@ class Expression:
 
     def evaluate(self, env: Mapping[str, Any], local: Mapping[str, Any] | None = None) -> Any:
         """Names resolve in ``local`` first (e.g. ``{"msg": m}``), then in ``env``."""
-        if local:
-            env = local if self.names <= local.keys() else _merge(env, local, self._names)
         try:
+            if local:
+                env = local if self.names <= local.keys() else _merge(env, local, self._names)
             return self._fn(env)
         except _Fault as exc:
             raise EvaluationError(exc.message, self.source) from None
@@ -721,7 +777,8 @@ def compile_expression(source: str) -> Expression:
     if not text.strip():
         raise ExpressionError("expression is empty", source)
     compiler = _Compiler(source, text, len(source) - len(text))
+    compiler.check_brackets()
     root = compiler.parse()
     compiler.check_size(root)
-    fn = _as_fn(compiler.compile(root))
+    fn = _as_fn(compiler.visit(root))
     return Expression(source, fn, frozenset(compiler.names))

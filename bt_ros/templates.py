@@ -46,12 +46,24 @@ class Template:
         if self._single is not None:
             return self._single.evaluate(env, local)
         return "".join([
-            part if isinstance(part, str) else str(part.evaluate(env, local))
+            part if isinstance(part, str) else _as_text(part, env, local)
             for part in self._parts
         ])
 
     def __repr__(self) -> str:
         return f"Template({self.text!r})"
+
+
+def _as_text(
+    expression: Expression, env: Mapping[str, Any], local: Mapping[str, Any] | None
+) -> str:
+    value = expression.evaluate(env, local)
+    try:
+        return str(value)
+    except Exception as exc:  # e.g. an int over Python's 4300-digit str() limit
+        raise EvaluationError(
+            f"value cannot be shown as text ({type(exc).__name__}: {exc})", expression.source
+        ) from exc
 
 
 def _closing_brace(text: str, start: int) -> int | None:
@@ -90,7 +102,9 @@ def _compile_part(text: str, offset: int, source: str) -> Expression:
 def compile_template(text: str) -> Template:
     """Split ``text`` at ``${...}`` and compile each part; raises only ExpressionError."""
     if not isinstance(text, str):
-        raise ExpressionError(f"a template must be a string, not {type(text).__name__}", repr(text))
+        raise ExpressionError(
+            f"a template must be a string, not {type(text).__name__}", repr(text)
+        )
     parts: list[str | Expression] = []
     pending = ""  # literal text not yet in parts
     position = 0
@@ -115,7 +129,10 @@ def compile_template(text: str) -> Template:
 
 
 class CompiledValue:
-    """A YAML value (nested dicts/lists/tuples) whose strings may hold templates."""
+    """A YAML value (nested dicts/lists/tuples) whose strings may hold templates.
+
+    Only values are templated; dict keys are kept as they are.
+    """
 
     __slots__ = ("is_constant", "names", "_render")
 
@@ -141,6 +158,7 @@ class _ValueCompiler:
     def __init__(self, root: Any) -> None:
         self.root = root
         self.items = 0
+        self.texts: dict[str, tuple[bool, Any, frozenset[str]]] = {}  # YAML repeats a lot
 
     def error(self, message: str) -> ExpressionError:
         return ExpressionError(message, reprlib.repr(self.root))
@@ -155,7 +173,9 @@ class _ValueCompiler:
                 f"value is nested deeper than {MAX_VALUE_DEPTH} levels (or contains a cycle)"
             )
         if isinstance(value, str):
-            return self.compile_text(value)
+            if value not in self.texts:
+                self.texts[value] = self.compile_text(value)
+            return self.texts[value]
         if isinstance(value, dict):
             keys = list(value)
             return self.compile_items(

@@ -575,7 +575,7 @@ def _as_list(value: Any) -> list | None:
         return value
     if isinstance(value, (tuple, array.array)):
         return list(value)
-    if numpy is not None and isinstance(value, numpy.ndarray):
+    if numpy is not None and isinstance(value, numpy.ndarray) and value.ndim:
         return value.tolist() if value.ndim == 1 else list(value)
     return None
 
@@ -752,7 +752,8 @@ class _Walker:
         if info.container == "bounded_sequence" and count > info.size:  # type: ignore[operator]
             raise InterfaceError(f"{info.type_name} allows at most {info.size} items, got {count}", path)
         if info.is_message:
-            converted = [self.message(info.message_type, item, (*path, i)) for i, item in enumerate(items)]  # type: ignore[arg-type]
+            nested: type = info.message_type  # type: ignore[assignment]
+            converted = [self.message(nested, item, (*path, i)) for i, item in enumerate(items)]
         else:
             converted = []
             for index, item in enumerate(items):
@@ -830,7 +831,8 @@ def _parse_path(text: str) -> list[str | int]:
             match.group(1) and not parts
         ):
             raise InterfaceError(
-                f"malformed path {text!r} at {stripped[position:]!r} (expected e.g. 'pose.position.x' or 'poses[0].header')"
+                f"malformed path {text!r} at {stripped[position:]!r} "
+                "(expected e.g. 'pose.position.x' or 'poses[0].header')"
             )
         parts.append(match.group(2) if match.group(2) else int(match.group(3)))
         position = match.end()
