@@ -1,0 +1,99 @@
+"""Changing the tree of a running executor: the old tree's goals are cancelled at
+the swap, a refused tree leaves the old one running, and reload re-reads the file."""
+from __future__ import annotations
+
+import textwrap
+
+from rclpy.action import ActionServer, CancelResponse
+from rclpy.parameter import Parameter
+from rclpy.task import Future
+from std_srvs.srv import Trigger
+from test_msgs.action import Fibonacci
+
+from bt_ros import RUNNING
+from ros_helpers import RosHarness
+
+GOAL_TREE = """
+root:
+  sequence:
+    name: old
+    children:
+      - action: {name: work, ros_action: work, type: test_msgs/action/Fibonacci, goal: {order: 2}, timeout: 60}
+"""
+
+
+class PatientServer:
+    """An action server that runs each goal until it is cancelled (never blocks the executor)."""
+
+    def __init__(self, node) -> None:
+        self.goals: list = []
+        self.cancels: list = []
+        self._waiting: dict = {}
+        ActionServer(node, Fibonacci, "work", self._execute, cancel_callback=self._cancel)
+
+    async def _execute(self, handle):
+        done = Future()
+        self._waiting[bytes(handle.goal_id.uuid)] = done
+        self.goals.append(handle)
+        await done
+        handle.canceled()
+        return Fibonacci.Result()
+
+    def _cancel(self, handle):
+        self.cancels.append(bytes(handle.goal_id.uuid))
+        waiting = self._waiting.pop(bytes(handle.goal_id.uuid), None)
+        if waiting is not None:
+            waiting.set_result(True)
+        return CancelResponse.ACCEPT
+
+
+def test_a_valid_new_tree_file_cancels_the_old_goal_and_starts_at_a_tick_boundary(tmp_path):
+    new = tmp_path / "new.yaml"
+    new.write_text("root: {wait: {name: fresh, seconds: 100}}\n")
+    with RosHarness(GOAL_TREE, tick_rate_hz=20.0) as h:
+        server = PatientServer(h.peer)
+        h.spin_until(lambda: server.goals and h.tree.by_path["old/work"].state == "running")
+        old_tree = h.tree
+        result = h.bt.set_parameters([Parameter("tree_file", value=str(new))])[0]
+        assert result.successful, result.reason
+        assert h.tree is old_tree  # swapped at the next tick, not inside the parameter callback
+        h.spin_until(lambda: h.tree is not old_tree and h.tree.tick_count > 0)
+        assert all(n.status is not RUNNING for n in old_tree.nodes)
+        h.spin_until(lambda: server.cancels, timeout=3)
+        assert server.cancels == [bytes(server.goals[0].goal_id.uuid)]
+        assert h.tree.root.name == "fresh" and h.tree.root.status is RUNNING
+
+
+def test_an_invalid_new_tree_file_is_refused_and_the_goal_keeps_running(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("root: {action: {ros_action: work, type: test_msgs/action/Fibonaci}}\n")
+    with RosHarness(GOAL_TREE, tick_rate_hz=20.0) as h:
+        server = PatientServer(h.peer)
+        h.spin_until(lambda: server.goals)
+        result = h.bt.set_parameters([Parameter("tree_file", value=str(bad))])[0]
+        assert not result.successful
+        assert "test_msgs/action/Fibonaci is not an action type of test_msgs (did you mean 'Fibonacci'?)" in result.reason
+        assert h.bt.get_parameter("tree_file").value == h.tree_path
+        h.spin(0.3)
+        assert server.cancels == []
+        assert h.tree.root.status is RUNNING
+        assert "refused" in h.bt.state.refused or h.bt.state.refused.startswith("tree_file")
+
+
+def test_reload_rereads_the_same_file(tmp_path):
+    with RosHarness("root: {wait: {name: before, seconds: 100}}\n", tick_rate_hz=20.0) as h:
+        h.spin_until(lambda: h.tree.tick_count > 0)
+        with open(h.tree_path, "w") as f:
+            f.write(textwrap.dedent("""
+                blackboard: {x: 1}
+                root: {wait: {name: after, seconds: 100}}
+            """))
+        client = h.peer.create_client(Trigger, "/bt_executor/reload")
+        h.spin_until(client.service_is_ready)
+        future = client.call_async(Trigger.Request())
+        h.spin_until(future.done)
+        response = future.result()
+        assert response.success, response.message
+        assert response.message.startswith("loaded ")
+        h.spin_until(lambda: h.tree.root.name == "after" and h.tree.tick_count > 0)
+        assert h.tree.blackboard.data == {"x": 1}
