@@ -67,9 +67,12 @@ def cmd_dot(args: argparse.Namespace) -> int:
 
 
 def cmd_schema(args: argparse.Namespace) -> int:
+    from bt_ros.registry import Registry, builtin_classes
+    from bt_ros.ros.kinds import ros_classes
     from bt_ros.schema import schema_text
 
-    text = schema_text()
+    # The built-in and ROS kinds only: the shipped schema must not depend on installed plugins.
+    text = schema_text(Registry([*builtin_classes(), *ros_classes()]) if args.builtin else None)
     if args.output:
         with open(args.output, "w", encoding="utf-8") as f:
             f.write(text)
@@ -171,6 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("schema", help="print the JSON Schema of tree files (for editors)")
     p.add_argument("-o", "--output", metavar="FILE", help="write to FILE instead of stdout")
+    p.add_argument("--builtin", action="store_true", help="built-in and ROS kinds only (no installed plugins)")
     p.set_defaults(func=cmd_schema)
     return parser
 

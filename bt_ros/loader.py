@@ -198,8 +198,11 @@ class _Loader:
     # -- nodes ---------------------------------------------------------------------
     def build(self, raw: Any, mark: Mark, file: str, parent_path: str, index: int | None,
               subtrees: dict[str, _Subtree], expanding: tuple[str, ...], depth: int,
-              default_name: str | None = None) -> Node | None:
-        """Build one node (and its children); None when it has errors (reported)."""
+              default_name: str | None = None, exact_path: str | None = None) -> Node | None:
+        """Build one node (and its children); None when it has errors (reported).
+
+        ``exact_path`` replaces the usual parent/name path (state bodies: ``m[state]``).
+        """
         where = parent_path or "root"
         if depth > MAX_DEPTH:
             self.error(file, mark, f"tree nested deeper than {MAX_DEPTH} levels", where)
@@ -215,17 +218,33 @@ class _Loader:
         kind, body = next(iter(raw.items()))
         kmark, vmark = raw.key_mark(kind), raw.value_mark(kind)
         if kind == "subtree":
-            return self._subtree_use(body, kmark, vmark, file, parent_path, index, subtrees, expanding, depth)
+            return self._subtree_use(body, kmark, vmark, file, parent_path, index, subtrees, expanding, depth,
+                                     default_name, exact_path)
         cls = self.registry.get(kind) if isinstance(kind, str) else None
         if cls is None:
             hint = self.registry.suggest(kind)
             self.error(file, kmark, f"unknown node kind {kind!r}" + (f" (did you mean {hint!r}?)" if hint else ""), where)
             return None
+        if getattr(cls, "STRUCTURED", False):  # nodes with their own body layout (state_machine)
+            if not isinstance(body, MarkedDict):
+                self.error(file, vmark, f"{kind} takes a mapping", where)
+                return None
+            name = self._name(body, kind, index, file, where, default_name)
+            path = exact_path or (f"{parent_path}/{name}" if parent_path else name)
+            builder = NodeBuilder(self, file, path, subtrees, expanding, depth)
+            try:
+                node = cls.parse(builder, name, body, kmark)  # type: ignore[attr-defined]
+            except Exception as exc:  # noqa: BLE001
+                self.error(file, kmark, f"{kind} could not be read: {type(exc).__name__}: {exc}", path)
+                return None
+            if node is not None:
+                node.path = path
+            return node
         options, children_raw, child_marks = self._split_body(cls, kind, body, kmark, vmark, file, where)
         if options is None:
             return None
         name = self._name(options, kind, index, file, where, default_name)
-        path = f"{parent_path}/{name}" if parent_path else name
+        path = exact_path or (f"{parent_path}/{name}" if parent_path else name)
         values, ok = self._fields(cls, kind, options, file, path, kmark)
         if ok:  # combinations of fields, checked even when a child is broken
             try:
@@ -393,7 +412,7 @@ class _Loader:
 
     def _subtree_use(self, body: Any, kmark: Mark, vmark: Mark, file: str, parent_path: str,
                      index: int | None, subtrees: dict[str, _Subtree], expanding: tuple[str, ...],
-                     depth: int) -> Node | None:
+                     depth: int, default_name: str | None = None, exact_path: str | None = None) -> Node | None:
         where = parent_path or "root"
         name_override = None
         if isinstance(body, MarkedDict):
@@ -424,11 +443,9 @@ class _Loader:
             return None
         if st.broken:
             return None
-        display = name_override or target
-        if index is not None and name_override is None:
-            display = target
+        display = name_override or default_name or target
         return self.build(st.body, st.mark, st.file, parent_path, index, subtrees,
-                          (*expanding, target), depth + 1, default_name=display)
+                          (*expanding, target), depth + 1, default_name=display, exact_path=exact_path)
 
     def read_warnings(self, blackboard: dict[str, Any], locals_: frozenset[str]) -> None:
         known = set(blackboard) | self.writes | locals_
@@ -436,6 +453,46 @@ class _Loader:
             for name in sorted(names - known):
                 hint = _did_you_mean(name, sorted(known - locals_))
                 self.error(file, mark, f"reads {name!r}, which is not on the initial blackboard and no node writes it{hint}", path, "warning")
+
+
+class NodeBuilder:
+    """What a STRUCTURED node kind's ``parse`` may use: build child nodes from YAML,
+    convert fields, and report problems at positions in the file."""
+
+    def __init__(self, loader: _Loader, file: str, path: str, subtrees: dict[str, _Subtree],
+                 expanding: tuple[str, ...], depth: int) -> None:
+        self._loader, self.file, self.path = loader, file, path
+        self._subtrees, self._expanding, self._depth = subtrees, expanding, depth
+
+    def error(self, mark: Mark, message: str) -> None:
+        self._loader.error(self.file, mark, message, self.path)
+
+    def warning(self, mark: Mark, message: str) -> None:
+        self._loader.error(self.file, mark, message, self.path, "warning")
+
+    def child(self, raw: Any, mark: Mark, default_name: str, exact_path: str | None = None) -> Node | None:
+        """Build a node found inside this one's body (None when it had errors)."""
+        return self._loader.build(raw, mark, self.file, self.path, None, self._subtrees, self._expanding,
+                                  self._depth + 1, default_name=default_name, exact_path=exact_path)
+
+    def convert(self, spec: Any, container: MarkedDict, key: str) -> tuple[bool, Any]:
+        """Convert ``container[key]`` with a Field; (ok, value), errors reported."""
+        try:
+            return True, spec.convert(_plain(container[key]))
+        except FieldError as exc:
+            self.error(_column(container.value_mark(key), exc.column), f"{key!r}: {exc.message}")
+            return False, None
+
+    def unknown_keys(self, container: MarkedDict, allowed: tuple[str, ...], what: str) -> bool:
+        ok = True
+        for key in container:
+            if key not in allowed:
+                self.error(container.key_mark(key), f"{what} has no key {key!r}{_did_you_mean(key, allowed)} (keys: {', '.join(allowed)})")
+                ok = False
+        return ok
+
+    def note_writes(self, keys: set[str]) -> None:
+        self._loader.writes |= keys
 
 
 def load_file(path: str, registry: Registry | None = None, resolve: Resolver | None = None) -> Tree:

@@ -137,6 +137,10 @@ class Node:
         """A short human summary of the node's options, for displays."""
         return ""
 
+    def extra_status(self) -> dict[str, str]:
+        """Named facts for status reports beyond the status (a state machine's state)."""
+        return {}
+
     def iterate(self) -> Iterator["Node"]:
         """This node and all its descendants, parents before children."""
         stack: list[Node] = [self]

@@ -109,8 +109,9 @@ def builtin_classes() -> list[type[Node]]:
     from bt_ros.composites import CONTROLS
     from bt_ros.decorators import DECORATORS
     from bt_ros.leaves import LEAVES
+    from bt_ros.state_machine import StateMachine
 
-    return [*CONTROLS, *DECORATORS, *LEAVES]
+    return [*CONTROLS, StateMachine, *DECORATORS, *LEAVES]
 
 
 _default: Registry | None = None

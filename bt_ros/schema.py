@@ -22,7 +22,9 @@ def _kind_schema(cls: Any, name: str) -> dict[str, Any]:
         if f.required:
             required.append(f.name)
     body: dict[str, Any]
-    if cls.CATEGORY == "control":
+    if hasattr(cls, "json_schema_body"):
+        body = cls.json_schema_body()
+    elif cls.CATEGORY == "control":
         props["children"] = {"$ref": "#/$defs/children"}
         body = {
             "oneOf": [

@@ -127,6 +127,9 @@ class Tree:
                 item["details"] = details
             if node.reason and statuses[node.path] is FAILURE:
                 item["reason"] = node.reason
+            extra = node.extra_status()
+            if extra:
+                item["extra"] = extra
             if node.children:
                 item["children"] = [describe(c) for c in node.children]
             return item

@@ -7,6 +7,7 @@ place in the file. Duplicate keys, which PyYAML silently overwrites, are reporte
 """
 from __future__ import annotations
 
+import re
 from typing import Any, NamedTuple
 
 import yaml
@@ -114,6 +115,15 @@ def _refuse(loader: _Loader, node: yaml.Node) -> Any:
         f"YAML tag {node.tag!r} is not allowed in tree files (only plain data)", _mark(node)
     )
 
+
+# YAML 1.2 booleans: only true/false. PyYAML follows YAML 1.1, where on/off/yes/no are
+# booleans too, which would turn a state machine's `on: SUCCESS` key into True.
+_BOOL = "tag:yaml.org,2002:bool"
+_Loader.yaml_implicit_resolvers = {
+    first: [(tag, rx) for tag, rx in resolvers if tag != _BOOL]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+_Loader.add_implicit_resolver(_BOOL, re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"), list("tTfF"))
 
 _Loader.add_constructor("tag:yaml.org,2002:map", _construct_mapping)
 _Loader.add_constructor("tag:yaml.org,2002:seq", _construct_sequence)

@@ -9,6 +9,7 @@ import pytest
 import yaml
 
 import bt_ros
+from bt_ros.yaml_source import parse
 from bt_ros.registry import Registry, builtin_classes
 from bt_ros.schema import tree_schema
 from conftest import TREES
@@ -24,11 +25,14 @@ def validator():
     return jsonschema.Draft202012Validator(schema)
 
 
-def test_the_shipped_schema_matches_the_built_in_kinds():
+def test_the_shipped_schema_matches_the_built_in_and_ros_kinds():
     # Regenerate with: bt_ros schema -o bt_ros/tree.schema.json
     with open(SHIPPED, encoding="utf-8") as f:
         shipped = json.load(f)
-    assert shipped == tree_schema(Registry(builtin_classes())), "bt_ros/tree.schema.json is stale"
+    from bt_ros.ros.kinds import ros_classes
+
+    expected = tree_schema(Registry([*builtin_classes(), *ros_classes()]))
+    assert shipped == expected, "bt_ros/tree.schema.json is stale"
 
 
 def test_the_example_trees_satisfy_the_schema(validator):
@@ -36,7 +40,7 @@ def test_the_example_trees_satisfy_the_schema(validator):
         for name in files:
             if name.endswith(".yaml"):
                 with open(os.path.join(folder, name), encoding="utf-8") as f:
-                    data = yaml.safe_load(f)
+                    data = json.loads(json.dumps(parse(f.read())[0], default=str))  # YAML 1.2 booleans, as the loader reads it
                 errors = list(validator.iter_errors(data))
                 assert not errors, (name, [e.message for e in errors[:3]])
 

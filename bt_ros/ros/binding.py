@@ -63,7 +63,11 @@ class RosBinding:
                 cache.stamp = self.clock()
                 cache.count += 1
                 for listener in tuple(cache.listeners):
-                    listener(msg)
+                    try:
+                        listener(msg)
+                    except Exception as exc:  # noqa: BLE001 - would stop the executor's spin
+                        self.node.get_logger().error(
+                            f"listener of {topic} raised {type(exc).__name__}: {exc}")
 
             cache.subscription = self.node.create_subscription(msg_type, topic, on_message, to_profile(qos))
             return cache

@@ -11,6 +11,7 @@ Instances are created by :mod:`bt_ros.ros.kinds` from checked tree-file fields.
 """
 from __future__ import annotations
 
+from collections import OrderedDict, deque
 from typing import Any, Callable, Mapping
 
 from bt_ros.expressions import EvaluationError, Expression
@@ -42,6 +43,19 @@ class _Message:
         if self._fixed is not None:
             return self._fixed
         return build_message(self.msg_type, self.values.render(data))  # type: ignore[union-attr]
+
+
+def _truth(expr: Expression, data: Mapping[str, Any], local: Mapping[str, Any]) -> bool:
+    """Whether ``expr`` holds. A value without a truth value (``msg.covariance > 0`` is
+    a numpy array: fixed-size array fields are numpy arrays) is an EvaluationError, so
+    it fails the node instead of raising out of a tick or a subscription callback and
+    taking the executor down."""
+    value = expr.evaluate(data, local)
+    try:
+        return bool(value)
+    except Exception as exc:  # noqa: BLE001 - e.g. ValueError from numpy
+        raise EvaluationError(f"its value ({type(value).__name__}) is neither true nor false: {exc}",
+                              expr.source) from None
 
 
 def _store(stores: Mapping[str, Expression], data: dict, blackboard: Any, local: Mapping[str, Any]) -> None:
@@ -166,7 +180,7 @@ class ServiceCall(RosLeaf):
         data = self.bb.data
         try:
             if self.success is not None:
-                ok = bool(self.success.evaluate(data, local))
+                ok = _truth(self.success, data, local)
             else:
                 ok = bool(response.success) if self.default_success else True
             if self.store:
@@ -193,6 +207,10 @@ class ServiceCall(RosLeaf):
         return f"call {self.service}"
 
 
+#: How many cancelled goal ids (and cancel outcomes) an ActionGoal remembers.
+_KEEP_CANCELLED = 256
+
+
 class ActionGoal(RosLeaf):
     """Sends a goal to a ROS 2 action server and follows it to its result."""
 
@@ -213,9 +231,10 @@ class ActionGoal(RosLeaf):
         self.handle: Any = None
         self.result: Any = None
         self.last_feedback: Any = None
-        #: Goal ids we asked to cancel, so each goal gets exactly one cancel request.
-        self.cancelled: set[bytes] = set()
-        self.cancel_log: list[str] = []
+        #: Goal ids we asked to cancel, so each goal gets exactly one cancel request
+        #: (the most recent ones: a tree that runs for weeks must not grow this forever).
+        self.cancelled: OrderedDict[bytes, None] = OrderedDict()
+        self.cancel_log: deque[str] = deque(maxlen=_KEEP_CANCELLED)
 
     def bind(self, ctx: Context) -> None:
         super().bind(ctx)
@@ -253,6 +272,9 @@ class ActionGoal(RosLeaf):
                 self.token += 1
                 return self.fail(f"no result from {self.action} within {self.timeout:g} s (goal cancelled)")
             if not self.client.server_is_ready():
+                # Cancel all the same: a server that only dropped out of the graph for a
+                # moment must not keep running a goal nobody follows any more.
+                self._cancel(self.handle)
                 self.token += 1
                 return self.fail(f"action server {self.ros.resolved(self.action)} went away during the goal")
             return RUNNING
@@ -268,7 +290,10 @@ class ActionGoal(RosLeaf):
         token = self.token
         self.sent = self.ctx.clock()
         self.state = "sent"
-        future = self.client.send_goal_async(goal, feedback_callback=lambda fb: self._on_feedback(token, fb))
+        # rclpy keeps a goal's feedback callback until its result is received, so only
+        # register one when feedback is used (see _forget_feedback for the other cases).
+        on_feedback = (lambda fb: self._on_feedback(token, fb)) if self.feedback_store else None
+        future = self.client.send_goal_async(goal, feedback_callback=on_feedback)
         future.add_done_callback(lambda f: self._on_response(token, f))
         return RUNNING
 
@@ -288,8 +313,14 @@ class ActionGoal(RosLeaf):
             # acknowledgement): the goal must not run on unattended.
             if handle.accepted:
                 self._cancel(handle)
+                # Asking for the result (and ignoring it) lets rclpy drop the goal's
+                # feedback callback once the goal has ended.
+                handle.get_result_async()
+            else:
+                self._forget_feedback(handle)
             return
         if not handle.accepted:
+            self._forget_feedback(handle)
             self.state = "rejected"
         else:
             self.handle = handle
@@ -297,6 +328,14 @@ class ActionGoal(RosLeaf):
             self.state = "running"
             handle.get_result_async().add_done_callback(lambda f: self._on_result(token, f))
         self.ros.request_tick()
+
+    def _forget_feedback(self, handle: Any) -> None:
+        """rclpy's ActionClient never drops the feedback callback of a rejected goal;
+        the client is shared and outlives reloads, so a retried rejection would grow
+        it without bound."""
+        callbacks = getattr(self.client, "_feedback_callbacks", None)
+        if isinstance(callbacks, dict):
+            callbacks.pop(bytes(handle.goal_id.uuid), None)
 
     def _on_result(self, token: int, future: Any) -> None:
         if token != self.token:
@@ -337,7 +376,7 @@ class ActionGoal(RosLeaf):
         local = {"result": result, "status": "SUCCEEDED"}
         data = self.bb.data
         try:
-            ok = True if self.success is None else bool(self.success.evaluate(data, local))
+            ok = True if self.success is None else _truth(self.success, data, local)
             if self.store:
                 _store(self.store, data, self.bb, local)
         except EvaluationError as exc:
@@ -349,7 +388,9 @@ class ActionGoal(RosLeaf):
         goal_id = bytes(handle.goal_id.uuid)
         if goal_id in self.cancelled:
             return
-        self.cancelled.add(goal_id)
+        self.cancelled[goal_id] = None
+        if len(self.cancelled) > _KEEP_CANCELLED:
+            self.cancelled.popitem(last=False)
         future = handle.cancel_goal_async()
         future.add_done_callback(lambda f: self._on_cancel_response(goal_id, f))
 
@@ -401,7 +442,7 @@ class TopicCondition(Node):
 
     def _holds(self, msg: Any) -> bool:
         try:
-            return bool(self.expr.evaluate(self.data, {"msg": msg}))
+            return _truth(self.expr, self.data, {"msg": msg})
         except EvaluationError:
             return False
 
@@ -427,7 +468,7 @@ class TopicCondition(Node):
                 self.status = FAILURE
                 return FAILURE
         try:
-            ok = bool(self.expr.evaluate(self.data, {"msg": msg}))
+            ok = _truth(self.expr, self.data, {"msg": msg})
         except EvaluationError as exc:
             self.last = False
             self.reason = str(exc)
@@ -472,7 +513,7 @@ class WaitForTopic(RosLeaf):
         if not self.armed or self.matched is not None:
             return
         try:
-            ok = bool(self.expr.evaluate(self.bb.data, {"msg": msg}))
+            ok = _truth(self.expr, self.bb.data, {"msg": msg})
         except EvaluationError:
             ok = False
         if ok:

@@ -122,6 +122,10 @@ def diagnostic_values(tree: Tree | None, state: ExecutorState, node_statuses: bo
     if state.refused:
         values.append(("refused", state.refused))
     values.extend(state.extra.items())
+    if tree is not None:
+        for node in tree.nodes:
+            for key, value in node.extra_status().items():
+                values.append((f"{node.path}.{key}", value))
     if tree is not None and node_statuses:
         for path, status in tree.statuses().items():
             node = tree.by_path[path]
