@@ -35,13 +35,16 @@ def cmd_validate(args: argparse.Namespace) -> int:
     bad = 0
     for path in args.files:
         try:
-            tree = load_file(path)
+            tree = load_file(path, library=True)
         except TreeLoadError as exc:
             bad += 1
             for d in exc.errors + exc.warnings:
                 print(d)
             n = len(exc.errors)
             print(f"{path}: INVALID ({n} error{'s' if n != 1 else ''})")
+            continue
+        if tree is None:
+            print(f"{path}: OK (a library of subtrees, for include:)")
             continue
         for d in tree.warnings:
             print(d)

@@ -1,8 +1,10 @@
 """Decorators: nodes with exactly one child that change how it runs or what it returns.
 
 Time-based decorators read ``ctx.clock`` (ROS time in the executor), never the
-system clock. Repeat and retry start at most one new run of their child per tick,
-so the work of one tick stays bounded even around a child that finishes at once.
+system clock. Repeat and retry start each new run of their child on a later tick
+than the one in which the previous run ended: the work of one tick stays bounded
+even around a child that finishes at once, and reactive ancestors get to re-check
+their conditions between runs (BehaviorTree.CPP loops inside one tick instead).
 """
 from __future__ import annotations
 
@@ -59,8 +61,8 @@ class ForceFailure(Decorator):
 class Repeat(Decorator):
     """Runs the child ``count`` times while it succeeds (-1: forever).
 
-    FAILURE as soon as a run fails. Between runs it returns RUNNING; a new run
-    starts in the same tick only if this tick has not started one already.
+    FAILURE as soon as a run fails. Between runs it returns RUNNING; the next run
+    starts on the next tick.
     """
 
     KIND = "repeat"
@@ -74,27 +76,16 @@ class Repeat(Decorator):
         self.completed = 0
 
     def tick(self) -> Status:
-        child = self.child
         if self.status is not RUNNING:
             self.completed = 0
             self.reason = None
-            started = True
-        else:
-            started = child.status is not RUNNING
-        while True:
-            status = child.tick()
-            if status is SUCCESS:
-                self.completed += 1
-                if self.count >= 0 and self.completed >= self.count:
-                    break
-                if started:
-                    status = RUNNING
-                    break
-                started = True
-                continue
-            if status is FAILURE:
-                self.reason = f"run {self.completed + 1} of {self._of()} failed"
-            break
+        status = self.child.tick()
+        if status is SUCCESS:
+            self.completed += 1
+            if self.count < 0 or self.completed < self.count:
+                status = RUNNING  # the next run starts on the next tick
+        elif status is FAILURE:
+            self.reason = f"run {self.completed + 1} of {self._of()} failed"
         self.status = status
         return status
 
@@ -110,8 +101,7 @@ class Retry(Decorator):
     """Runs the child again after it fails, up to ``attempts`` runs in all (-1: forever).
 
     SUCCESS as soon as a run succeeds; FAILURE when the last attempt fails. Between
-    attempts it returns RUNNING; a new attempt starts in the same tick only if this
-    tick has not started one already.
+    attempts it returns RUNNING; the next attempt starts on the next tick.
     """
 
     KIND = "retry"
@@ -125,26 +115,16 @@ class Retry(Decorator):
         self.failed = 0
 
     def tick(self) -> Status:
-        child = self.child
         if self.status is not RUNNING:
             self.failed = 0
             self.reason = None
-            started = True
-        else:
-            started = child.status is not RUNNING
-        while True:
-            status = child.tick()
-            if status is FAILURE:
-                self.failed += 1
-                if self.attempts >= 0 and self.failed >= self.attempts:
-                    self.reason = f"all {self.attempts} attempts failed"
-                    break
-                if started:
-                    status = RUNNING
-                    break
-                started = True
-                continue
-            break
+        status = self.child.tick()
+        if status is FAILURE:
+            self.failed += 1
+            if self.attempts >= 0 and self.failed >= self.attempts:
+                self.reason = f"all {self.attempts} attempts failed"
+            else:
+                status = RUNNING  # the next attempt starts on the next tick
         self.status = status
         return status
 

@@ -59,6 +59,7 @@ class _Collected:
 
 class _Loader:
     def __init__(self, registry: Registry, resolve: Resolver) -> None:
+        self.library = False
         self.registry = registry
         self.resolve = resolve
         self.problems: list[Diagnostic] = []
@@ -167,7 +168,7 @@ class _Loader:
         if "root" in data:
             root_body = data
             root_mark = data.key_mark("root")
-        elif top:
+        elif top and not (self.library and out.subtrees):
             self.error(file, data.mark, "missing 'root:' (the node the tree starts from)")
         return out, root_body, root_mark
 
@@ -495,9 +496,15 @@ class NodeBuilder:
         self._loader.writes |= keys
 
 
-def load_file(path: str, registry: Registry | None = None, resolve: Resolver | None = None) -> Tree:
-    """Load and validate a tree file; raises :class:`TreeLoadError` with every error."""
+def load_file(path: str, registry: Registry | None = None, resolve: Resolver | None = None,
+              library: bool = False) -> Tree | None:
+    """Load and validate a tree file; raises :class:`TreeLoadError` with every error.
+
+    With ``library=True`` a file without ``root:`` (one meant to be included) is
+    accepted: its subtrees are validated and None is returned.
+    """
     loader = _Loader(registry or default_registry(), resolve or resolve_relative)
+    loader.library = library
     if path.startswith("package://"):
         from bt_ros.paths import PackagePathError, resolve_package_url
 
@@ -518,7 +525,7 @@ def load_string(text: str, filename: str = "<string>", registry: Registry | None
     return _finish(loader, data, filename, (os.path.realpath(filename),))
 
 
-def _finish(loader: _Loader, data: Any, file: str, stack: tuple[str, ...]) -> Tree:
+def _finish(loader: _Loader, data: Any, file: str, stack: tuple[str, ...]) -> Tree | None:
     if data is None and loader.errors:
         raise TreeLoadError(loader.errors)
     collected, root_holder, root_mark = loader.collect(data, file, stack, top=True)
@@ -536,6 +543,8 @@ def _finish(loader: _Loader, data: Any, file: str, stack: tuple[str, ...]) -> Tr
     loader.read_warnings(collected.blackboard, locals_)
     errors = loader.errors
     warnings = [d for d in loader.problems if d.severity == "warning"]
+    if root is None and not errors and loader.library and root_holder is None:
+        return None  # a library file: its subtrees were all valid
     if errors or root is None:
         if not errors:
             errors = [Diagnostic(file, root_mark.line, root_mark.column, "no root node")]

@@ -124,3 +124,48 @@ class Peer:
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
+
+
+class SimInThread:
+    """bt_ros_sim in its own Context and MultiThreadedExecutor, spun by a thread
+    (the simulator's motion services wait for their motion, so it needs threads)."""
+
+    def __init__(self, **params: Any) -> None:
+        import threading
+
+        from rclpy.executors import MultiThreadedExecutor
+
+        from bt_ros.sim.robot import SimRobot
+
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = SimRobot(context=self.context, parameter_overrides=[Parameter(k, value=v) for k, v in params.items()])
+        self.executor = MultiThreadedExecutor(num_threads=6, context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    @property
+    def events(self) -> list:
+        with self.node.lock:
+            return list(self.node.events)
+
+    def close(self) -> None:
+        self._stop.set()
+        for motion in [self.node.motion] if self.node.motion is not None else []:
+            motion.finished.set()  # release any call still waiting
+        self._thread.join(timeout=5)
+        self.executor.shutdown(timeout_sec=2.0)
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+    def __enter__(self) -> "SimInThread":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()

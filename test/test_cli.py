@@ -86,7 +86,7 @@ def test_tick_runs_until_the_root_finishes_and_exits_by_its_status():
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
     assert lines[0] == "tick 1: RUNNING  running: mission/repeat_1/pick/move_to_object"
-    assert "tick 21: SUCCESS" in lines
+    assert "tick 23: SUCCESS" in lines
     assert "moving to object 3" in result.stderr
 
 

@@ -118,45 +118,49 @@ def test_repeat_starts_at_most_one_new_run_per_tick_with_a_child_that_finishes_a
     assert h.ticked == ["d", "a"]
 
 
-def test_repeat_starts_the_next_run_in_the_same_tick_when_the_running_child_finishes():
+def test_repeat_starts_the_next_run_on_the_tick_after_the_running_child_finishes():
+    # So reactive ancestors re-check their conditions between runs (README, Semantics).
     h = deco("repeat", queue("a", "R S R S"), count=2)
     #  tick | d | a | a ticked
     #    1  | R | R | once
-    #    2  | R | R | twice: run 1 ends (S), run 2 starts (R)
-    #    3  | S | S | once
+    #    2  | R | S | once: run 1 ends; run 2 waits for the next tick
+    #    3  | R | R | once: run 2 starts
+    #    4  | S | S | once
     assert h.tick() == "R R"
     assert h.ticked == ["d", "a"]
+    assert h.tick() == "R S"
+    assert h.ticked == ["d", "a"]
     assert h.tick() == "R R"
-    assert h.ticked == ["d", "a", "a"]
     assert h.tick() == "S S"
     assert h.ticked == ["d", "a"]
 
 
-def test_repeat_lets_the_run_started_in_a_tick_finish_in_it_but_starts_no_second_one():
+def test_repeat_runs_a_child_that_is_slow_then_quick_one_run_per_tick():
     h = deco("repeat", queue("a", "R S S S"), count=3)
     #  tick | d | a | a ticked
     #    1  | R | R | once
-    #    2  | R | S | twice: run 1 ends, run 2 starts and ends; run 3 waits
-    #    3  | S | S | once: run 3
+    #    2  | R | S | once: run 1 ends
+    #    3  | R | S | once: run 2 starts and ends
+    #    4  | S | S | once: run 3
     assert h.tick() == "R R"
     assert h.tick() == "R S"
-    assert h.ticked == ["d", "a", "a"]
+    assert h.tick() == "R S"
     assert h.tick() == "S S"
     assert h.ticked == ["d", "a"]
 
-
-def test_retry_lets_the_attempt_started_in_a_tick_finish_in_it_but_starts_no_second_one():
+def test_retry_runs_a_child_that_is_slow_then_quick_one_attempt_per_tick():
     h = deco("retry", queue("a", "R F F S"), attempts=4)
     #  tick | d | a | a ticked
     #    1  | R | R | once
-    #    2  | R | F | twice: attempt 1 fails, attempt 2 starts and fails
-    #    3  | S | S | once: attempt 3
+    #    2  | R | F | once: attempt 1 fails
+    #    3  | R | F | once: attempt 2 starts and fails
+    #    4  | S | S | once: attempt 3
     assert h.tick() == "R R"
     assert h.tick() == "R F"
-    assert h.ticked == ["d", "a", "a"]
+    assert h.ticked == ["d", "a"]
+    assert h.tick() == "R F"
     assert h.tick() == "S S"
     assert h.ticked == ["d", "a"]
-
 
 def test_repeat_fails_as_soon_as_a_run_fails():
     h = deco("repeat", queue("a", "S S F"), count=5)
@@ -258,15 +262,17 @@ def test_retry_attempts_counts_all_runs_so_one_attempt_never_retries():
     assert h.tick() == "F F"
 
 
-def test_retry_starts_the_next_attempt_in_the_same_tick_when_the_running_child_fails():
+def test_retry_starts_the_next_attempt_on_the_tick_after_the_running_child_fails():
     h = deco("retry", queue("a", "R F R S"), attempts=2)
     #  tick | d | a | a ticked
     #    1  | R | R | once
-    #    2  | R | R | twice: attempt 1 fails (F), attempt 2 starts (R)
-    #    3  | S | S | once
+    #    2  | R | F | once: attempt 1 fails; attempt 2 waits for the next tick
+    #    3  | R | R | once: attempt 2 starts
+    #    4  | S | S | once
     assert h.tick() == "R R"
+    assert h.tick() == "R F"
+    assert h.ticked == ["d", "a"]
     assert h.tick() == "R R"
-    assert h.ticked == ["d", "a", "a"]
     assert h.tick() == "S S"
     assert h.ticked == ["d", "a"]
 

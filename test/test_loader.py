@@ -339,11 +339,18 @@ def test_example_trees_in_the_repository_are_valid():
         for name in files:
             if name.endswith(".yaml"):
                 path = os.path.join(folder, name)
-                try:
-                    load_file(path)
-                except TreeLoadError as exc:
-                    if "ROS" in str(exc):  # trees with ROS leaves are validated by the ROS tests
-                        continue
-                    raise
+                load_file(path, library=True)  # raises on any error
                 found += 1
-    assert found >= 2
+    assert found >= 8
+
+
+def test_a_library_file_without_root_validates_its_subtrees(tmp_path):
+    lib = tmp_path / "lib.yaml"
+    lib.write_text("subtrees:\n  a: {always_success: {}}\n")
+    assert load_file(str(lib), library=True) is None
+    lib.write_text("subtrees:\n  a: {chek: {}}\n")
+    with pytest.raises(TreeLoadError, match="unknown node kind 'chek'"):
+        load_file(str(lib), library=True)
+    with pytest.raises(TreeLoadError, match="missing 'root:'"):
+        lib.write_text("subtrees:\n  a: {always_success: {}}\n")
+        load_file(str(lib))

@@ -1,0 +1,1 @@
+"""A simulated mobile manipulator for demos and tests (standard interfaces only)."""
