@@ -248,7 +248,7 @@ class Guard(Decorator):
 
     def tick(self) -> Status:
         try:
-            ok = self.expr.evaluate(self._data)
+            ok = self.expr.holds(self._data)
         except EvaluationError as exc:
             ok = False
             why = str(exc)

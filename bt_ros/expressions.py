@@ -758,6 +758,19 @@ class Expression:
         except Exception as exc:  # values from env may raise anything from __lt__ etc.
             raise EvaluationError(_describe(exc), self.source) from exc
 
+    def holds(self, env: Mapping[str, Any], local: Mapping[str, Any] | None = None) -> bool:
+        """Whether the expression is true. A value without a truth value (a numpy array
+        from a fixed-size message field, say) is an EvaluationError, never a crash."""
+        value = self.evaluate(env, local)
+        if value is True or value is False:
+            return value
+        try:
+            return bool(value)
+        except Exception as exc:  # noqa: BLE001 - e.g. numpy's "truth value is ambiguous"
+            raise EvaluationError(
+                f"its value ({type(value).__name__}) is neither true nor false: {exc}", self.source
+            ) from None
+
     def __repr__(self) -> str:
         return f"Expression({self.source!r})"
 

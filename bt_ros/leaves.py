@@ -74,7 +74,7 @@ class Check(Node):
 
     def tick(self) -> Status:
         try:
-            ok = self.expr.evaluate(self._data)
+            ok = self.expr.holds(self._data)
         except EvaluationError as exc:
             self.reason = str(exc)
             self.status = FAILURE

@@ -48,7 +48,7 @@ def test_the_non_reactive_sequence_finishes_the_pick_before_it_notices_the_batte
     assert not any("preempted" in e for e in events)
 
 
-@pytest.mark.parametrize("tree_name", ["battery_reactive.yaml", "battery_fsm.yaml"])
+@pytest.mark.parametrize("tree_name", ["battery_reactive.yaml", "battery_fsm.yaml", "battery_hfsm.yaml"])
 def test_reactive_trees_abandon_the_move_at_once_charge_and_go_back_to_work(tree_name):
     status, picked, events, reaction, tree = run_mission(tree_name)
     assert status is SUCCESS and picked == 3
@@ -67,3 +67,12 @@ def test_the_state_machine_reports_its_transitions():
     assert fired[:3] == [("starting", "nominal"), ("nominal", "charging"), ("charging", "nominal")]
     assert fired[-1] == ("nominal", "done")
     assert machine.history[1].trigger == "when robot/battery_low succeeded"
+
+
+def test_the_nested_machine_is_interrupted_inside_its_inner_state_and_resumes_fresh():
+    _, _, events, _, tree = run_mission("battery_hfsm.yaml")
+    outer = tree.root
+    inner = tree.by_path["robot[nominal]"]
+    assert [(f.source, f.target) for f in outer.history][:3] == [("starting", "nominal"), ("nominal", "charging"), ("charging", "nominal")]
+    assert inner.current == "finished"
+    assert ("decide", "fetch") in [(f.source, f.target) for f in inner.history]

@@ -446,3 +446,15 @@ def test_wait_ends_on_the_tick_whose_clock_reaches_it_after_many_small_steps():
         h.clock.advance(0.1)
         rows.append(h.tick())
     assert rows == ["R"] * 7 + ["S"]
+
+
+def test_a_check_whose_value_has_no_truth_value_fails_with_a_reason():
+    class Ambiguous:
+        def __bool__(self):
+            raise ValueError("truth value is ambiguous")
+
+    tree = bt_ros.load_string("root: {sequence: [{check: {name: c, expr: 'v'}}, {guard: {expr: 'v', child: {always_success: {}}}}]}")
+    tree.bind()
+    tree.blackboard.set("v", Ambiguous())
+    assert tree.tick() is bt_ros.FAILURE
+    assert "neither true nor false" in tree.by_path["sequence/c"].reason

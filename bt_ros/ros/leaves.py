@@ -50,12 +50,7 @@ def _truth(expr: Expression, data: Mapping[str, Any], local: Mapping[str, Any]) 
     a numpy array: fixed-size array fields are numpy arrays) is an EvaluationError, so
     it fails the node instead of raising out of a tick or a subscription callback and
     taking the executor down."""
-    value = expr.evaluate(data, local)
-    try:
-        return bool(value)
-    except Exception as exc:  # noqa: BLE001 - e.g. ValueError from numpy
-        raise EvaluationError(f"its value ({type(value).__name__}) is neither true nor false: {exc}",
-                              expr.source) from None
+    return expr.holds(data, local)
 
 
 def _store(stores: Mapping[str, Expression], data: dict, blackboard: Any, local: Mapping[str, Any]) -> None:
