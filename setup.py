@@ -53,6 +53,7 @@ setup(
         "console_scripts": [
             "bt_ros = bt_ros.cli:main",
             "bt_executor = bt_ros.ros.executor:main",
+            "bt_ros_sim = bt_ros.sim.robot:main",
         ],
     },
 )

@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 import time
 from typing import Sequence
@@ -138,6 +139,44 @@ def cmd_tick(args: argparse.Namespace) -> int:
     return EXIT_FAILURE if status is FAILURE else EXIT_RUNNING
 
 
+def cmd_demo(args: argparse.Namespace) -> int:
+    from bt_ros.demo import run_demo
+
+    return run_demo(headless=args.headless, speed=args.speed, timeout=args.timeout, tree=args.tree)
+
+
+def cmd_watch(args: argparse.Namespace) -> int:
+    from bt_ros.watch import watch
+
+    return watch(args.node, once=args.once)
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    import shutil
+    import subprocess
+
+    tree = _load(args.file)
+    if tree is None:
+        return EXIT_FAILURE
+    fmt = os.path.splitext(args.output)[1].lstrip(".").lower()
+    if fmt not in ("svg", "png", "pdf"):
+        print(f"{args.output}: the output must end in .svg, .png or .pdf", file=sys.stderr)
+        return EXIT_USAGE
+    dot = shutil.which("dot")
+    if dot is None:
+        print("bt_ros render needs Graphviz's 'dot' program, which is not installed "
+              "(Debian/Ubuntu: sudo apt install graphviz). 'bt_ros dot FILE' prints the DOT text without it.",
+              file=sys.stderr)
+        return EXIT_FAILURE
+    done = subprocess.run([dot, f"-T{fmt}", "-o", args.output], input=render_dot(tree), text=True,
+                          capture_output=True, timeout=60)
+    if done.returncode != 0:
+        print(f"dot failed: {done.stderr.strip()}", file=sys.stderr)
+        return EXIT_FAILURE
+    print(f"wrote {args.output}")
+    return EXIT_SUCCESS
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="bt_ros",
@@ -174,6 +213,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime", action="store_true", help="sleep --period between ticks, use the wall clock")
     p.add_argument("--ascii", action="store_true", help="ASCII symbols only")
     p.set_defaults(func=cmd_tick)
+
+    p = sub.add_parser("render", help="draw a tree as SVG/PNG/PDF with Graphviz")
+    p.add_argument("file", metavar="FILE")
+    p.add_argument("-o", "--output", required=True, metavar="OUT", help="tree.svg, tree.png or tree.pdf")
+    p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("demo", help="run the pick-and-place demo on the simulated robot")
+    p.add_argument("--headless", action="store_true", help="status lines instead of the live view")
+    p.add_argument("--speed", type=float, default=1.0, help="simulation speed-up (default 1)")
+    p.add_argument("--timeout", type=float, default=180.0, help="give up after this many seconds")
+    p.add_argument("--tree", default="package://bt_ros/trees/demo.yaml", help="the tree to run")
+    p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("watch", help="live view of a running executor (its ~/tree topic)")
+    p.add_argument("node", nargs="?", metavar="NODE", help="executor node name, e.g. /bt_executor (default: the only one)")
+    p.add_argument("--once", action="store_true", help="print one snapshot and exit")
+    p.set_defaults(func=cmd_watch)
 
     p = sub.add_parser("schema", help="print the JSON Schema of tree files (for editors)")
     p.add_argument("-o", "--output", metavar="FILE", help="write to FILE instead of stdout")

@@ -8,7 +8,7 @@ import os
 import tempfile
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-os.environ.setdefault("ROS_DOMAIN_ID", str(20 + os.getpid() % 70))
+os.environ.setdefault("ROS_DOMAIN_ID", str(10 + os.getpid() % 50))  # 10..59; benchmarks use 60..89
 if not os.environ.get("HOME") and not os.environ.get("ROS_LOG_DIR"):
     os.environ["ROS_LOG_DIR"] = tempfile.mkdtemp(prefix="bt_ros_test_logs_")
 

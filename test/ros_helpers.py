@@ -157,8 +157,7 @@ class SimInThread:
 
     def close(self) -> None:
         self._stop.set()
-        for motion in [self.node.motion] if self.node.motion is not None else []:
-            motion.finished.set()  # release any call still waiting
+        self.node.release()  # any call still waiting for a motion answers now
         self._thread.join(timeout=5)
         self.executor.shutdown(timeout_sec=2.0)
         self.node.destroy_node()

@@ -231,6 +231,13 @@ class SimRobot(Node):
         ok = self.in_pregrasp and _near(self.position, PLACES["object"])
         return self._answer(response, ok, "in the pre-grasp pose" if ok else "not in the pre-grasp pose")
 
+    def release(self) -> None:
+        """Let every service call still waiting for a motion answer (at shutdown)."""
+        with self.lock:
+            if self.motion is not None:
+                self.motion.finished.set()
+                self.motion = None
+
     def _on_goal_pose(self, msg: PoseStamped) -> None:
         """Start driving to the pose; the physics timer completes the motion."""
         with self.lock:
@@ -261,7 +268,8 @@ def main(args: list[str] | None = None) -> int:
         while rclpy.ok() and not stop:
             executor.spin_once(timeout_sec=0.2)
     finally:
-        executor.remove_node(node)
+        node.release()
+        executor.shutdown(timeout_sec=2.0)
         node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()

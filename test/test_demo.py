@@ -1,0 +1,136 @@
+"""The newcomer's path: `bt_ros demo`, `bt_ros watch` and `bt_ros render`, run as
+installed commands against real processes (DDS on localhost only)."""
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import xml.dom.minidom
+
+import pytest
+
+from conftest import TREES
+
+BIN = os.path.dirname(sys.executable)
+BT_ROS = shutil.which("bt_ros") or os.path.join(BIN, "bt_ros")
+BT_EXECUTOR = shutil.which("bt_executor") or os.path.join(BIN, "bt_executor")
+
+
+def run(*args: str, timeout: float = 120, env: dict | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([BT_ROS, *args], capture_output=True, text=True, timeout=timeout, env=env or os.environ.copy())
+
+
+def test_the_demo_completes_the_mission_and_summarises_it():
+    started = time.monotonic()
+    result = run("demo", "--headless", "--speed", "4", "--timeout", "90")
+    assert result.returncode == 0, result.stdout + result.stderr
+    lines = result.stdout.strip().splitlines()
+    summary = lines[-1]
+    assert summary.startswith("Mission complete: SUCCESS.")
+    assert "picked 3 of 3 objects" in summary
+    assert "went to charge 1 time mid-mission" in summary
+    assert "nominal -> charging (when robot/battery_low succeeded)" in summary
+    assert "Failures recovered: " in summary and "not in the pre-grasp pose" in summary
+    assert any("state charging: robot[charging]/dock" in l for l in lines)
+    assert any("/grasp/ensure_pregrasp/pregrasp/correct/approach_again" in l for l in lines)
+    assert time.monotonic() - started < 60
+
+
+@pytest.fixture()
+def executor(tmp_path):
+    procs = []
+
+    def start(name: str = "bt_executor") -> subprocess.Popen:
+        tree = tmp_path / f"{name}.yaml"
+        tree.write_text("blackboard: {count: 7}\nroot: {sequence: {name: main, children: [{wait: {name: long_wait, seconds: 1000}}]}}\n")
+        proc = subprocess.Popen([BT_EXECUTOR, "--ros-args", "-p", f"tree_file:={tree}", "-r", f"__node:={name}"],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=os.environ.copy())
+        procs.append(proc)
+        return proc
+
+    yield start
+    for proc in procs:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=15)
+
+
+def test_watch_prints_a_snapshot_of_the_only_executor_when_not_on_a_terminal(executor):
+    executor()
+    result = run("watch", "--once", timeout=60)
+    assert result.returncode == 0, result.stderr
+    out = result.stdout
+    assert out.startswith("/bt_executor  RUNNING  running")
+    assert "* → main" in out and "* wait long_wait (1000 s)" in out
+    assert "count = 7" in out
+    assert "\x1b[" not in out  # no colour codes into a pipe
+
+
+def test_watch_lists_the_executors_when_several_run_and_none_is_named(executor):
+    executor("left")
+    executor("right")
+    time.sleep(1.0)
+    result = run("watch", timeout=60)
+    assert result.returncode == 2
+    assert "bt_ros watch /left" in result.stdout and "bt_ros watch /right" in result.stdout
+    named = run("watch", "/right", "--once", timeout=60)
+    assert named.returncode == 0 and named.stdout.startswith("/right  RUNNING")
+
+
+def test_watch_says_so_when_no_executor_runs():
+    env = os.environ.copy()
+    env["ROS_DOMAIN_ID"] = str((int(env["ROS_DOMAIN_ID"]) + 1) % 100)  # an empty domain
+    result = run("watch", timeout=60, env=env)
+    assert result.returncode == 1
+    assert "no bt_executor found" in result.stderr
+
+
+def test_watch_redraws_in_place_on_a_terminal_and_stops_cleanly_on_ctrl_c(executor):
+    tmux = shutil.which("tmux")
+    if tmux is None:
+        pytest.skip("tmux is not installed")
+    executor()
+    session = f"bt_ros_watch_{os.getpid()}"
+    env_args = [f"{k}={v}" for k, v in os.environ.items() if k.startswith(("ROS_", "LD_LIBRARY_PATH", "PATH", "HOME", "PYTHON"))]
+    subprocess.run([tmux, "new-session", "-d", "-s", session, "-x", "120", "-y", "40",
+                    "env", *env_args, BT_ROS, "watch"], check=True, timeout=10)
+    try:
+        screen = ""
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and "long_wait" not in screen:
+            time.sleep(0.3)
+            screen = subprocess.run([tmux, "capture-pane", "-t", session, "-p"], capture_output=True, text=True).stdout
+        assert "/bt_executor  RUNNING" in screen and "* wait long_wait" in screen
+        subprocess.run([tmux, "send-keys", "-t", session, "C-c"], check=True, timeout=10)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            alive = subprocess.run([tmux, "has-session", "-t", session], capture_output=True).returncode == 0
+            if not alive:
+                break
+            time.sleep(0.2)
+        assert not alive, "bt_ros watch did not exit on Ctrl-C"
+    finally:
+        subprocess.run([tmux, "kill-session", "-t", session], capture_output=True)
+
+
+def test_render_draws_an_svg_with_graphviz(tmp_path):
+    if shutil.which("dot") is None:
+        pytest.skip("graphviz is not installed")
+    out = tmp_path / "demo.svg"
+    result = run("render", os.path.join(TREES, "demo.yaml"), "-o", str(out))
+    assert result.returncode == 0, result.stderr
+    svg = xml.dom.minidom.parse(str(out))
+    texts = " ".join(t.firstChild.data for t in svg.getElementsByTagName("text") if t.firstChild)
+    assert "charging" in texts and "when battery_low" in texts and "close_gripper" in texts
+
+
+def test_render_explains_what_is_missing_without_graphviz(tmp_path):
+    env = os.environ.copy()
+    env["PATH"] = BIN  # the venv only: no dot
+    result = run("render", os.path.join(TREES, "pick.yaml"), "-o", str(tmp_path / "x.svg"), env=env)
+    assert result.returncode == 1
+    assert "needs Graphviz's 'dot' program" in result.stderr and "bt_ros dot FILE" in result.stderr
+    bad = run("render", os.path.join(TREES, "pick.yaml"), "-o", str(tmp_path / "x.gif"), env=env)
+    assert bad.returncode == 2 and ".svg, .png or .pdf" in bad.stderr
