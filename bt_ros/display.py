@@ -105,6 +105,7 @@ def render_dot(tree: Tree, statuses: dict[str, Status] | None = None) -> str:
         "digraph tree {",
         '  graph [rankdir=TB, fontname="Helvetica", ordering=out];',
         '  node [fontname="Helvetica", style=filled, fillcolor="#ffffff"];',
+        '  edge [fontname="Helvetica", fontsize=10];',
     ]
     ids: dict[int, str] = {}
     for i, node in enumerate(tree.nodes):
@@ -118,7 +119,7 @@ def render_dot(tree: Tree, statuses: dict[str, Status] | None = None) -> str:
                 text += f"\n{node.name}"
         elif node.CATEGORY == "decorator":
             shape = "hexagon"
-            text = node.KIND + (f"\n{details}" if details else "")
+            text = node.KIND + (f" {node.name}" if named else "") + (f"\n{details}" if details else "")
         else:
             shape = "ellipse" if node.KIND in ("check", "condition") else "box"
             text = node.name + (f"\n{details}" if details else "")
