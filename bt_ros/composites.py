@@ -14,7 +14,59 @@ from bt_ros.node import Control, Node
 from bt_ros.status import FAILURE, RUNNING, SUCCESS, Status
 
 
-class Sequence(Control):
+class _Ordered(Control):
+    """Ticks children in order and resumes at a RUNNING child (memory while running).
+
+    ``GO_ON`` is the status that moves on to the next child (SUCCESS for a sequence,
+    FAILURE for a fallback); any other status ends the tick with it, and when every
+    child returned ``GO_ON`` the node returns ``GO_ON`` too.
+    """
+
+    GO_ON: Status = SUCCESS
+
+    def tick(self) -> Status:
+        go_on = self.GO_ON
+        children = self.children
+        i = self.index if self.status is RUNNING else 0
+        n = len(children)
+        while i < n:
+            status = children[i].tick()
+            if status is go_on:
+                i += 1
+                continue
+            self.index = i
+            self.status = status
+            return status
+        self.index = n - 1
+        self.status = go_on
+        return go_on
+
+
+class _Reactive(Control):
+    """Ticks children from the first on every tick; a later RUNNING child is halted
+    as soon as an earlier one returns something other than ``GO_ON``."""
+
+    GO_ON: Status = SUCCESS
+
+    def tick(self) -> Status:
+        go_on = self.GO_ON
+        children = self.children
+        n = len(children)
+        for i in range(n):
+            status = children[i].tick()
+            if status is not go_on:
+                for j in range(i + 1, n):
+                    if children[j].status is RUNNING:
+                        children[j].halt()
+                self.index = i
+                self.status = status
+                return status
+        self.index = n - 1
+        self.status = go_on
+        return go_on
+
+
+class Sequence(_Ordered):
     """Ticks children in order; "→" in the seed paper.
 
     FAILURE or RUNNING as soon as a child returns it, SUCCESS when all succeed.
@@ -24,22 +76,6 @@ class Sequence(Control):
     """
 
     KIND = "sequence"
-
-    def tick(self) -> Status:
-        children = self.children
-        i = self.index if self.status is RUNNING else 0
-        n = len(children)
-        while i < n:
-            status = children[i].tick()
-            if status is SUCCESS:
-                i += 1
-                continue
-            self.index = i
-            self.status = status
-            return status
-        self.index = n - 1
-        self.status = SUCCESS
-        return SUCCESS
 
 
 class SequenceWithMemory(Control):
@@ -78,7 +114,7 @@ class SequenceWithMemory(Control):
         return index <= self.index
 
 
-class ReactiveSequence(Control):
+class ReactiveSequence(_Reactive):
     """A sequence that re-checks every child from the first on every tick.
 
     The seed paper's Algorithm 1 (py_trees: ``Sequence(memory=False)``). When an
@@ -88,24 +124,8 @@ class ReactiveSequence(Control):
 
     KIND = "reactive_sequence"
 
-    def tick(self) -> Status:
-        children = self.children
-        n = len(children)
-        for i in range(n):
-            status = children[i].tick()
-            if status is not SUCCESS:
-                for j in range(i + 1, n):
-                    if children[j].status is RUNNING:
-                        children[j].halt()
-                self.index = i
-                self.status = status
-                return status
-        self.index = n - 1
-        self.status = SUCCESS
-        return SUCCESS
 
-
-class Fallback(Control):
+class Fallback(_Ordered):
     """Tries children in order until one does not fail; "?" in the seed paper.
 
     SUCCESS or RUNNING as soon as a child returns it, FAILURE when all fail. While a
@@ -115,25 +135,10 @@ class Fallback(Control):
 
     KIND = "fallback"
     ALIASES = ("selector",)
-
-    def tick(self) -> Status:
-        children = self.children
-        i = self.index if self.status is RUNNING else 0
-        n = len(children)
-        while i < n:
-            status = children[i].tick()
-            if status is FAILURE:
-                i += 1
-                continue
-            self.index = i
-            self.status = status
-            return status
-        self.index = n - 1
-        self.status = FAILURE
-        return FAILURE
+    GO_ON = FAILURE
 
 
-class ReactiveFallback(Control):
+class ReactiveFallback(_Reactive):
     """A fallback that re-checks higher-priority children on every tick.
 
     The seed paper's Algorithm 2. When a higher-priority child succeeds or returns
@@ -141,22 +146,7 @@ class ReactiveFallback(Control):
     """
 
     KIND = "reactive_fallback"
-
-    def tick(self) -> Status:
-        children = self.children
-        n = len(children)
-        for i in range(n):
-            status = children[i].tick()
-            if status is not FAILURE:
-                for j in range(i + 1, n):
-                    if children[j].status is RUNNING:
-                        children[j].halt()
-                self.index = i
-                self.status = status
-                return status
-        self.index = n - 1
-        self.status = FAILURE
-        return FAILURE
+    GO_ON = FAILURE
 
 
 class Parallel(Control):

@@ -14,7 +14,6 @@ ROS objects), *bind* (create publishers, subscriptions and clients: never blocks
 from __future__ import annotations
 
 import json
-import signal
 import sys
 import time
 from typing import Any
@@ -35,6 +34,7 @@ from bt_ros.diagnostics import TreeLoadError
 from bt_ros.loader import load_file
 from bt_ros.node import Context
 from bt_ros.ros.binding import RosBinding
+from bt_ros.ros.process import StopOnSignal, close, spin_until_stopped
 from bt_ros.ros.status_report import ExecutorState, TickStats, diagnostic_values, headline, snapshot
 from bt_ros.status import RUNNING, Status
 from bt_ros.tree import Tree
@@ -374,22 +374,13 @@ def main(args: list[str] | None = None) -> int:
     executor = SingleThreadedExecutor()
     executor.add_node(node)
 
-    def request_shutdown(signum: int, _frame: Any) -> None:
-        node.shutdown_requested = True
-
-    previous = {s: signal.signal(s, request_shutdown) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        while rclpy.ok() and not node.shutdown_requested:
-            executor.spin_once(timeout_sec=0.2)
-        node.get_logger().info("shutting down: halting the tree")
-        node.shutdown_tree(executor)
+        with StopOnSignal() as stop:
+            spin_until_stopped(executor, stop)
+            node.get_logger().info("shutting down: halting the tree")
+            node.shutdown_tree(executor)
     finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-        executor.remove_node(node)
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        close(executor, node)
     return 0
 
 

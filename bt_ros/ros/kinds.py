@@ -210,7 +210,18 @@ class Action(RosKind):
         return set(values.get("store", {})) | set(values.get("feedback", {}))
 
 
-class Condition(RosKind):
+class _TopicKind(RosKind):
+    """A kind that subscribes to ``topic`` with a message ``type``."""
+
+    @classmethod
+    def check(cls, values: dict, n_children: int) -> list:
+        problems: list = []
+        cls._check_name(values, "topic", "topic", problems)
+        _import(values["type"], "msg", problems)
+        return problems
+
+
+class Condition(_TopicKind):
     """SUCCESS when ``expr`` holds over the latest message on ``topic`` (``msg``) and the
     blackboard; FAILURE before the first message, and when it is older than ``max_age``."""
 
@@ -225,13 +236,6 @@ class Condition(RosKind):
     )
 
     @classmethod
-    def check(cls, values: dict, n_children: int) -> list:
-        problems: list = []
-        cls._check_name(values, "topic", "topic", problems)
-        _import(values["type"], "msg", problems)
-        return problems
-
-    @classmethod
     def create(cls, name: str, values: dict, children: list[Node]) -> Node:
         from bt_ros.ros import leaves
         from bt_ros.ros.interfaces import import_interface
@@ -240,7 +244,7 @@ class Condition(RosKind):
                                      values["expr"], values.get("qos") or parse_qos(None), values.get("max_age"))
 
 
-class WaitFor(RosKind):
+class WaitFor(_TopicKind):
     """RUNNING until a message arriving on ``topic`` after activation satisfies ``expr``;
     FAILURE after ``timeout``."""
 
@@ -254,13 +258,6 @@ class WaitFor(RosKind):
         Field("timeout", NUMBER, "FAILURE after this many seconds (default 60).", minimum=0),
         Field("store", EXPRESSION_MAP, "blackboard key: expression over msg, written when it matches."),
     )
-
-    @classmethod
-    def check(cls, values: dict, n_children: int) -> list:
-        problems: list = []
-        cls._check_name(values, "topic", "topic", problems)
-        _import(values["type"], "msg", problems)
-        return problems
 
     @classmethod
     def create(cls, name: str, values: dict, children: list[Node]) -> Node:

@@ -24,7 +24,6 @@ is not an option.) This is the simulator, not the executor: bt_executor never bl
 from __future__ import annotations
 
 import math
-import signal
 import sys
 import threading
 import time
@@ -42,6 +41,8 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import BatteryState
 from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
+
+from bt_ros.ros.process import StopOnSignal, close, spin_until_stopped
 
 PLACES = {"home": (0.0, 0.0), "object": (3.0, 1.0), "dock": (-1.0, 2.0)}
 
@@ -261,18 +262,12 @@ def main(args: list[str] | None = None) -> int:
     node = SimRobot()
     executor = MultiThreadedExecutor(num_threads=8)
     executor.add_node(node)
-    stop = []
-    for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, lambda *_: stop.append(True))
     try:
-        while rclpy.ok() and not stop:
-            executor.spin_once(timeout_sec=0.2)
+        with StopOnSignal() as stop:
+            spin_until_stopped(executor, stop)
     finally:
         node.release()
-        executor.shutdown(timeout_sec=2.0)
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        close(executor, node)
     return 0
 
 

@@ -1,0 +1,48 @@
+"""How bt_ros's ROS programs run: spin until SIGINT/SIGTERM, then clean up in order.
+
+rclpy is initialised without its own signal handlers, so a signal does not shut the
+context down under our feet: the program still has a working node to halt its tree
+and send cancel requests with before it exits.
+"""
+from __future__ import annotations
+
+import signal
+from typing import Any
+
+import rclpy
+
+
+class StopOnSignal:
+    """Context manager: ``stop.requested`` turns true on SIGINT or SIGTERM."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> "StopOnSignal":
+        for s in self.SIGNALS:
+            self._previous[s] = signal.signal(s, self._on_signal)
+        return self
+
+    def _on_signal(self, signum: int, frame: Any) -> None:
+        self.requested = True
+
+    def __exit__(self, *exc: Any) -> None:
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
+
+
+def spin_until_stopped(executor: Any, stop: StopOnSignal, period: float = 0.2) -> None:
+    """Spin (waking at least every ``period`` s to notice a signal) until asked to stop."""
+    while rclpy.ok() and not stop.requested:
+        executor.spin_once(timeout_sec=period)
+
+
+def close(executor: Any, node: Any) -> None:
+    """Stop the executor, destroy the node, shut rclpy down (each step once)."""
+    executor.shutdown(timeout_sec=2.0)
+    node.destroy_node()
+    if rclpy.ok():
+        rclpy.shutdown()
