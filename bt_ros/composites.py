@@ -23,11 +23,16 @@ class _Ordered(Control):
     """
 
     GO_ON: Status = SUCCESS
+    #: Resume after a failure or a halt at the child where it stopped (sequence_with_memory).
+    KEEP_PLACE = False
 
     def tick(self) -> Status:
         go_on = self.GO_ON
         children = self.children
-        i = self.index if self.status is RUNNING else 0
+        if self.KEEP_PLACE:
+            i = 0 if self.status is go_on else max(self.index, 0)
+        else:
+            i = self.index if self.status is RUNNING else 0
         n = len(children)
         while i < n:
             status = children[i].tick()
@@ -78,7 +83,7 @@ class Sequence(_Ordered):
     KIND = "sequence"
 
 
-class SequenceWithMemory(Control):
+class SequenceWithMemory(_Ordered):
     """A sequence that does not start over after a failure.
 
     Like :class:`Sequence`, but after a child FAILS (or the sequence is halted) the
@@ -88,30 +93,7 @@ class SequenceWithMemory(Control):
     """
 
     KIND = "sequence_with_memory"
-
-    def __init__(self, name: str, children: Seq[Node]) -> None:
-        super().__init__(name, children)
-        self.resume = 0
-
-    def tick(self) -> Status:
-        children = self.children
-        i = self.resume
-        n = len(children)
-        while i < n:
-            status = children[i].tick()
-            if status is SUCCESS:
-                i += 1
-                continue
-            self.index = self.resume = i
-            self.status = status
-            return status
-        self.index = n - 1
-        self.resume = 0
-        self.status = SUCCESS
-        return SUCCESS
-
-    def child_active(self, index: int) -> bool:
-        return index <= self.index
+    KEEP_PLACE = True
 
 
 class ReactiveSequence(_Reactive):
