@@ -153,6 +153,7 @@ class Timeout(Decorator):
         now = self.ctx.clock()
         if self.status is not RUNNING:
             self.deadline = now + self.seconds - EPSILON
+            self.ctx.request_tick_at(self.deadline)
             self.expired = False
             self.reason = None
         elif now >= self.deadline:
@@ -187,6 +188,7 @@ class Delay(Decorator):
     def tick(self) -> Status:
         if self.status is not RUNNING:
             self.until = self.ctx.clock() + self.seconds - EPSILON
+            self.ctx.request_tick_at(self.until)
             self.waiting = True
         if self.waiting:
             if self.ctx.clock() < self.until:

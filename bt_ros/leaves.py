@@ -49,6 +49,7 @@ class Wait(Leaf):
 
     def on_start(self) -> Status:
         self.until = self.ctx.clock() + self.seconds - EPSILON
+        self.ctx.request_tick_at(self.until)
         return self.on_running()
 
     def on_running(self) -> Status:

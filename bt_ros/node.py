@@ -29,7 +29,9 @@ class Context:
     """What nodes may use while they run; one per tree.
 
     ``request_tick`` asks the driver for an early tick (a reply arrived, a
-    condition flipped); the engine's default does nothing. ``extras`` carries what a
+    condition flipped) and ``request_tick_at(t)`` for a tick at clock time ``t`` (a
+    timer or timeout ends then), so deadlines are met to the millisecond instead of
+    at the next periodic tick; the engine's defaults do nothing. ``extras`` carries what a
     driver adds for its own leaves (the ROS executor puts its rclpy node there).
     """
 
@@ -39,16 +41,22 @@ class Context:
         blackboard: Blackboard | None = None,
         logger: Any = None,
         request_tick: Callable[[], None] | None = None,
+        request_tick_at: Callable[[float], None] | None = None,
         **extras: Any,
     ) -> None:
         self.clock: Clock = clock if clock is not None else ManualClock()
         self.blackboard = blackboard if blackboard is not None else Blackboard()
         self.logger = logger if logger is not None else logging.getLogger("bt_ros")
         self.request_tick: Callable[[], None] = request_tick or _nothing
+        self.request_tick_at: Callable[[float], None] = request_tick_at or _nothing_at
         self.extras: dict[str, Any] = extras
 
 
 def _nothing() -> None:
+    return None
+
+
+def _nothing_at(when: float) -> None:
     return None
 
 

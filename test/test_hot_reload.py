@@ -97,3 +97,25 @@ def test_reload_rereads_the_same_file(tmp_path):
         assert response.message.startswith("loaded ")
         h.spin_until(lambda: h.tree.root.name == "after" and h.tree.tick_count > 0)
         assert h.tree.blackboard.data == {"x": 1}
+
+
+def test_timers_and_timeouts_end_on_time_even_at_a_low_tick_rate():
+    from std_msgs.msg import String
+    tree = """
+        root:
+          sequence:
+            - wait: {name: pause, seconds: 0.3}
+            - action: {name: say, topic: done, type: std_msgs/msg/String, msg: {data: "waited"}}
+            - timeout: {seconds: 0.2, child: {wait: {name: too_long, seconds: 5}}}
+    """
+    import time
+    with RosHarness(tree, tick_rate_hz=1.0) as h:
+        heard: list = []
+        h.peer.create_subscription(String, "done", lambda m: heard.append(time.monotonic()), 10)
+        started = time.monotonic()
+        h.spin_until(lambda: h.tree.root.status is not RUNNING and h.tree.tick_count > 0, timeout=5)
+        elapsed = time.monotonic() - started
+        # At 1 Hz the periodic ticks alone would take two seconds; deadlines ask for ticks.
+        assert heard and heard[0] - started < 0.6, heard[0] - started if heard else None
+        assert elapsed < 1.0, elapsed
+        assert h.tree.failure() == ("sequence/timeout_2", "timed out after 0.2 s")

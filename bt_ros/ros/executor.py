@@ -13,6 +13,7 @@ ROS objects), *bind* (create publishers, subscriptions and clients: never blocks
 """
 from __future__ import annotations
 
+import heapq
 import json
 import sys
 import time
@@ -40,6 +41,8 @@ from bt_ros.status import RUNNING, Status
 from bt_ros.tree import Tree
 
 ON_FINISH = ("stop", "restart")
+#: Pending tick deadlines kept at most (stale ones of halted nodes only cost a tick).
+MAX_DEADLINES = 10_000
 #: Seconds after a swap before entities the new tree does not use are destroyed, so
 #: the cancel requests the old tree just sent are on the wire first.
 CLEANUP_DELAY = 2.0
@@ -101,6 +104,10 @@ class BtExecutor(RosNode):
             self.set_parameters([Parameter("on_finish", value="stop")])
         self._last_tick_wall = 0.0
         self._retry_timer: Any = None
+        #: Clock times at which a node wants a tick (timers, timeouts), soonest first.
+        self._deadlines: list[float] = []
+        self._deadline_timer: Any = None
+        self._deadline_armed_for: float | None = None
         self._cleanup_at: float | None = None
         self.shutdown_requested = False
 
@@ -163,7 +170,8 @@ class BtExecutor(RosNode):
             old.unbind()
         self.binding.begin()
         tree.bind(Context(clock=self.now_s, blackboard=tree.blackboard, logger=self.get_logger(),
-                          request_tick=self.request_tick, ros=self.binding))
+                          request_tick=self.request_tick, request_tick_at=self.request_tick_at,
+                          ros=self.binding))
         self._cleanup_at = self.now_wall() + CLEANUP_DELAY
         self.tree = tree
         self.state.tree_file = path
@@ -173,6 +181,8 @@ class BtExecutor(RosNode):
         self.state.running = bool(self._param("autostart")) if old is None else self.state.running or bool(self._param("autostart"))
         self.get_logger().info(f"loaded {path}: {len(tree.nodes)} nodes" + ("" if self.state.running else " (waiting for ~/start)"))
         self.publish_status(force=True)
+        if self.state.running:
+            self.request_tick()  # start now, not one period later
 
     @staticmethod
     def now_wall() -> float:
@@ -188,6 +198,38 @@ class BtExecutor(RosNode):
             return
         self._early_wanted = True
         self._guard.trigger()
+
+    def request_tick_at(self, when: float) -> None:
+        """Ask for a tick at ROS time ``when`` (a wait ends, a timeout expires)."""
+        if not self._early_enabled or len(self._deadlines) > MAX_DEADLINES:
+            return
+        heapq.heappush(self._deadlines, when)
+        self._arm_deadline()
+
+    def _arm_deadline(self) -> None:
+        """Keep one timer, for the soonest deadline still ahead."""
+        if not self._deadlines:
+            return
+        soonest = self._deadlines[0]
+        if self._deadline_timer is not None:
+            if self._deadline_armed_for is not None and self._deadline_armed_for <= soonest:
+                return
+            self.destroy_timer(self._deadline_timer)
+        self._deadline_armed_for = soonest
+        self._deadline_timer = self.create_timer(max(soonest - self.now_s(), 1e-4), self._on_deadline)
+
+    def _on_deadline(self) -> None:
+        if self._deadline_timer is not None:
+            self.destroy_timer(self._deadline_timer)
+        self._deadline_timer = self._deadline_armed_for = None
+        now = self.now_s()
+        due = False
+        while self._deadlines and self._deadlines[0] <= now + 1e-6:
+            heapq.heappop(self._deadlines)
+            due = True
+        if due:
+            self.request_tick()
+        self._arm_deadline()
 
     def _on_early_tick(self) -> None:
         if not self._early_wanted:

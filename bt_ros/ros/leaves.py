@@ -127,6 +127,7 @@ class ServiceCall(RosLeaf):
         self.token += 1
         self.future = None
         self.started = self.ctx.clock()
+        self.ctx.request_tick_at(self.started + self.wait_timeout)
         return self.on_running()
 
     def on_running(self) -> Status:
@@ -161,6 +162,7 @@ class ServiceCall(RosLeaf):
         except (EvaluationError, InterfaceError) as exc:
             return self.fail(f"cannot build the request for {self.service}: {exc}")
         self.sent = self.ctx.clock()
+        self.ctx.request_tick_at(self.sent + self.timeout)
         self.future = self.client.call_async(request)
         token = self.token
         self.future.add_done_callback(lambda _f: self._answered(token))
@@ -241,6 +243,7 @@ class ActionGoal(RosLeaf):
         self.state = "waiting for server"
         self.handle = self.result = self.last_feedback = None
         self.started = self.ctx.clock()
+        self.ctx.request_tick_at(self.started + self.wait_timeout)
         return self.on_running()
 
     def on_running(self) -> Status:
@@ -284,6 +287,7 @@ class ActionGoal(RosLeaf):
             return self.fail(f"cannot build the goal for {self.action}: {exc}")
         token = self.token
         self.sent = self.ctx.clock()
+        self.ctx.request_tick_at(self.sent + self.ack_timeout)
         self.state = "sent"
         # rclpy keeps a goal's feedback callback until its result is received, so only
         # register one when feedback is used (see _forget_feedback for the other cases).
@@ -320,6 +324,7 @@ class ActionGoal(RosLeaf):
         else:
             self.handle = handle
             self.accepted = self.ctx.clock()
+            self.ctx.request_tick_at(self.accepted + self.timeout)
             self.state = "running"
             handle.get_result_async().add_done_callback(lambda f: self._on_result(token, f))
         self.ros.request_tick()
@@ -518,6 +523,7 @@ class WaitForTopic(RosLeaf):
     def on_start(self) -> Status:
         self.armed, self.matched = True, None
         self.started = self.ctx.clock()
+        self.ctx.request_tick_at(self.started + self.timeout)
         return RUNNING
 
     def on_running(self) -> Status:
