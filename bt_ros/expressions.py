@@ -748,28 +748,33 @@ class Expression:
             if local:
                 env = local if self.names <= local.keys() else _merge(env, local, self._names)
             return self._fn(env)
-        except _Fault as exc:
-            raise EvaluationError(exc.message, self.source) from None
-        except KeyError as exc:  # names are bare itemgetters; other lookups raise _Fault
-            name = exc.args[0] if len(exc.args) == 1 else None
-            if isinstance(name, str) and name in self.names:
-                raise EvaluationError(f"name {name!r} is not defined", self.source) from None
-            raise EvaluationError(_describe(exc), self.source) from exc
-        except Exception as exc:  # values from env may raise anything from __lt__ etc.
-            raise EvaluationError(_describe(exc), self.source) from exc
+        except Exception as exc:  # noqa: BLE001 - every failure becomes an EvaluationError
+            raise self._error(exc) from (None if isinstance(exc, _Fault) else exc)
 
     def holds(self, env: Mapping[str, Any], local: Mapping[str, Any] | None = None) -> bool:
-        """Whether the expression is true. A value without a truth value (a numpy array
-        from a fixed-size message field, say) is an EvaluationError, never a crash."""
-        value = self.evaluate(env, local)
-        if value is True or value is False:
-            return value
+        """Whether the expression is true (the hot path of check, guard and conditions).
+
+        A value without a truth value (a numpy array from a fixed-size message field,
+        say) is an EvaluationError too, never a crash.
+        """
         try:
-            return bool(value)
-        except Exception as exc:  # noqa: BLE001 - e.g. numpy's "truth value is ambiguous"
-            raise EvaluationError(
-                f"its value ({type(value).__name__}) is neither true nor false: {exc}", self.source
-            ) from None
+            if local:
+                env = local if self.names <= local.keys() else _merge(env, local, self._names)
+            value = self._fn(env)
+            return value if value is True or value is False else bool(value)
+        except Exception as exc:  # noqa: BLE001
+            raise self._error(exc) from (None if isinstance(exc, _Fault) else exc)
+
+    def _error(self, exc: Exception) -> EvaluationError:
+        if isinstance(exc, _Fault):
+            return EvaluationError(exc.message, self.source)
+        if isinstance(exc, KeyError):  # names are bare itemgetters; other lookups raise _Fault
+            name = exc.args[0] if len(exc.args) == 1 else None
+            if isinstance(name, str) and name in self.names:
+                return EvaluationError(f"name {name!r} is not defined", self.source)
+        if isinstance(exc, ValueError) and "truth value" in str(exc):
+            return EvaluationError(f"its value is neither true nor false: {exc}", self.source)
+        return EvaluationError(_describe(exc), self.source)
 
     def __repr__(self) -> str:
         return f"Expression({self.source!r})"

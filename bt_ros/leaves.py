@@ -81,6 +81,7 @@ class Check(Node):
             self.status = FAILURE
             return FAILURE
         if ok:
+            self.reason = None
             self.status = SUCCESS
             return SUCCESS
         self.reason = f"{self.expr.source!r} is false"
@@ -110,22 +111,26 @@ class SetValues(Node):
     def __init__(self, name: str, values: Mapping[str, Expression | Any]) -> None:
         super().__init__(name)
         self.values = dict(values)
+        self._one = next(iter(self.values.items())) if len(self.values) == 1 else None
 
     def bind(self, ctx: Context) -> None:
         super().bind(ctx)
         self._bb = ctx.blackboard
 
     def tick(self) -> Status:
-        data = self._bb.data
-        out: dict[str, Any] = {}
+        bb = self._bb
+        data = bb.data
         try:
-            for key, value in self.values.items():
-                out[key] = value.evaluate(data) if isinstance(value, Expression) else value
+            if self._one is not None:  # the common case, without building a dict
+                key, value = self._one
+                data[key] = value.evaluate(data) if isinstance(value, Expression) else value
+                bb.revision += 1
+            else:
+                bb.update({k: v.evaluate(data) if isinstance(v, Expression) else v for k, v in self.values.items()})
         except EvaluationError as exc:
-            self.reason = f"cannot set {key!r}: {exc}"
+            self.reason = f"cannot set: {exc}"
             self.status = FAILURE
             return FAILURE
-        self._bb.update(out)
         self.status = SUCCESS
         return SUCCESS
 

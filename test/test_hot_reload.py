@@ -111,11 +111,14 @@ def test_timers_and_timeouts_end_on_time_even_at_a_low_tick_rate():
     import time
     with RosHarness(tree, tick_rate_hz=1.0) as h:
         heard: list = []
+        assert h.tree.tick_count == 0
         h.peer.create_subscription(String, "done", lambda m: heard.append(time.monotonic()), 10)
         started = time.monotonic()
         h.spin_until(lambda: h.tree.root.status is not RUNNING and h.tree.tick_count > 0, timeout=5)
         elapsed = time.monotonic() - started
-        # At 1 Hz the periodic ticks alone would take two seconds; deadlines ask for ticks.
-        assert heard and heard[0] - started < 0.6, heard[0] - started if heard else None
-        assert elapsed < 1.0, elapsed
+        # The first tick comes one period after loading (subscriptions get their first
+        # messages meanwhile). Then, at 1 Hz, the periodic ticks alone would end the wait
+        # at 2 s and the timeout at 3 s; the deadlines ask for ticks at 1.3 s and 1.5 s.
+        assert heard and heard[0] - started < 1.6, heard[0] - started if heard else None
+        assert elapsed < 2.0, elapsed
         assert h.tree.failure() == ("sequence/timeout_2", "timed out after 0.2 s")

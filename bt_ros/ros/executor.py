@@ -93,7 +93,6 @@ class BtExecutor(RosNode):
         )
         self._last_headline: tuple[Any, ...] = ()
         self._last_diag = 0.0
-        self._last_tree_text = ""
         self._last_tree_pub = -1e9
         self._early_wanted = False
         self._early_enabled = bool(self._param("early_ticks"))
@@ -103,6 +102,9 @@ class BtExecutor(RosNode):
             self.get_logger().error(f"on_finish must be one of {', '.join(ON_FINISH)}, got {self._param('on_finish')!r}; using 'stop'")
             self.set_parameters([Parameter("on_finish", value="stop")])
         self._last_tick_wall = 0.0
+        self._ticking = False
+        self._last_tree_check = -1e9
+        self._tree_signature: Any = None
         self._retry_timer: Any = None
         #: Clock times at which a node wants a tick (timers, timeouts), soonest first.
         self._deadlines: list[float] = []
@@ -181,8 +183,6 @@ class BtExecutor(RosNode):
         self.state.running = bool(self._param("autostart")) if old is None else self.state.running or bool(self._param("autostart"))
         self.get_logger().info(f"loaded {path}: {len(tree.nodes)} nodes" + ("" if self.state.running else " (waiting for ~/start)"))
         self.publish_status(force=True)
-        if self.state.running:
-            self.request_tick()  # start now, not one period later
 
     @staticmethod
     def now_wall() -> float:
@@ -193,8 +193,18 @@ class BtExecutor(RosNode):
         self._tick(early=False)
 
     def request_tick(self) -> None:
-        """Ask for a tick as soon as the rate limit allows (from ROS callbacks)."""
-        if self._early_wanted or not self._early_enabled:
+        """Ask for a tick as soon as the rate limit allows (from ROS callbacks).
+
+        Called from a callback on the executor thread, it ticks right there when the rate
+        limit allows (saving a round through the wait set); otherwise, or when a tick is
+        in progress, the guard condition brings the tick as soon as possible.
+        """
+        if not self._early_enabled:
+            return
+        if not self._ticking and self.now_wall() - self._last_tick_wall >= self._early_min:
+            self._tick(early=True)
+            return
+        if self._early_wanted:
             return
         self._early_wanted = True
         self._guard.trigger()
@@ -249,22 +259,29 @@ class BtExecutor(RosNode):
             self._tick(early=True)
 
     def _tick(self, early: bool) -> None:
-        self._early_wanted = False
-        if self.pending is not None:
-            tree, path = self.pending
-            self.pending = None
-            self._install(tree, path)
-        tree = self.tree
-        if tree is None or not self.state.running:
+        if self._ticking:  # a callback fired inside a tick asked again: do it next
+            self.request_tick()
             return
-        self._last_tick_wall = self.now_wall()
-        started = time.perf_counter()
-        status = tree.tick()
-        duration = time.perf_counter() - started
-        self.state.stats.record(duration, 1.0 / self.state.tick_rate_hz, early)
-        if status is not RUNNING:
-            self._finished(tree, status)
-        self.publish_status()
+        self._early_wanted = False
+        self._ticking = True
+        try:
+            if self.pending is not None:
+                tree, path = self.pending
+                self.pending = None
+                self._install(tree, path)
+            tree = self.tree
+            if tree is None or not self.state.running:
+                return
+            self._last_tick_wall = self.now_wall()
+            started = time.perf_counter()
+            status = tree.tick()
+            if status is not RUNNING:
+                self._finished(tree, status)
+            self.publish_status()
+            # The whole callback counts (tick and status reports): that is what the period must hold.
+            self.state.stats.record(time.perf_counter() - started, 1.0 / self.state.tick_rate_hz, early)
+        finally:
+            self._ticking = False
 
     def _finished(self, tree: Tree, status: Status) -> None:
         self.state.runs += 1
@@ -310,20 +327,32 @@ class BtExecutor(RosNode):
         self._publish_tree(force)
 
     def _publish_tree(self, force: bool) -> None:
+        """Publish ~/tree when something a viewer would see changed, at most every period.
+
+        A cheap signature (statuses, blackboard revision, executor state) decides; the
+        JSON is built only when it moved, and not at all while nobody subscribes (the
+        latched last snapshot still reaches late joiners, and the next check refreshes it).
+        """
         now = self.now_wall()
-        if not force and now - self._last_tree_pub < self._tree_period:
+        if not force:
+            if now - self._last_tree_check < self._tree_period or self._tree_pub.get_subscription_count() == 0:
+                return
+        self._last_tree_check = now
+        tree = self.tree
+        signature = (
+            id(tree), self.state.running, self.state.last_result, self.state.refused,
+            None if tree is None else (tree.blackboard.revision, tuple(tree.statuses().values())),
+        )
+        if signature == self._tree_signature and not force:
             return
-        doc = snapshot(self.tree, self.state)
-        text = json.dumps(doc, sort_keys=True, ensure_ascii=False)
-        compare = text if self.tree is None else text.replace(f'"tick": {self.tree.tick_count}', "")
-        if compare != self._last_tree_text:
-            self._last_tree_text = compare
-            self._last_tree_pub = now
-            stats = self.state.stats
-            doc["stats"] = {"ticks": stats.count, "achieved_rate_hz": round(stats.achieved_hz, 2),
-                            "tick_ms_last": round(stats.last_ms, 3), "tick_ms_worst": round(stats.worst_ms, 3),
-                            "overruns": stats.overruns, "early_ticks": stats.early}
-            self._tree_pub.publish(String(data=json.dumps(doc, ensure_ascii=False)))
+        self._tree_signature = signature
+        self._last_tree_pub = now
+        doc = snapshot(tree, self.state)
+        stats = self.state.stats
+        doc["stats"] = {"ticks": stats.count, "achieved_rate_hz": round(stats.achieved_hz, 2),
+                        "tick_ms_last": round(stats.last_ms, 3), "tick_ms_worst": round(stats.worst_ms, 3),
+                        "overruns": stats.overruns, "early_ticks": stats.early}
+        self._tree_pub.publish(String(data=json.dumps(doc, ensure_ascii=False)))
 
     # -- control services ---------------------------------------------------------------
     def _srv_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:

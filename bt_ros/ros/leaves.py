@@ -476,6 +476,7 @@ class TopicCondition(Node):
             return FAILURE
         self.last = ok
         if ok:
+            self.reason = None
             self.status = SUCCESS
             return SUCCESS
         self.reason = f"{self.expr.source!r} is false"

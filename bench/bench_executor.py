@@ -1,0 +1,945 @@
+"""The bt_executor ROS node under load: reaction latency, CPU at 100 Hz, memory.
+
+What it measures
+    The executor runs as users run it, a subprocess
+    ``bt_executor --ros-args -p tree_file:=FILE -p tick_rate_hz:=RATE ...``; the
+    driver (publisher, action server, probes) is a node in this script's process.
+
+    1. Reaction latency. Tree (wrapped in ``retry: {attempts: -1}`` so a failed run
+       starts again instead of finishing the tree)::
+
+           reactive_sequence:
+             - condition: {topic: estop_ok, type: std_msgs/msg/Bool, expr: "msg.data"}
+             - action: {ros_action: work, type: test_msgs/action/Fibonacci,
+                        goal: {order: 1}, timeout: 600}
+
+       The driver runs the Fibonacci action server. It publishes estop_ok=True at
+       ~20 Hz until a goal is accepted, waits a random 30-130 ms (so the False
+       message lands at a random phase of the tick period), takes
+       ``time.monotonic_ns()`` and publishes False. The server's ``cancel_callback``
+       takes ``monotonic_ns()`` first thing. The latency is the difference: one
+       pub->sub hop, the executor's wake-up and tick, the cancel request hop and the
+       driver's own dispatch of it. Repeated N times (3 unrecorded warm-up
+       repetitions first) for
+         (a) tick_rate_hz 10, early ticks on (the default),
+         (b) tick_rate_hz 10, ``-p early_ticks:=false`` (periodic ticking alone),
+         (c) tick_rate_hz 100, early ticks on.
+       Also recorded: "re-arm", the time from the first estop_ok=True of a
+       repetition to the goal's acceptance at the server (a reaction too: a
+       subscription hop, a tick and the goal request). In (b) it is phase-locked to
+       the tick (the True follows a cancel sent at a tick), so it reads ~100 ms.
+
+       Server designs (--server): ``single`` (default) spins a
+       SingleThreadedExecutor and holds an accepted goal without blocking (it is
+       executed, and ends CANCELED, once cancelled); ``multi`` spins a
+       MultiThreadedExecutor with a ReentrantCallbackGroup and an execute callback
+       that waits in a pool thread for the cancel. ``multi`` adds 1-5 ms (p90) and
+       tails of 10-400 ms of its own to the cancel dispatch on this VM (measured
+       against timestamps inside an instrumented executor), so it measures the
+       driver more than the executor.
+
+    2. CPU at 100 Hz on generated 1000-node trees whose every node is ticked on
+       every tick (checked from the per-node statuses on /diagnostics):
+         repeat    ``repeat: {count: -1, child: sequence: [action(topic tick,
+                   std_msgs/msg/Empty), then check "x > 0" / always_success /
+                   set {y: "x + 1"} in turn]}``
+         reactive  ``reactive_sequence: [the same leaves, wait 10^6 s]``
+       and on a 4-node repeat tree (the fixed cost of ticking at 100 Hz).
+       After a 3 s warm-up (counted from the first /tick message), CPU over the
+       window = utime+stime delta of /proc/<pid>/stat / SC_CLK_TCK / wall seconds,
+       as % of one core (all threads). The driver timestamps every /tick receipt:
+       achieved rate and period error (receipt interval - 10 ms; p50 signed, p99 and
+       max of |error|). From the executor's last /diagnostics: achieved_rate_hz,
+       tick_ms_last, tick_ms_worst (since start), overruns.
+
+    3. Memory: VmRSS (and VmHWM) of the executor from /proc/<pid>/status at the end
+       of each CPU run.
+
+Isolation: ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and ROS_STATIC_PEERS removed, so no
+traffic leaves this machine; ROS_DOMAIN_ID is the script's own (60 + pid % 30, or
+--domain). All of a run's nodes live in the namespace /bt_bench_<pid>, so other ROS
+processes on the same domain cannot mix into the samples; the script lists any it
+sees. Children inherit os.environ whole. Every wait has a timeout; every child is
+stopped (SIGINT, then SIGKILL after 10 s) in a finally block.
+
+Run (from the repository root):
+    python bench/bench_executor.py                 # full run, ~3 min on the 2-core dev VM
+    python bench/bench_executor.py --quick         # smoke test, < 90 s
+    python bench/bench_executor.py --json executor.jsonl --domain 77
+
+The Markdown tables go to stdout, progress to stderr; ``--json`` appends one meta
+record, one record per measurement (with every sample) and one summary record.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import random
+import shutil
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+# Targets of the brief.
+TARGET_REACTION_P99_MS = 5.0
+TARGET_CPU_PCT = 10.0
+TARGET_RSS_MIB = 90.0
+PERIODIC_REFERENCE_MS = 50.0  # mean latency expected from 10 Hz ticking alone
+
+#: Every node of a run (the executor and the driver's) lives in this namespace, so the
+#: run's topics and action (estop_ok, work, tick) and its executor's /diagnostics
+#: status (named by the executor's fully qualified name) cannot mix with those of
+#: other ROS processes that happen to share the domain ID.
+NAMESPACE = f"/bt_bench_{os.getpid()}"
+EXECUTOR_NAME = f"{NAMESPACE}/bt_executor"
+FIXED_DIAG_KEYS = {
+    "tree_file", "state", "root", "running", "last_result", "runs", "ticks", "early_ticks",
+    "tick_rate_hz", "achieved_rate_hz", "tick_ms_last", "tick_ms_worst", "overruns", "refused",
+}
+
+
+class BenchError(RuntimeError):
+    """A measurement could not be made (the message says which and why)."""
+
+
+def log(msg: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+# --------------------------------------------------------------------------------------
+# Environment: must be settled before rclpy is imported
+# --------------------------------------------------------------------------------------
+def setup_env(domain: int | None) -> dict[str, str]:
+    notes = {}
+    if os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") != "LOCALHOST":
+        if "ROS_AUTOMATIC_DISCOVERY_RANGE" in os.environ:
+            notes["ROS_AUTOMATIC_DISCOVERY_RANGE"] = f"was {os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']!r}, forced to LOCALHOST"
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    if os.environ.pop("ROS_STATIC_PEERS", None) is not None:
+        notes["ROS_STATIC_PEERS"] = "removed (peers off localhost are never contacted)"
+    os.environ["ROS_DOMAIN_ID"] = str(domain if domain is not None else 60 + os.getpid() % 30)
+    return notes
+
+
+def load_ros() -> None:
+    """Import rclpy and the message types into module globals (after setup_env)."""
+    global rclpy, ActionServer, CancelResponse, GoalResponse, MultiThreadedExecutor
+    global SingleThreadedExecutor, ReentrantCallbackGroup, SignalHandlerOptions
+    global Bool, Empty, DiagnosticArray, Fibonacci
+    import rclpy  # noqa: F811
+    from diagnostic_msgs.msg import DiagnosticArray  # noqa: F811
+    from rclpy.action import ActionServer, CancelResponse, GoalResponse  # noqa: F811
+    from rclpy.callback_groups import ReentrantCallbackGroup  # noqa: F811
+    from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor  # noqa: F811
+    from rclpy.signals import SignalHandlerOptions  # noqa: F811
+    from std_msgs.msg import Bool, Empty  # noqa: F811
+    from test_msgs.action import Fibonacci  # noqa: F811
+
+
+# --------------------------------------------------------------------------------------
+# The executor subprocess
+# --------------------------------------------------------------------------------------
+EXECUTOR_OVERRIDE: list[str] = []
+
+
+def executor_command() -> str:
+    if EXECUTOR_OVERRIDE:
+        return EXECUTOR_OVERRIDE[0]
+    sibling = Path(sys.executable).with_name("bt_executor")
+    if sibling.exists():
+        return str(sibling)
+    found = shutil.which("bt_executor")
+    if not found:
+        raise BenchError("bt_executor not found next to this Python nor on PATH (pip install -e '.[ros]')")
+    return found
+
+
+def _param_text(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)  # always with a '.', so ROS reads a double
+    return str(value)
+
+
+CHILDREN: list["ExecutorProc"] = []
+
+
+class ExecutorProc:
+    """One bt_executor subprocess with its log file; stop() is idempotent."""
+
+    def __init__(self, label: str, tree_path: str, params: dict[str, Any], log_dir: str) -> None:
+        self.label = label
+        self.log_path = os.path.join(log_dir, f"executor-{label}.log")
+        self.args = [executor_command(), "--ros-args", "-r", f"__ns:={NAMESPACE}", "-p", f"tree_file:={tree_path}"]
+        for key, value in params.items():
+            self.args += ["-p", f"{key}:={_param_text(value)}"]
+        self._log = open(self.log_path, "w", encoding="utf-8")
+        self.proc = subprocess.Popen(self.args, stdin=subprocess.DEVNULL, stdout=self._log,
+                                     stderr=subprocess.STDOUT, env=os.environ.copy())
+        self.pid = self.proc.pid
+        CHILDREN.append(self)
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def check_alive(self) -> None:
+        if not self.alive():
+            raise BenchError(f"executor {self.label} exited with {self.proc.returncode}:\n{self.tail()}")
+
+    def tail(self, lines: int = 15) -> str:
+        try:
+            self._log.flush()
+            with open(self.log_path, encoding="utf-8", errors="replace") as f:
+                return "".join(f.readlines()[-lines:])
+        except OSError:
+            return "(no log)"
+
+    def cpu_seconds(self) -> float:
+        """utime + stime of the whole process (all threads), in seconds."""
+        with open(f"/proc/{self.pid}/stat", encoding="ascii") as f:
+            text = f.read()
+        fields = text[text.rindex(")") + 2:].split()  # fields from 3 (state) on
+        utime, stime = int(fields[11]), int(fields[12])  # fields 14 and 15
+        return (utime + stime) / os.sysconf("SC_CLK_TCK")
+
+    def status_kib(self, key: str) -> int:
+        with open(f"/proc/{self.pid}/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith(key + ":"):
+                    return int(line.split()[1])
+        raise BenchError(f"{key} not in /proc/{self.pid}/status")
+
+    def stop(self) -> int | None:
+        if self.proc.poll() is None:
+            try:
+                self.proc.send_signal(signal.SIGINT)
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                log(f"executor {self.label} ignored SIGINT for 10 s; killing it")
+                self.proc.kill()
+                try:
+                    self.proc.wait(timeout=5)
+                except subprocess.TimeoutExpired:
+                    pass
+        if not self._log.closed:
+            self._log.close()
+        if self in CHILDREN:
+            CHILDREN.remove(self)
+        return self.proc.returncode
+
+
+class Spinner:
+    """An rclpy executor spinning its nodes in a daemon thread."""
+
+    def __init__(self, executor: Any, nodes: list[Any]) -> None:
+        self.executor = executor
+        for node in nodes:
+            executor.add_node(node)
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception as exc:  # noqa: BLE001 - shutdown races
+            if rclpy.ok():
+                log(f"spinner stopped: {exc!r}")
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=5.0)
+        self.thread.join(timeout=5.0)
+
+
+def wait_for(predicate: Callable[[], Any], timeout: float, what: str, proc: ExecutorProc | None = None,
+             step: float = 0.02) -> Any:
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if proc is not None:
+            proc.check_alive()
+        if time.monotonic() >= deadline:
+            extra = f"\nexecutor log tail:\n{proc.tail()}" if proc is not None else ""
+            raise BenchError(f"timed out after {timeout:g} s waiting for {what}{extra}")
+        time.sleep(step)
+
+
+def diag_values(msg: Any) -> dict[str, str] | None:
+    for status in msg.status:
+        if status.name == EXECUTOR_NAME:
+            return {kv.key: kv.value for kv in status.values}
+    return None
+
+
+def pct(values: list[float], q: float) -> float:
+    """Percentile by linear interpolation (q in 0..100)."""
+    xs = sorted(values)
+    if not xs:
+        return float("nan")
+    k = (len(xs) - 1) * q / 100.0
+    lo = int(k)
+    hi = min(lo + 1, len(xs) - 1)
+    return xs[lo] + (xs[hi] - xs[lo]) * (k - lo)
+
+
+# --------------------------------------------------------------------------------------
+# 1. Reaction latency
+# --------------------------------------------------------------------------------------
+REACTION_TREE = """\
+root:
+  retry:
+    name: keep_going
+    attempts: -1
+    child:
+      reactive_sequence:
+        name: guarded
+        children:
+          - condition: {name: estop_ok, topic: estop_ok, type: std_msgs/msg/Bool, expr: "msg.data"}
+          - action: {name: work, ros_action: work, type: test_msgs/action/Fibonacci, goal: {order: 1}, timeout: 600}
+"""
+
+
+@dataclass
+class ReactionConfig:
+    key: str
+    tick_rate_hz: float
+    early_ticks: bool
+
+    @property
+    def label(self) -> str:
+        return f"({self.key}) {self.tick_rate_hz:g} Hz, early ticks {'on' if self.early_ticks else 'off'}"
+
+
+REACTION_CONFIGS = [
+    ReactionConfig("a", 10.0, True),
+    ReactionConfig("b", 10.0, False),
+    ReactionConfig("c", 100.0, True),
+]
+
+
+SERVER_MODES = ("single", "multi")
+
+
+class ReactionDriver:
+    """estop_ok publisher, the 'work' Fibonacci action server and a /diagnostics probe.
+
+    Two designs of the action server, chosen with --server:
+      * ``single`` (default): a SingleThreadedExecutor. An accepted goal is held
+        (``handle_accepted_callback`` does not execute it yet); the cancel callback
+        stamps the time and triggers a guard condition, whose callback then executes
+        the goal, which ends CANCELED at once. Nothing ever blocks the one thread.
+      * ``multi``: a MultiThreadedExecutor (4 threads) with a ReentrantCallbackGroup;
+        the goal executes at once and its execute callback waits (in a pool thread)
+        until cancel is requested.
+    For the tree both are the same: the goal is accepted and runs until cancelled.
+    """
+
+    def __init__(self, mode: str = "single") -> None:
+        if mode not in SERVER_MODES:
+            raise ValueError(mode)
+        self.mode = mode
+        self.node = rclpy.create_node("bench_driver", namespace=NAMESPACE)
+        group = ReentrantCallbackGroup() if mode == "multi" else None
+        self.pub = self.node.create_publisher(Bool, "estop_ok", 10)
+        self.lock = threading.Lock()
+        self.started = threading.Event()
+        self.cancelled = threading.Event()
+        self.started_ns = 0
+        self.cancel_ns: int | None = None
+        self.current: bytes | None = None
+        self.goal_events: dict[bytes, threading.Event] = {}
+        self.held: list[Any] = []  # single: accepted goals not executed yet
+        self.cancel_seen: set[bytes] = set()
+        self.goals = 0
+        self.stray_cancels = 0
+        self.stopping = False
+        self.diag: dict[str, str] | None = None
+        extra = {} if mode == "multi" else {"handle_accepted_callback": self._accepted}
+        self.server = ActionServer(
+            self.node, Fibonacci, "work",
+            execute_callback=self._execute if mode == "multi" else self._execute_held,
+            goal_callback=lambda _goal: GoalResponse.ACCEPT,
+            cancel_callback=self._cancel,
+            callback_group=group,
+            **extra,
+        )
+        self.finisher = self.node.create_guard_condition(self._finish_held, callback_group=group)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10, callback_group=group)
+        executor = MultiThreadedExecutor(num_threads=4) if mode == "multi" else SingleThreadedExecutor()
+        self.spinner = Spinner(executor, [self.node])
+
+    def _on_diag(self, msg: Any) -> None:
+        values = diag_values(msg)
+        if values is not None:
+            self.diag = values
+
+    def _goal_started(self, goal_handle: Any) -> bytes:
+        now = time.monotonic_ns()
+        gid = bytes(goal_handle.goal_id.uuid)
+        with self.lock:
+            self.current = gid
+            self.started_ns = now
+            self.goals += 1
+        self.started.set()
+        return gid
+
+    # -- single: hold the accepted goal, execute it only once it is cancelled ----------
+    def _accepted(self, goal_handle: Any) -> None:
+        self._goal_started(goal_handle)
+        with self.lock:
+            self.held.append(goal_handle)
+
+    def _finish_held(self) -> None:
+        with self.lock:
+            ready = [g for g in self.held if g.is_cancel_requested or self.stopping]
+            self.held = [g for g in self.held if g not in ready]
+            # A cancel accepted a moment ago whose goal is not CANCELING yet: look again.
+            again = any(bytes(g.goal_id.uuid) in self.cancel_seen for g in self.held)
+        for goal_handle in ready:
+            goal_handle.execute()  # runs _execute_held, which ends the goal
+        if again:
+            self.finisher.trigger()
+
+    def _execute_held(self, goal_handle: Any) -> Any:
+        gid = bytes(goal_handle.goal_id.uuid)
+        with self.lock:
+            self.goal_events.pop(gid, None)
+            self.cancel_seen.discard(gid)
+        try:
+            if goal_handle.is_cancel_requested:
+                goal_handle.canceled()
+            else:
+                goal_handle.abort()
+        except Exception:  # noqa: BLE001 - the handle may already be gone at shutdown
+            pass
+        return Fibonacci.Result()
+
+    # -- multi: execute at once, wait in a pool thread for the cancel ---------------
+    def _execute(self, goal_handle: Any) -> Any:
+        event = threading.Event()
+        gid = bytes(goal_handle.goal_id.uuid)
+        with self.lock:
+            self.goal_events[gid] = event
+        self._goal_started(goal_handle)
+        # The cancel callback sets the event; the goal turns CANCELING right after it returns.
+        deadline = None
+        while not self.stopping and not goal_handle.is_cancel_requested:
+            if event.wait(0.05):
+                deadline = deadline or time.monotonic() + 2.0
+                if time.monotonic() > deadline:
+                    break
+                time.sleep(0.0005)
+        return self._execute_held(goal_handle)
+
+    def _cancel(self, goal_handle: Any) -> Any:
+        now = time.monotonic_ns()
+        gid = bytes(goal_handle.goal_id.uuid)
+        with self.lock:
+            if gid == self.current and self.cancel_ns is None:
+                self.cancel_ns = now
+                self.cancelled.set()
+            else:
+                self.stray_cancels += 1
+            event = self.goal_events.get(gid)
+            self.cancel_seen.add(gid)
+        if event is not None:
+            event.set()
+        if self.mode == "single":
+            self.finisher.trigger()
+        return CancelResponse.ACCEPT
+
+    def arm(self, timeout: float, proc: ExecutorProc) -> float:
+        """Publish estop_ok=True at ~20 Hz until a new goal executes; returns ms from the first True."""
+        with self.lock:
+            self.current = None
+            self.cancel_ns = None
+        self.cancelled.clear()
+        self.started.clear()
+        first = time.monotonic_ns()
+        deadline = time.monotonic() + timeout
+        while True:
+            self.pub.publish(Bool(data=True))
+            if self.started.wait(0.05):
+                break
+            proc.check_alive()
+            if time.monotonic() > deadline:
+                raise BenchError(f"no goal executing {timeout:g} s after estop_ok=True\n{proc.tail()}")
+        with self.lock:
+            return (self.started_ns - first) / 1e6
+
+    def trip(self, timeout: float) -> tuple[int, int | None]:
+        """Publish estop_ok=False; (publish ns, cancel-callback ns or None if none came)."""
+        t0 = time.monotonic_ns()
+        self.pub.publish(Bool(data=False))
+        if not self.cancelled.wait(timeout):
+            return t0, None
+        with self.lock:
+            return t0, self.cancel_ns
+
+    def close(self) -> None:
+        self.stopping = True
+        with self.lock:
+            events = list(self.goal_events.values())
+        for event in events:
+            event.set()
+        if self.mode == "single":
+            self.finisher.trigger()
+            time.sleep(0.05)
+        self.spinner.close()
+        try:
+            self.server.destroy()
+        except Exception:  # noqa: BLE001
+            pass
+        self.node.destroy_node()
+
+
+def run_reaction(cfg: ReactionConfig, reps: int, warmup_reps: int, tmp: str, server: str = "single") -> dict[str, Any]:
+    tree_path = os.path.join(tmp, "reaction.yaml")
+    Path(tree_path).write_text(REACTION_TREE, encoding="utf-8")
+    params = {"tick_rate_hz": cfg.tick_rate_hz, "early_ticks": cfg.early_ticks}
+    log(f"reaction {cfg.label}: starting bt_executor, {warmup_reps} warm-up + {reps} repetitions")
+    driver = ReactionDriver(server)
+    proc = None
+    try:
+        proc = ExecutorProc(f"reaction-{cfg.key}", tree_path, params, tmp)
+        latencies: list[float] = []
+        rearm: list[float] = []
+        stamps: list[tuple[int, int | None]] = []  # (publish ns, cancel ns), CLOCK_MONOTONIC
+        lost = 0
+        started = time.monotonic()
+        for i in range(warmup_reps + reps):
+            first = i == 0
+            arm_ms = driver.arm(timeout=30.0 if first else 10.0, proc=proc)
+            time.sleep(random.uniform(0.030, 0.130))
+            t0, t1 = driver.trip(timeout=5.0)
+            if i < warmup_reps:
+                continue
+            rearm.append(arm_ms)
+            stamps.append((t0, t1))
+            if t1 is None:
+                lost += 1
+                log(f"  repetition {i - warmup_reps}: no cancel request within 5 s")
+            else:
+                latencies.append((t1 - t0) / 1e6)
+        elapsed = time.monotonic() - started
+        # One last /diagnostics (status_period 1 s) for the executor's own counters.
+        seen = driver.diag
+        wait_for(lambda: driver.diag is not seen, 3.0, "a /diagnostics message", proc)
+        diag = dict(driver.diag or {})
+        rss_kib = proc.status_kib("VmRSS")
+    finally:
+        if proc is not None:
+            proc.stop()
+        driver.close()
+    if not latencies:
+        raise BenchError(f"reaction {cfg.label}: no latency sample")
+    res = {
+        "kind": "reaction", "config": cfg.key, "label": cfg.label, "tick_rate_hz": cfg.tick_rate_hz,
+        "early_ticks": cfg.early_ticks, "reps": reps, "lost": lost, "samples_ms": latencies,
+        "p50_ms": pct(latencies, 50), "p90_ms": pct(latencies, 90), "p99_ms": pct(latencies, 99),
+        "max_ms": max(latencies), "mean_ms": statistics.fmean(latencies), "min_ms": min(latencies),
+        "stamps_ns": stamps, "rearm_ms": rearm, "rearm_p50_ms": pct(rearm, 50), "rearm_p99_ms": pct(rearm, 99),
+        "executor_ticks": int(diag.get("ticks", "0")), "executor_early_ticks": int(diag.get("early_ticks", "0")),
+        "executor_tick_ms_worst": float(diag.get("tick_ms_worst", "nan")),
+        "server": server, "stray_cancels": driver.stray_cancels, "goals": driver.goals, "rss_mib": rss_kib / 1024.0,
+        "wall_s": elapsed,
+    }
+    log(f"  p50 {res['p50_ms']:.2f} / p90 {res['p90_ms']:.2f} / p99 {res['p99_ms']:.2f} / max "
+        f"{res['max_ms']:.2f} ms, mean {res['mean_ms']:.2f} ms, lost {lost}, {elapsed:.1f} s")
+    return res
+
+
+# --------------------------------------------------------------------------------------
+# 2 and 3. CPU, tick jitter and memory at 100 Hz
+# --------------------------------------------------------------------------------------
+CPU_SHAPES = ("repeat", "reactive")
+
+
+def generated_tree(n_nodes: int, shape: str = "repeat") -> str:
+    """A tree of n_nodes nodes (n_nodes >= 4) whose every node is ticked on every tick.
+
+    repeat:   repeat(count -1) -> sequence -> [tick publisher, then check "x > 0" /
+              always_success / set {y: "x + 1"} in turn]. The repeat's run counter
+              changes on every tick, so the ~/tree snapshot changes on every tick.
+    reactive: reactive_sequence -> [tick publisher, the same mix, wait 10^6 s]. The
+              root stays RUNNING and re-ticks every child; nothing in the ~/tree
+              snapshot changes from tick to tick.
+    """
+    cycle = ('check: "x > 0"', "always_success: {}", 'set: {values: {y: "x + 1"}}')
+    tick_leaf = "action: {name: tick, topic: tick, type: std_msgs/msg/Empty}"
+    if shape == "repeat":
+        head = ["  repeat:", "    name: forever", "    count: -1", "    child:",
+                "      sequence:", "        name: body", "        children:"]
+        indent, fillers, tail = "          - ", n_nodes - 3, []
+    elif shape == "reactive":
+        head = ["  reactive_sequence:", "    name: guarded", "    children:"]
+        indent, fillers, tail = "      - ", n_nodes - 3, ["wait: {name: forever, seconds: 1000000}"]
+    else:
+        raise ValueError(shape)
+    lines = ["blackboard: {x: 1, y: 0}", "root:", *head, indent + tick_leaf]
+    lines += [indent + cycle[i % 3] for i in range(fillers)]
+    lines += [indent + t for t in tail]
+    return "\n".join(lines) + "\n"
+
+
+class TickProbe:
+    """Timestamps /tick receipts and keeps the executor's latest /diagnostics."""
+
+    def __init__(self) -> None:
+        self.node = rclpy.create_node("bench_probe", namespace=NAMESPACE)
+        self.receipts: list[int] = []
+        self.diag: dict[str, str] | None = None
+        self.diag_ns = 0
+        self.node.create_subscription(Empty, "tick", self._on_tick, 100)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        self.spinner = Spinner(SingleThreadedExecutor(), [self.node])
+
+    def _on_tick(self, _msg: Any) -> None:
+        self.receipts.append(time.monotonic_ns())
+
+    def _on_diag(self, msg: Any) -> None:
+        values = diag_values(msg)
+        if values is not None:
+            self.diag, self.diag_ns = values, time.monotonic_ns()
+
+    def next_diag(self, after_ns: int, timeout: float, proc: ExecutorProc) -> tuple[int, dict[str, str]]:
+        wait_for(lambda: self.diag_ns > after_ns, timeout, "a /diagnostics message", proc)
+        return self.diag_ns, dict(self.diag or {})
+
+    def close(self) -> None:
+        self.spinner.close()
+        self.node.destroy_node()
+
+
+def run_cpu(label: str, n_nodes: int, shape: str, rate_hz: float, warmup_s: float, duration_s: float,
+            tmp: str) -> dict[str, Any]:
+    from bt_ros.loader import load_file
+
+    tree_path = os.path.join(tmp, f"cpu-{shape}-{n_nodes}.yaml")
+    Path(tree_path).write_text(generated_tree(n_nodes, shape), encoding="utf-8")
+    loaded = load_file(tree_path)  # checks the file here, and counts its nodes
+    nodes = len(loaded.nodes)
+    del loaded
+    log(f"cpu {label}: {nodes}-node tree at {rate_hz:g} Hz, warm-up {warmup_s:g} s, window {duration_s:g} s")
+    probe = TickProbe()
+    proc = None
+    try:
+        proc = ExecutorProc(f"cpu-{shape}-{n_nodes}", tree_path, {"tick_rate_hz": rate_hz}, tmp)
+        wait_for(lambda: probe.receipts, 30.0, "the first /tick message", proc)
+        time.sleep(warmup_s)
+        proc.check_alive()
+        _, diag0 = probe.next_diag(0, 3.0, proc)
+        diag0_ns = probe.diag_ns
+        n0 = len(probe.receipts)
+        cpu0, wall0, self0 = proc.cpu_seconds(), time.monotonic(), time.process_time()
+        end = wall0 + duration_s
+        while time.monotonic() < end:
+            time.sleep(min(0.2, max(0.0, end - time.monotonic())))
+            proc.check_alive()
+        cpu1, wall1, self1 = proc.cpu_seconds(), time.monotonic(), time.process_time()
+        n1 = len(probe.receipts)
+        rss_kib, hwm_kib = proc.status_kib("VmRSS"), proc.status_kib("VmHWM")
+        threads = proc.status_kib("Threads")
+        diag1_ns, diag1 = probe.next_diag(int(wall1 * 1e9), 3.0, proc)
+    finally:
+        if proc is not None:
+            proc.stop()
+        probe.close()
+
+    wall = wall1 - wall0
+    stamps = probe.receipts[n0:n1]
+    periods = [(b - a) / 1e6 for a, b in zip(stamps, stamps[1:])]
+    nominal = 1000.0 / rate_hz
+    errors = [p - nominal for p in periods]
+    abs_err = [abs(e) for e in errors]
+    node_statuses = {k: v for k, v in diag1.items() if k not in FIXED_DIAG_KEYS}
+    visited = sum(1 for v in node_statuses.values() if not v.startswith("IDLE"))
+    diag_span = (diag1_ns - diag0_ns) / 1e9
+    res = {
+        "kind": "cpu", "label": label, "shape": shape, "nodes": nodes, "tick_rate_hz": rate_hz,
+        "warmup_s": warmup_s, "window_s": wall,
+        "cpu_pct": 100.0 * (cpu1 - cpu0) / wall, "driver_cpu_pct": 100.0 * (self1 - self0) / wall,
+        "ticks_received": len(stamps),
+        "achieved_hz_topic": (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1e9) if len(stamps) > 1 else 0.0,
+        "period_err_p50_ms": pct(errors, 50), "period_abs_err_p99_ms": pct(abs_err, 99),
+        "period_abs_err_max_ms": max(abs_err) if abs_err else float("nan"),
+        "diag_achieved_rate_hz": float(diag1.get("achieved_rate_hz", "nan")),
+        "diag_rate_over_window_hz": (int(diag1["ticks"]) - int(diag0["ticks"])) / diag_span if diag_span > 0 else float("nan"),
+        "tick_ms_last": float(diag1.get("tick_ms_last", "nan")),
+        "tick_ms_worst": float(diag1.get("tick_ms_worst", "nan")),
+        "overruns_total": int(diag1.get("overruns", "0")),
+        "overruns_window": int(diag1.get("overruns", "0")) - int(diag0.get("overruns", "0")),
+        "ticks_total": int(diag1.get("ticks", "0")),
+        "node_statuses": len(node_statuses), "nodes_not_idle": visited,
+        "root_status": diag1.get("root", ""),
+        "rss_mib": rss_kib / 1024.0, "hwm_mib": hwm_kib / 1024.0, "threads": threads,
+    }
+    if visited != nodes:
+        log(f"  warning: {visited} of {nodes} nodes were not IDLE after the last tick")
+    log(f"  CPU {res['cpu_pct']:.1f}% of a core, {res['achieved_hz_topic']:.2f} Hz on /tick, "
+        f"tick_ms_last {res['tick_ms_last']:.3f}, RSS {res['rss_mib']:.1f} MiB")
+    return res
+
+
+def foreign_nodes(wait_s: float = 1.5) -> list[str]:
+    """ROS nodes of other processes visible on this domain (they share its DDS traffic)."""
+    node = rclpy.create_node("bench_look", namespace=NAMESPACE)
+    try:
+        time.sleep(wait_s)  # discovery
+        names = [f"{ns.rstrip('/')}/{name}" for name, ns in node.get_node_names_and_namespaces()]
+    finally:
+        node.destroy_node()
+    return sorted(n for n in names if not n.startswith(NAMESPACE + "/"))
+
+
+# --------------------------------------------------------------------------------------
+# Report
+# --------------------------------------------------------------------------------------
+def cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def git_head() -> str:
+    try:
+        head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain"], capture_output=True,
+                               text=True, timeout=10).stdout.strip()
+        return head + (" (working tree modified)" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def machine_info(env_notes: dict[str, str]) -> dict[str, Any]:
+    from importlib import metadata
+
+    def version(dist: str) -> str:
+        try:
+            return metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            return "?"
+
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            mem_gib = int(f.readline().split()[1]) / 1024 / 1024
+    except (OSError, ValueError, IndexError):
+        mem_gib = float("nan")
+    return {
+        "kind": "meta",
+        "cpu": cpu_model(),
+        "cpus": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "mem_gib": round(mem_gib, 1),
+        "python": f"{platform.python_implementation()} {platform.python_version()}",
+        "kernel": platform.release(),
+        "rclpy": version("ros_jazzy_rclpy"),
+        "rmw": os.environ.get("RMW_IMPLEMENTATION") or "rmw_fastrtps_cpp (default)",
+        "bt_ros_head": git_head(),
+        "domain_id": os.environ["ROS_DOMAIN_ID"],
+        "discovery_range": os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"],
+        "loadavg_start": os.getloadavg(),
+        "env_notes": env_notes,
+        "started_utc": time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime()),
+    }
+
+
+def _f(x: float, digits: int = 2) -> str:
+    return "–" if x != x else f"{x:.{digits}f}"
+
+
+def verdict(ok: bool) -> str:
+    return "**PASS**" if ok else "**FAIL**"
+
+
+def report(meta: dict[str, Any], reactions: list[dict], cpus: list[dict], args: argparse.Namespace,
+           wall_s: float, errors: list[str]) -> tuple[str, dict[str, Any]]:
+    out: list[str] = []
+    out.append(f"Machine: {meta['cpu']} ({meta['cpus']} CPUs), {meta['mem_gib']} GiB, kernel {meta['kernel']} | "
+               f"{meta['python']} | rclpy {meta['rclpy']}, {meta['rmw']} | bt_ros HEAD {meta['bt_ros_head']} | "
+               f"ROS_DOMAIN_ID {meta['domain_id']}, discovery LOCALHOST | 1-min load avg at start / end "
+               f"{meta['loadavg_start'][0]:.2f} / {os.getloadavg()[0]:.2f} | "
+               f"other nodes on the domain: {len(meta.get('foreign_nodes', []))} | {'--quick' if args.quick else 'full run'}, {wall_s:.0f} s")
+    out.append("")
+    out.append("**1. Reaction latency**: estop_ok=False published → cancel request at the action server "
+               f"(ms; {reactions[0]['reps'] if reactions else 0} repetitions per row after 3 warm-up ones)")
+    out.append("")
+    out.append("| config | p50 | p90 | p99 | max | mean | lost | re-arm p50 / p99 | executor ticks (early) | target | result |")
+    out.append("|---|---|---|---|---|---|---|---|---|---|---|")
+    summary: list[dict[str, Any]] = []
+    for r in reactions:
+        if r["config"] == "a":
+            target = f"p99 < {TARGET_REACTION_P99_MS:g} ms"
+            ok = r["p99_ms"] < TARGET_REACTION_P99_MS and r["lost"] == 0
+            result = verdict(ok)
+            summary.append({"target": f"reaction p99 < {TARGET_REACTION_P99_MS:g} ms (10 Hz, early ticks)",
+                            "measured": f"{r['p99_ms']:.2f} ms", "pass": ok})
+        elif r["config"] == "b":
+            target = f"reference: ~{PERIODIC_REFERENCE_MS:g} ms mean"
+            ok = 0.7 * PERIODIC_REFERENCE_MS <= r["mean_ms"] <= 1.3 * PERIODIC_REFERENCE_MS
+            result = "as expected" if ok else "differs"
+        else:
+            target, result = "–", "–"
+        out.append(f"| {r['label']} | {_f(r['p50_ms'])} | {_f(r['p90_ms'])} | {_f(r['p99_ms'])} | "
+                   f"{_f(r['max_ms'])} | {_f(r['mean_ms'])} | {r['lost']} | {_f(r['rearm_p50_ms'])} / "
+                   f"{_f(r['rearm_p99_ms'])} | {r['executor_ticks']} ({r['executor_early_ticks']}) | "
+                   f"{target} | {result} |")
+    out.append("")
+    out.append("**2–3. CPU, tick period and memory of the executor at 100 Hz** "
+               f"(window {cpus[0]['window_s']:.0f} s after a {cpus[0]['warmup_s']:g} s warm-up)" if cpus else
+               "**2–3. CPU and memory**: not measured")
+    out.append("")
+    out.append("| tree | nodes visited / nodes | CPU % of a core | achieved Hz: /tick receipts / diag achieved_rate_hz | "
+               "period err p50 / abs p99 / abs max ms | tick_ms last / worst | overruns window / total | "
+               "VmRSS (VmHWM) MiB | driver CPU % |")
+    out.append("|---|---|---|---|---|---|---|---|---|")
+    for c in cpus:
+        out.append(f"| {c['label']} | {c['nodes_not_idle']} / {c['nodes']} | {_f(c['cpu_pct'], 1)} | "
+                   f"{_f(c['achieved_hz_topic'])} / {_f(c['diag_achieved_rate_hz'])} | "
+                   f"{_f(c['period_err_p50_ms'], 3)} / {_f(c['period_abs_err_p99_ms'])} / {_f(c['period_abs_err_max_ms'])} | "
+                   f"{_f(c['tick_ms_last'], 3)} / {_f(c['tick_ms_worst'], 3)} | "
+                   f"{c['overruns_window']} / {c['overruns_total']} | {_f(c['rss_mib'], 1)} ({_f(c['hwm_mib'], 1)}) | "
+                   f"{_f(c['driver_cpu_pct'], 1)} |")
+    big = [c for c in cpus if c["nodes"] >= 100]
+    for c in big:
+        summary.append({"target": f"CPU < {TARGET_CPU_PCT:g}% of one core at 100 Hz ({c['label']})",
+                        "measured": f"{c['cpu_pct']:.1f}%", "pass": c["cpu_pct"] < TARGET_CPU_PCT})
+    for c in cpus:
+        summary.append({"target": f"VmRSS < {TARGET_RSS_MIB:g} MiB ({c['label']})",
+                        "measured": f"{c['rss_mib']:.1f} MiB", "pass": c["rss_mib"] < TARGET_RSS_MIB})
+    out.append("")
+    out.append("**Targets**")
+    out.append("")
+    out.append("| target | measured | result |")
+    out.append("|---|---|---|")
+    for s in summary:
+        out.append(f"| {s['target']} | {s['measured']} | {verdict(s['pass'])} |")
+    for e in errors:
+        out.append(f"| (not measured) {e.splitlines()[0]} | – | **FAIL** |")
+    missed = [s["target"] for s in summary if not s["pass"]] + errors
+    out.append("")
+    out.append("All targets met." if not missed else f"Missed: {'; '.join(m.splitlines()[0] for m in missed)}.")
+    return "\n".join(out), {"kind": "summary", "targets": summary, "errors": errors, "wall_s": wall_s}
+
+
+# --------------------------------------------------------------------------------------
+# Main
+# --------------------------------------------------------------------------------------
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="30 repetitions, 5 s CPU windows (< 90 s)")
+    ap.add_argument("--json", metavar="FILE", help="append JSON-lines records to FILE")
+    ap.add_argument("--domain", type=int, help="ROS_DOMAIN_ID (default 60 + pid %% 30)")
+    ap.add_argument("--reps", type=int, help="reaction repetitions per configuration (default 200, --quick 30)")
+    ap.add_argument("--cpu-seconds", type=float, help="CPU window per tree (default 20, --quick 5)")
+    ap.add_argument("--warmup", type=float, default=3.0, help="seconds of ticking before the CPU window (3)")
+    ap.add_argument("--nodes", type=int, default=1000, help="size of the generated CPU tree (1000)")
+    ap.add_argument("--server", choices=SERVER_MODES, default="single",
+                    help="design of the driver's action server (see ReactionDriver; default single)")
+    ap.add_argument("--only", choices=("reaction", "cpu"), help="run one part only")
+    ap.add_argument("--executor", metavar="PATH", help="executable to run instead of the venv's bt_executor "
+                    "(e.g. an instrumented wrapper; it gets the same --ros-args)")
+    ap.add_argument("--keep-logs", action="store_true", help="keep the executor logs and tree files")
+    args = ap.parse_args(argv)
+    if args.domain is not None and not 0 <= args.domain <= 101:
+        ap.error("--domain must be 0..101")
+    if args.reps is None:
+        args.reps = 30 if args.quick else 200
+    if args.cpu_seconds is None:
+        args.cpu_seconds = 5.0 if args.quick else 20.0
+    if args.nodes < 4:
+        ap.error("--nodes must be at least 4")
+    return args
+
+
+def _on_sigterm(signum: int, _frame: Any) -> None:
+    raise SystemExit(128 + signum)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    env_notes = setup_env(args.domain)
+    if args.executor:
+        EXECUTOR_OVERRIDE.append(args.executor)
+    load_ros()
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    meta = machine_info(env_notes)
+    log(f"ROS_DOMAIN_ID={meta['domain_id']}, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, "
+        f"bt_executor = {executor_command()}")
+    tmp = tempfile.mkdtemp(prefix="bt_ros_bench_executor_")
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    meta["namespace"] = NAMESPACE
+    meta["foreign_nodes"] = foreign_nodes()
+    if meta["foreign_nodes"]:
+        log(f"warning: {len(meta['foreign_nodes'])} ROS node(s) of other processes share ROS_DOMAIN_ID "
+            f"{meta['domain_id']} ({', '.join(meta['foreign_nodes'][:5])}); this run's names are kept apart "
+            f"under {NAMESPACE}, but their traffic shares the machine (use --domain N for a quiet domain)")
+    started = time.monotonic()
+    reactions: list[dict] = []
+    cpus: list[dict] = []
+    errors: list[str] = []
+    ok = False
+    try:
+        if args.only in (None, "reaction"):
+            for cfg in REACTION_CONFIGS:
+                try:
+                    reactions.append(run_reaction(cfg, args.reps, 3, tmp, args.server))
+                except BenchError as exc:
+                    log(f"reaction {cfg.label} failed: {exc}")
+                    errors.append(f"reaction {cfg.label}: {exc}")
+        if args.only in (None, "cpu"):
+            runs = [(f"repeat root, {args.nodes} nodes", args.nodes, "repeat"),
+                    (f"reactive root, {args.nodes} nodes", args.nodes, "reactive"),
+                    ("repeat root, 4 nodes", 4, "repeat")]
+            for label, n, shape in runs:
+                try:
+                    cpus.append(run_cpu(label, n, shape, 100.0, args.warmup, args.cpu_seconds, tmp))
+                except BenchError as exc:
+                    log(f"cpu {label} failed: {exc}")
+                    errors.append(f"cpu {label}: {exc}")
+        wall = time.monotonic() - started
+        text, summary = report(meta, reactions, cpus, args, wall, errors)
+        print(text, flush=True)
+        if args.json:
+            with open(args.json, "a", encoding="utf-8") as f:
+                for record in [meta, *reactions, *cpus, summary]:
+                    f.write(json.dumps(record) + "\n")
+        ok = not errors and all(s["pass"] for s in summary["targets"])
+        log(f"done in {wall:.0f} s")
+    finally:
+        for child in list(CHILDREN):
+            child.stop()
+        if rclpy.ok():
+            rclpy.shutdown()
+        if args.keep_logs or errors:
+            log(f"executor logs and trees kept in {tmp}")
+        else:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:  # children were stopped in main's finally block
+        print("interrupted", file=sys.stderr)
+        sys.exit(130)
