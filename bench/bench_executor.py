@@ -177,6 +177,10 @@ def _param_text(value: Any) -> str:
 CHILDREN: list["ExecutorProc"] = []
 
 
+#: The bt_executor `executor` parameter for every run (set from --executor-type).
+EXECUTOR_TYPE = ["single"]
+
+
 class ExecutorProc:
     """One bt_executor subprocess with its log file; stop() is idempotent."""
 
@@ -184,7 +188,7 @@ class ExecutorProc:
         self.label = label
         self.log_path = os.path.join(log_dir, f"executor-{label}.log")
         self.args = [executor_command(), "--ros-args", "-r", f"__ns:={NAMESPACE}", "-p", f"tree_file:={tree_path}"]
-        for key, value in params.items():
+        for key, value in {**params, "executor": EXECUTOR_TYPE[0]}.items():
             self.args += ["-p", f"{key}:={_param_text(value)}"]
         self._log = open(self.log_path, "w", encoding="utf-8")
         self.proc = subprocess.Popen(self.args, stdin=subprocess.DEVNULL, stdout=self._log,
@@ -859,7 +863,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--executor", metavar="PATH", help="executable to run instead of the venv's bt_executor "
                     "(e.g. an instrumented wrapper; it gets the same --ros-args)")
     ap.add_argument("--keep-logs", action="store_true", help="keep the executor logs and tree files")
+    ap.add_argument("--executor-type", choices=("single", "events"), default="single",
+                    help="bt_executor's `executor` parameter: rclpy SingleThreadedExecutor or EventsExecutor")
     args = ap.parse_args(argv)
+    EXECUTOR_TYPE[0] = args.executor_type
     if args.domain is not None and not 0 <= args.domain <= 101:
         ap.error("--domain must be 0..101")
     if args.reps is None:

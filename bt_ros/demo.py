@@ -29,6 +29,7 @@ SIM_PARAMS = {
     "pregrasp_miss_every": 2,
     "fail_grasp_every": 3,
 }
+EXTRA = os.environ.get("BT_ROS_DEMO_EXTRA", "").split()
 _TIMES = ("motion_time", "gripper_time")
 _RATES = ("battery_drain_rate", "battery_charge_rate")
 
@@ -81,7 +82,7 @@ def run_demo(headless: bool = False, speed: float = 1.0, timeout: float = 180.0,
     sim = Child("bt_ros_sim", [python, "-m", "bt_ros.sim.robot", "--ros-args", *sim_arguments(speed)], log_dir, env)
     executor = Child("bt_executor", [python, "-m", "bt_ros.ros.executor", "--ros-args",
                                      "-p", f"tree_file:={tree_path}", "-p", "tick_rate_hz:=10.0",
-                                     "-p", "tree_topic_period:=0.0"], log_dir, env)
+                                     "-p", "tree_topic_period:=0.0", *EXTRA], log_dir, env)
     try:
         return _watch(sim, executor, headless, timeout, out, tree_path, log_dir)
     finally:

@@ -72,10 +72,11 @@ class Check(Node):
     def bind(self, ctx: Context) -> None:
         super().bind(ctx)
         self._data = ctx.blackboard.data
+        self._holds = self.expr.holds
 
     def tick(self) -> Status:
         try:
-            ok = self.expr.holds(self._data)
+            ok = self._holds(self._data)
         except EvaluationError as exc:
             self.reason = str(exc)
             self.status = FAILURE
@@ -123,7 +124,7 @@ class SetValues(Node):
         try:
             if self._one is not None:  # the common case, without building a dict
                 key, value = self._one
-                data[key] = value.evaluate(data) if isinstance(value, Expression) else value
+                data[key] = value.evaluate(data) if value.__class__ is Expression else value
                 bb.revision += 1
             else:
                 bb.update({k: v.evaluate(data) if isinstance(v, Expression) else v for k, v in self.values.items()})

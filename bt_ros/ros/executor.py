@@ -78,6 +78,7 @@ class BtExecutor(RosNode):
         p("early_tick_min_interval", 0.002, _describe("Shortest gap between two ticks caused by early-tick requests, seconds (rate limit).", 0.0, 1.0))
         p("tree_topic_period", 0.1, _describe("Shortest gap between two ~/tree snapshots, seconds (published only on change).", 0.0, 10.0))
         p("diagnostics_node_statuses", True, _describe("List every node's status by path in the /diagnostics values."))
+        p("executor", "single", _describe("rclpy executor: 'single' (SingleThreadedExecutor) or 'events' (rclpy.experimental.EventsExecutor, less CPU per callback; experimental in Jazzy). Read at start.", read_only=True))
 
         self._clock_ros = self.get_clock()
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -119,7 +120,6 @@ class BtExecutor(RosNode):
         self.create_service(Trigger, "~/start", self._srv_start)
         self.create_service(Trigger, "~/stop", self._srv_stop)
         self.create_service(Trigger, "~/reload", self._srv_reload)
-        self._guard = self.create_guard_condition(self._on_early_tick)
         self._tick_timer = self.create_timer(1.0 / self.state.tick_rate_hz, self._on_timer)
         self._status_timer = self.create_timer(self._param("status_period"), self._on_status_timer)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -197,17 +197,20 @@ class BtExecutor(RosNode):
 
         Called from a callback on the executor thread, it ticks right there when the rate
         limit allows (saving a round through the wait set); otherwise, or when a tick is
-        in progress, the guard condition brings the tick as soon as possible.
+        in progress, a one-shot timer brings the tick as soon as the limit allows.
         """
         if not self._early_enabled:
             return
-        if not self._ticking and self.now_wall() - self._last_tick_wall >= self._early_min:
+        wait = self._early_min - (self.now_wall() - self._last_tick_wall)
+        if not self._ticking and wait <= 0:
             self._tick(early=True)
             return
         if self._early_wanted:
             return
         self._early_wanted = True
-        self._guard.trigger()
+        # A one-shot steady-clock timer rather than a guard condition: the EventsExecutor
+        # supports no guard conditions.
+        self._retry_timer = self.create_timer(max(wait, 1e-4), self._on_retry_timer, clock=self._steady)
 
     def request_tick_at(self, when: float) -> None:
         """Ask for a tick at ROS time ``when`` (a wait ends, a timeout expires)."""
@@ -241,21 +244,12 @@ class BtExecutor(RosNode):
             self.request_tick()
         self._arm_deadline()
 
-    def _on_early_tick(self) -> None:
-        if not self._early_wanted:
-            return
-        wait = self._early_min - (self.now_wall() - self._last_tick_wall)
-        if wait > 0:
-            if self._retry_timer is None:
-                self._retry_timer = self.create_timer(wait, self._on_retry_timer, clock=self._steady)
-            return
-        self._tick(early=True)
-
     def _on_retry_timer(self) -> None:
         if self._retry_timer is not None:
             self.destroy_timer(self._retry_timer)
             self._retry_timer = None
         if self._early_wanted:
+            self._early_wanted = False
             self._tick(early=True)
 
     def _tick(self, early: bool) -> None:
@@ -438,11 +432,23 @@ class BtExecutor(RosNode):
         self.binding.destroy_all()
 
 
+def make_executor(node: BtExecutor) -> Any:
+    """The executor the ``executor`` parameter names (both run every callback on one thread)."""
+    kind = node.get_parameter("executor").value
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
+    if kind != "single":
+        node.get_logger().error(f"executor must be 'single' or 'events', got {kind!r}; using 'single'")
+    return SingleThreadedExecutor()
+
+
 def main(args: list[str] | None = None) -> int:
     """Console script ``bt_executor``: ``bt_executor --ros-args -p tree_file:=tree.yaml``."""
     rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     node = BtExecutor()
-    executor = SingleThreadedExecutor()
+    executor = make_executor(node)
     executor.add_node(node)
 
     try:
