@@ -148,7 +148,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_watch(args: argparse.Namespace) -> int:
     from bt_ros.watch import watch
 
-    return watch(args.node, once=args.once)
+    return watch(args.node, once=args.once, discovery_timeout=args.discovery_timeout)
 
 
 def cmd_render(args: argparse.Namespace) -> int:
@@ -229,6 +229,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("watch", help="live view of a running executor (its ~/tree topic)")
     p.add_argument("node", nargs="?", metavar="NODE", help="executor node name, e.g. /bt_executor (default: the only one)")
     p.add_argument("--once", action="store_true", help="print one snapshot and exit")
+    p.add_argument("--discovery-timeout", type=float, default=5.0, metavar="S",
+                   help="how long to look for executors when NODE is not given (default 5 s)")
     p.set_defaults(func=cmd_watch)
 
     p = sub.add_parser("schema", help="print the JSON Schema of tree files (for editors)")

@@ -160,12 +160,16 @@ def watch(target: str | None, once: bool = False, discovery_timeout: float = 3.0
     screen: Screen | None = None
     try:
         if target is None:
+            # Discovery trickles in: wait until the list has stayed the same for a second.
             deadline = time.monotonic() + discovery_timeout
             found: list[str] = []
+            stable_since = time.monotonic()
             while time.monotonic() < deadline:
                 executor.spin_once(timeout_sec=0.1)
-                found = find_executors(node)
-                if found and time.monotonic() > deadline - discovery_timeout / 2:
+                now_found = find_executors(node)
+                if now_found != found:
+                    found, stable_since = now_found, time.monotonic()
+                elif found and time.monotonic() - stable_since >= 1.0:
                     break
             if not found:
                 print(f"no bt_executor found within {discovery_timeout:g} s (looked for */tree topics); "

@@ -71,7 +71,14 @@ def test_watch_prints_a_snapshot_of_the_only_executor_when_not_on_a_terminal(exe
 def test_watch_lists_the_executors_when_several_run_and_none_is_named(executor):
     executor("left")
     executor("right")
-    time.sleep(1.0)
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from ros_helpers import Peer
+
+    with Peer() as peer:  # both are up and publishing before watch looks
+        names: set = set()
+        peer.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: names.update(s.name for s in m.status), 20)
+        peer.spin_until(lambda: {"/left", "/right"} <= names, timeout=20)
     result = run("watch", timeout=60)
     assert result.returncode == 2
     assert "bt_ros watch /left" in result.stdout and "bt_ros watch /right" in result.stdout
