@@ -35,7 +35,7 @@ from bt_ros.diagnostics import TreeLoadError
 from bt_ros.loader import load_file
 from bt_ros.node import Context
 from bt_ros.ros.binding import RosBinding
-from bt_ros.ros.process import StopOnSignal, close, spin_until_stopped
+from bt_ros.ros.process import StopOnSignal, close, spin_until_stopped, wants_help
 from bt_ros.ros.status_report import ExecutorState, TickStats, diagnostic_values, headline, snapshot
 from bt_ros.status import RUNNING, Status
 from bt_ros.tree import Tree
@@ -432,6 +432,17 @@ class BtExecutor(RosNode):
         self.binding.destroy_all()
 
 
+USAGE = """usage: bt_executor --ros-args -p tree_file:=TREE.yaml [-p NAME:=VALUE ...] [--params-file FILE]
+
+Runs a bt_ros behavior tree as a ROS 2 node (also: ros2 run bt_ros bt_executor ...).
+TREE may be a path or package://PKG/path. Parameters (ros2 param describe shows each):
+  tree_file, tick_rate_hz (10), autostart (true), on_finish (stop|restart), status_period (1.0),
+  early_ticks (true), early_tick_min_interval (0.002), tree_topic_period (0.1),
+  diagnostics_node_statuses (true), executor (single|events), use_sim_time
+Publishes /diagnostics and ~/tree; services ~/start, ~/stop, ~/reload (std_srvs/Trigger).
+Watch it with: ros2 topic echo /diagnostics, or bt_ros watch"""
+
+
 def make_executor(node: BtExecutor) -> Any:
     """The executor the ``executor`` parameter names (both run every callback on one thread)."""
     kind = node.get_parameter("executor").value
@@ -446,6 +457,10 @@ def make_executor(node: BtExecutor) -> Any:
 
 def main(args: list[str] | None = None) -> int:
     """Console script ``bt_executor``: ``bt_executor --ros-args -p tree_file:=tree.yaml``."""
+    argv = args if args is not None else sys.argv
+    if wants_help(argv):
+        print(USAGE)
+        return 0
     rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     node = BtExecutor()
     executor = make_executor(node)

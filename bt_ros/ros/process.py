@@ -34,6 +34,12 @@ class StopOnSignal:
             signal.signal(s, handler)
 
 
+def wants_help(argv: list[str]) -> bool:
+    """``-h``/``--help`` before any ``--ros-args`` (ROS arguments never mean help)."""
+    user = argv[1: argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
+    return any(a in ("-h", "--help") for a in user)
+
+
 def spin_until_stopped(executor: Any, stop: StopOnSignal, period: float = 0.2) -> None:
     """Spin (waking at least every ``period`` s to notice a signal) until asked to stop."""
     while rclpy.ok() and not stop.requested:

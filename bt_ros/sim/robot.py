@@ -42,7 +42,7 @@ from sensor_msgs.msg import BatteryState
 from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
 
-from bt_ros.ros.process import StopOnSignal, close, spin_until_stopped
+from bt_ros.ros.process import StopOnSignal, close, spin_until_stopped, wants_help
 
 PLACES = {"home": (0.0, 0.0), "object": (3.0, 1.0), "dock": (-1.0, 2.0)}
 
@@ -258,6 +258,11 @@ def _near(a: tuple[float, float], b: tuple[float, float]) -> bool:
 
 def main(args: list[str] | None = None) -> int:
     """Console script ``bt_ros_sim``: ``bt_ros_sim --ros-args -p battery_drain_rate:=0.1``."""
+    argv = args if args is not None else sys.argv
+    if wants_help(argv):
+        print(__doc__.split("\n\n", 1)[1].rsplit("\n\nThreading:", 1)[0]
+              + "\n\nusage: bt_ros_sim [--ros-args -p NAME:=VALUE ...]  (ros2 param describe /bt_ros_sim lists them)")
+        return 0
     rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     node = SimRobot()
     executor = MultiThreadedExecutor(num_threads=8)
