@@ -91,6 +91,7 @@ from typing import Any, Callable
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+from machine import cpu_model  # noqa: E402  bench/machine.py, beside this script
 
 # Targets of the brief.
 TARGET_REACTION_P99_MS = 5.0
@@ -713,15 +714,6 @@ def foreign_nodes(wait_s: float = 1.5) -> list[str]:
 # --------------------------------------------------------------------------------------
 # Report
 # --------------------------------------------------------------------------------------
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def git_head() -> str:

@@ -60,6 +60,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import bt_ros  # noqa: E402  (after the path fix so the checkout is used)
 from bt_ros import SUCCESS, load_string  # noqa: E402
+from machine import cpu_model  # noqa: E402  bench/machine.py, beside this script
 
 try:
     import py_trees
@@ -394,15 +395,6 @@ def measure(engines: dict[str, Engine], reps: int, rep_s: float) -> dict[str, li
 # --------------------------------------------------------------------------------------
 # Reporting
 # --------------------------------------------------------------------------------------
-def cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def btcpp_version() -> str | None:

@@ -57,6 +57,19 @@ class RosHarness:
         assert value, f"condition not met within {timeout} s"
         return value
 
+    def start(self) -> None:
+        """Start a tree loaded with autostart:=false through the executor's ~/start service."""
+        from std_srvs.srv import Trigger
+
+        client = self.peer.create_client(Trigger, f"{self.bt.get_fully_qualified_name()}/start")
+        try:
+            self.spin_until(client.service_is_ready, 5.0)
+            future = client.call_async(Trigger.Request())
+            self.spin_until(future.done, 5.0)
+            assert future.result().success
+        finally:
+            self.peer.destroy_client(client)
+
     def status(self, path: str):
         return self.tree.statuses()[path]
 

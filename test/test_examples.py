@@ -79,16 +79,6 @@ def story(events: list[tuple[str, str]]) -> list[tuple[str, str]]:
     return out
 
 
-def start(h: RosHarness) -> None:
-    """Start a tree loaded with autostart:=false through the executor's ~/start."""
-    client = h.peer.create_client(Trigger, "/bt_executor/start")
-    try:
-        h.spin_until(client.service_is_ready, 5.0)
-        future = client.call_async(Trigger.Request())
-        h.spin_until(future.done, 5.0)
-        assert future.result().success
-    finally:
-        h.peer.destroy_client(client)
 
 
 # ---------------------------------------------------------------------------------
@@ -381,7 +371,7 @@ def test_a_deploy_that_never_answers_fails_the_pipeline_at_the_deadline_and_its_
         ci.calls = calls  # one log for the servers of both contexts
         probe = h.peer.create_client(Trigger, "ci/deploy")
         h.spin_until(probe.service_is_ready, timeout=10)  # so the deadline measures the call, not discovery
-        start(h)
+        h.start()
         assert finished(h, timeout=10) is FAILURE
         failed_at = time.monotonic()
         assert calls == ["build", "test", "deploy"]

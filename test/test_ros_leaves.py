@@ -45,16 +45,6 @@ def finished(h: RosHarness, timeout: float = 5.0, runs: int = 1):
     return h.tree.root.status
 
 
-def start(h: RosHarness) -> None:
-    """Start a tree loaded with autostart:=false through the executor's ~/start service."""
-    client = h.peer.create_client(Trigger, "/bt_executor/start")
-    try:
-        h.spin_until(client.service_is_ready, 5.0)
-        future = client.call_async(Trigger.Request())
-        h.spin_until(future.done, 5.0)
-        assert future.result().success
-    finally:
-        h.peer.destroy_client(client)
 
 
 def leaf(h: RosHarness, path: str):
@@ -257,7 +247,7 @@ root:
         h.peer.create_subscription(Range, "range", ranges.append, 10)
         h.peer.create_subscription(String, "chatter", texts.append, 10)
         h.spin_until(lambda: h.bt.count_subscribers("/range") >= 1 and h.bt.count_subscribers("/chatter") >= 1)
-        start(h)
+        h.start()
         assert finished(h) is SUCCESS
         assert h.tree.tick_count == 1  # both published and succeeded on the first tick
         h.spin_until(lambda: ranges and texts, 3.0)
