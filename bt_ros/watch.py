@@ -16,6 +16,9 @@ from typing import Any, Callable, TextIO
 
 from bt_ros.display import SYMBOLS
 
+#: Seconds ``bt_ros watch`` without NODE looks for executors before it picks one.
+MIN_DISCOVERY = 3.5  # Fast DDS re-announces participants every ~3 s after its first burst
+
 RESET, BOLD, DIM = "\x1b[0m", "\x1b[1m", "\x1b[2m"
 COLOURS = {"RUNNING": "\x1b[33m", "SUCCESS": "\x1b[32m", "FAILURE": "\x1b[31m", "IDLE": "\x1b[90m"}
 MARKS = {"RUNNING": "*", "SUCCESS": "✓", "FAILURE": "✗", "IDLE": "·"}
@@ -160,16 +163,20 @@ def watch(target: str | None, once: bool = False, discovery_timeout: float = 3.0
     screen: Screen | None = None
     try:
         if target is None:
-            # Discovery trickles in: wait until the list has stayed the same for a second.
-            deadline = time.monotonic() + discovery_timeout
+            # Discovery trickles in (a new participant learns of the others over a second or
+            # two): look for at least MIN_DISCOVERY s, then until the list has been stable
+            # for a second, at most discovery_timeout s.
+            started = time.monotonic()
+            deadline = started + max(discovery_timeout, MIN_DISCOVERY)
             found: list[str] = []
-            stable_since = time.monotonic()
+            stable_since = started
             while time.monotonic() < deadline:
                 executor.spin_once(timeout_sec=0.1)
                 now_found = find_executors(node)
+                now = time.monotonic()
                 if now_found != found:
-                    found, stable_since = now_found, time.monotonic()
-                elif found and time.monotonic() - stable_since >= 1.0:
+                    found, stable_since = now_found, now
+                elif found and now - started >= MIN_DISCOVERY and now - stable_since >= 1.0:
                     break
             if not found:
                 print(f"no bt_executor found within {discovery_timeout:g} s (looked for */tree topics); "
