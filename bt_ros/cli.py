@@ -229,8 +229,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("watch", help="live view of a running executor (its ~/tree topic)")
     p.add_argument("node", nargs="?", metavar="NODE", help="executor node name, e.g. /bt_executor (default: the only one)")
     p.add_argument("--once", action="store_true", help="print one snapshot and exit")
-    p.add_argument("--discovery-timeout", type=float, default=6.0, metavar="S",
-                   help="how long to look for executors when NODE is not given (default 6 s)")
+    p.add_argument("--discovery-timeout", type=float, default=8.0, metavar="S",
+                   help="how long at most to look for executors when NODE is not given (default 8 s)")
     p.set_defaults(func=cmd_watch)
 
     p = sub.add_parser("schema", help="print the JSON Schema of tree files (for editors)")

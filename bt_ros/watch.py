@@ -18,6 +18,8 @@ from bt_ros.display import SYMBOLS
 
 #: Seconds ``bt_ros watch`` without NODE looks for executors before it picks one.
 MIN_DISCOVERY = 3.5  # Fast DDS re-announces participants every ~3 s after its first burst
+#: ...and until the list of executors has not changed for this long.
+STABLE_DISCOVERY = 3.0
 
 RESET, BOLD, DIM = "\x1b[0m", "\x1b[1m", "\x1b[2m"
 COLOURS = {"RUNNING": "\x1b[33m", "SUCCESS": "\x1b[32m", "FAILURE": "\x1b[31m", "IDLE": "\x1b[90m"}
@@ -163,9 +165,9 @@ def watch(target: str | None, once: bool = False, discovery_timeout: float = 3.0
     screen: Screen | None = None
     try:
         if target is None:
-            # Discovery trickles in (a new participant learns of the others over a second or
-            # two): look for at least MIN_DISCOVERY s, then until the list has been stable
-            # for a second, at most discovery_timeout s.
+            # Discovery trickles in (a new participant may learn of another only at its next
+            # announcement, every ~3 s): look for at least MIN_DISCOVERY s, then until the
+            # list has been stable for STABLE_DISCOVERY s, at most discovery_timeout s.
             started = time.monotonic()
             deadline = started + max(discovery_timeout, MIN_DISCOVERY)
             found: list[str] = []
@@ -176,7 +178,7 @@ def watch(target: str | None, once: bool = False, discovery_timeout: float = 3.0
                 now = time.monotonic()
                 if now_found != found:
                     found, stable_since = now_found, now
-                elif found and now - started >= MIN_DISCOVERY and now - stable_since >= 1.0:
+                elif found and now - started >= MIN_DISCOVERY and now - stable_since >= STABLE_DISCOVERY:
                     break
             if not found:
                 print(f"no bt_executor found within {discovery_timeout:g} s (looked for */tree topics); "

@@ -79,7 +79,7 @@ def test_watch_lists_the_executors_when_several_run_and_none_is_named(executor):
         names: set = set()
         peer.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: names.update(s.name for s in m.status), 20)
         peer.spin_until(lambda: {"/left", "/right"} <= names, timeout=20)
-    result = run("watch", timeout=60)
+    result = run("watch", "--discovery-timeout", "15", timeout=60)
     assert result.returncode == 2
     assert "bt_ros watch /left" in result.stdout and "bt_ros watch /right" in result.stdout
     named = run("watch", "/right", "--once", timeout=60)
