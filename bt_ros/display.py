@@ -1,7 +1,6 @@
 """Drawing trees: indented text with the seed paper's symbols, and Graphviz DOT."""
 from __future__ import annotations
 
-import json
 from typing import Any
 
 from bt_ros.node import Node

@@ -81,7 +81,7 @@ class _Loader:
         return [d for d in self.problems if d.severity == "error"]
 
     # -- files ---------------------------------------------------------------------
-    def read_file(self, path: str, stack: tuple[str, ...], mark_in_parent: tuple[str, Mark] | None) -> Any:
+    def read_file(self, path: str, mark_in_parent: tuple[str, Mark] | None) -> Any:
         where = mark_in_parent or (path, NOWHERE)
         try:
             with open(path, encoding="utf-8") as f:
@@ -129,7 +129,7 @@ class _Loader:
             if len(stack) >= MAX_INCLUDE_DEPTH:
                 self.error(file, inc_mark, f"includes nested deeper than {MAX_INCLUDE_DEPTH}")
                 continue
-            included = self.read_file(target, stack, (file, inc_mark))
+            included = self.read_file(target, (file, inc_mark))
             if included is None:
                 continue
             sub, _, _ = self.collect(included, target, (*stack, real), top=False)
@@ -492,9 +492,6 @@ class NodeBuilder:
                 ok = False
         return ok
 
-    def note_writes(self, keys: set[str]) -> None:
-        self._loader.writes |= keys
-
 
 def load_file(path: str, registry: Registry | None = None, resolve: Resolver | None = None,
               library: bool = False) -> Tree | None:
@@ -513,7 +510,7 @@ def load_file(path: str, registry: Registry | None = None, resolve: Resolver | N
         except PackagePathError as exc:
             raise TreeLoadError([Diagnostic(path, 0, 0, str(exc))]) from None
     real = os.path.realpath(path)
-    data = loader.read_file(path, (), None)
+    data = loader.read_file(path, None)
     return _finish(loader, data, path, (real,))
 
 

@@ -94,7 +94,7 @@ class Registry:
             try:
                 obj = ep.load()
                 for cls in obj if isinstance(obj, (list, tuple)) else [obj]:
-                    if cls.CATEGORY != "leaf" and not getattr(cls, "ALLOW_NON_LEAF", False):
+                    if cls.CATEGORY != "leaf":
                         raise RegistryError(f"{cls.__qualname__} is not a leaf")
                     if self.get(cls.KIND) is not cls:
                         self.register(cls)

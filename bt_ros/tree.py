@@ -87,12 +87,21 @@ class Tree:
                 stack.append((children[i], status is not IDLE and node.child_active(i)))
 
     def running_leaves(self) -> list[Node]:
-        """The deepest RUNNING nodes (several under a parallel)."""
-        return [
-            n
-            for n in self.nodes
-            if n.status is RUNNING and not any(c.status is RUNNING for c in n.children)
-        ]
+        """The deepest RUNNING nodes (several under a parallel), in tree order.
+
+        Descends through RUNNING nodes only (a node that is not RUNNING has no RUNNING
+        descendant), so it costs the depth of the tree, not its size.
+        """
+        out: list[Node] = []
+        stack = [self.root] if self.root.status is RUNNING else []
+        while stack:
+            node = stack.pop()
+            running = [c for c in node.children if c.status is RUNNING]
+            if running:
+                stack.extend(reversed(running))
+            else:
+                out.append(node)
+        return out
 
     def failure(self) -> tuple[str, str] | None:
         """(path, reason) of the node that made the last run fail, or None."""
@@ -111,9 +120,11 @@ class Tree:
                 return node.path, "failed"
             node = failed[-1]
 
-    def snapshot(self) -> dict[str, Any]:
-        """A JSON-ready description of structure, statuses, reasons and blackboard."""
-        statuses = self.statuses()
+    def snapshot(self, statuses: dict[str, Status] | None = None) -> dict[str, Any]:
+        """A JSON-ready description of structure, statuses, reasons and blackboard
+        (``statuses``: a result of :meth:`statuses` the caller already has)."""
+        if statuses is None:
+            statuses = self.statuses()
 
         def describe(node: Node) -> dict[str, Any]:
             item: dict[str, Any] = {

@@ -8,7 +8,7 @@ import textwrap
 import pytest
 
 from bt_ros import SUCCESS, TreeLoadError, load_file, load_string
-from bt_ros.composites import Fallback, Parallel, ReactiveSequence, Sequence
+from bt_ros.composites import Fallback, Parallel, Sequence
 
 
 def load(text: str, **kw):

@@ -94,7 +94,6 @@ class BtExecutor(RosNode):
         )
         self._last_headline: tuple[Any, ...] = ()
         self._last_diag = 0.0
-        self._last_tree_pub = -1e9
         self._early_wanted = False
         self._early_enabled = bool(self._param("early_ticks"))
         self._early_min = float(self._param("early_tick_min_interval"))
@@ -333,15 +332,15 @@ class BtExecutor(RosNode):
                 return
         self._last_tree_check = now
         tree = self.tree
+        statuses = None if tree is None else tree.statuses()
         signature = (
             id(tree), self.state.running, self.state.last_result, self.state.refused,
-            None if tree is None else (tree.blackboard.revision, tuple(tree.statuses().values())),
+            None if tree is None else (tree.blackboard.revision, tuple(statuses.values())),  # type: ignore[union-attr]
         )
         if signature == self._tree_signature and not force:
             return
         self._tree_signature = signature
-        self._last_tree_pub = now
-        doc = snapshot(tree, self.state)
+        doc = snapshot(tree, self.state, statuses)
         stats = self.state.stats
         doc["stats"] = {"ticks": stats.count, "achieved_rate_hz": round(stats.achieved_hz, 2),
                         "tick_ms_last": round(stats.last_ms, 3), "tick_ms_worst": round(stats.worst_ms, 3),

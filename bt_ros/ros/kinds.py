@@ -19,8 +19,6 @@ from bt_ros.node import Leaf, Node
 from bt_ros.ros.qos import QOS_SCHEMA, parse_qos
 from bt_ros.templates import compile_template, compile_value
 
-Problem = "str | tuple[str, tuple, str]"
-
 _NAME_TOKEN = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 
@@ -66,6 +64,7 @@ EXPRESSION_MAP = FieldType("expression map", _expression_map, {"type": "object",
 QOS = FieldType("qos", _qos, QOS_SCHEMA)
 
 TYPE = Field("type", STRING, "Interface type, e.g. std_msgs/msg/String, std_srvs/srv/Trigger, test_msgs/action/Fibonacci.", required=True)
+TOPIC = Field("topic", STRING, "Topic to subscribe to.", required=True)
 QOS_FIELD = Field("qos", QOS, "QoS: a preset (default, sensor_data, latched) or {depth, reliability, durability, history}.")
 
 
@@ -228,7 +227,7 @@ class Condition(_TopicKind):
     KIND = "condition"
     LOCALS = frozenset({"msg"})
     FIELDS = (
-        Field("topic", STRING, "Topic to subscribe to.", required=True),
+        TOPIC,
         TYPE,
         Field("expr", EXPRESSION, "Condition over msg (the latest message) and the blackboard.", required=True),
         QOS_FIELD,
@@ -251,7 +250,7 @@ class WaitFor(_TopicKind):
     KIND = "wait_for"
     LOCALS = frozenset({"msg"})
     FIELDS = (
-        Field("topic", STRING, "Topic to subscribe to.", required=True),
+        TOPIC,
         TYPE,
         Field("expr", EXPRESSION, "Condition over msg (each new message) and the blackboard.", required=True),
         QOS_FIELD,

@@ -12,7 +12,7 @@ Instances are created by :mod:`bt_ros.ros.kinds` from checked tree-file fields.
 from __future__ import annotations
 
 from collections import OrderedDict, deque
-from typing import Any, Callable, Mapping
+from typing import Any, Mapping
 
 from bt_ros.expressions import EvaluationError, Expression
 from bt_ros.node import Context, Leaf, Node
@@ -43,14 +43,6 @@ class _Message:
         if self._fixed is not None:
             return self._fixed
         return build_message(self.msg_type, self.values.render(data))  # type: ignore[union-attr]
-
-
-def _truth(expr: Expression, data: Mapping[str, Any], local: Mapping[str, Any]) -> bool:
-    """Whether ``expr`` holds. A value without a truth value (``msg.covariance > 0`` is
-    a numpy array: fixed-size array fields are numpy arrays) is an EvaluationError, so
-    it fails the node instead of raising out of a tick or a subscription callback and
-    taking the executor down."""
-    return expr.holds(data, local)
 
 
 def _store(stores: Mapping[str, Expression], data: dict, blackboard: Any, local: Mapping[str, Any]) -> None:
@@ -177,7 +169,7 @@ class ServiceCall(RosLeaf):
         data = self.bb.data
         try:
             if self.success is not None:
-                ok = _truth(self.success, data, local)
+                ok = self.success.holds(data, local)
             else:
                 ok = bool(response.success) if self.default_success else True
             if self.store:
@@ -376,7 +368,7 @@ class ActionGoal(RosLeaf):
         local = {"result": result, "status": "SUCCEEDED"}
         data = self.bb.data
         try:
-            ok = True if self.success is None else _truth(self.success, data, local)
+            ok = True if self.success is None else self.success.holds(data, local)
             if self.store:
                 _store(self.store, data, self.bb, local)
         except EvaluationError as exc:
@@ -442,7 +434,7 @@ class TopicCondition(Node):
 
     def _holds(self, msg: Any) -> bool:
         try:
-            return _truth(self.expr, self.data, {"msg": msg})
+            return self.expr.holds(self.data, {"msg": msg})
         except EvaluationError:
             return False
 
@@ -468,7 +460,7 @@ class TopicCondition(Node):
                 self.status = FAILURE
                 return FAILURE
         try:
-            ok = _truth(self.expr, self.data, {"msg": msg})
+            ok = self.expr.holds(self.data, {"msg": msg})
         except EvaluationError as exc:
             self.last = False
             self.reason = str(exc)
@@ -514,7 +506,7 @@ class WaitForTopic(RosLeaf):
         if not self.armed or self.matched is not None:
             return
         try:
-            ok = _truth(self.expr, self.bb.data, {"msg": msg})
+            ok = self.expr.holds(self.bb.data, {"msg": msg})
         except EvaluationError:
             ok = False
         if ok:
@@ -549,5 +541,3 @@ class WaitForTopic(RosLeaf):
     def details(self) -> str:
         return f"{self.topic}: {self.expr.source}"
 
-
-MakeLeaf = Callable[..., Node]

@@ -64,17 +64,8 @@ class ExecutorState:
 
 
 def running_paths(tree: Tree) -> list[str]:
-    """Paths of the deepest RUNNING nodes, found by descending through RUNNING nodes only."""
-    out: list[str] = []
-    stack = [tree.root] if tree.root.status is RUNNING else []
-    while stack:
-        node = stack.pop()
-        running = [c for c in node.children if c.status is RUNNING]
-        if running:
-            stack.extend(reversed(running))
-        else:
-            out.append(node.path)
-    return out
+    """Paths of the deepest RUNNING nodes."""
+    return [node.path for node in tree.running_leaves()]
 
 
 def headline(tree: Tree | None, state: ExecutorState) -> tuple[bytes, str]:
@@ -136,7 +127,7 @@ def diagnostic_values(tree: Tree | None, state: ExecutorState, node_statuses: bo
     return values
 
 
-def snapshot(tree: Tree | None, state: ExecutorState) -> dict[str, Any]:
+def snapshot(tree: Tree | None, state: ExecutorState, statuses: dict[str, Status] | None = None) -> dict[str, Any]:
     """The ~/tree document: structure, statuses, reasons, blackboard, and executor state."""
     doc: dict[str, Any] = {
         "node": state.name,
@@ -146,14 +137,6 @@ def snapshot(tree: Tree | None, state: ExecutorState) -> dict[str, Any]:
         "refused": state.refused,
     }
     if tree is not None:
-        doc.update(tree.snapshot())
+        doc.update(tree.snapshot(statuses))
         doc["running"] = running_paths(tree)
     return doc
-
-
-def level_name(level: bytes) -> str:
-    return {OK: "OK", WARN: "WARN", ERROR: "ERROR"}[level]
-
-
-def status_from_name(name: str) -> Status:
-    return Status[name]
