@@ -134,7 +134,9 @@ def test_diagnostics_and_tree_snapshots_describe_the_running_tree(write_tree, ex
     trees: list = []
     peer.node.create_subscription(String, "/bt_executor/tree", lambda m: trees.append(json.loads(m.data)), LATCHED)
     peer.spin_until(lambda: len(diags) >= 3 and trees and trees[-1]["blackboard"]["n"] >= 2, timeout=15)
-    status = diags[-1]
+    # Between two runs of the repeat (one tick) the repeat itself is the deepest RUNNING
+    # node; take the latest report from inside a run.
+    status = peer.spin_until(lambda: next((d for d in reversed(diags) if "/loop/" in d.message), None), timeout=10)
     assert status.level == b"\x00"
     assert status.message.startswith("RUNNING: repeat/loop/")
     v = values(status)
