@@ -41,6 +41,9 @@ class RosBinding:
         self.request_tick = request_tick
         self._entities: dict[tuple, Any] = {}
         self._used: set[tuple] = set()
+        #: Subscriptions of the current tree whose last message is state a condition
+        #: reads (not an event to wait for): the first tick waits for them to arrive.
+        self._state_keys: set[tuple] = set()
 
     def _get(self, key: tuple, make: Callable[[], Any]) -> Any:
         self._used.add(key)
@@ -54,7 +57,17 @@ class RosBinding:
         return self._get(("pub", topic, msg_type, qos),
                          lambda: self.node.create_publisher(msg_type, topic, to_profile(qos)))
 
-    def subscription(self, topic: str, msg_type: type, qos: tuple) -> TopicCache:
+    def subscription(self, topic: str, msg_type: type, qos: tuple, state: bool = False) -> TopicCache:
+        """The shared cache of one subscription.
+
+        ``state=True`` (conditions): the topic carries state the tree reads, so the
+        executor holds the first tick of a new tree until a message arrived (see
+        :meth:`awaiting_first_message`) instead of failing on DDS discovery latency.
+        """
+        key = ("sub", topic, msg_type, qos)
+        if state:
+            self._state_keys.add(key)
+
         def make() -> TopicCache:
             cache = TopicCache(topic)
 
@@ -62,6 +75,8 @@ class RosBinding:
                 cache.msg = msg
                 cache.stamp = self.clock()
                 cache.count += 1
+                if cache.count == 1 and key in self._state_keys:
+                    self.request_tick()  # a tree waiting for its first state message may start
                 for listener in tuple(cache.listeners):
                     try:
                         listener(msg)
@@ -72,7 +87,16 @@ class RosBinding:
             cache.subscription = self.node.create_subscription(msg_type, topic, on_message, to_profile(qos))
             return cache
 
-        return self._get(("sub", topic, msg_type, qos), make)
+        return self._get(key, make)
+
+    def awaiting_first_message(self) -> list[str]:
+        """Resolved names of the current tree's state topics that have had no message yet."""
+        names = []
+        for key in sorted(self._state_keys & self._used, key=lambda k: k[1]):
+            cache = self._entities.get(key)
+            if cache is not None and cache.count == 0:
+                names.append(self.resolved(cache.topic))
+        return list(dict.fromkeys(names))
 
     def service_client(self, name: str, srv_type: type) -> Any:
         return self._get(("srv", name, srv_type), lambda: self.node.create_client(srv_type, name))
@@ -86,6 +110,7 @@ class RosBinding:
     def begin(self) -> None:
         """Start recording which entities the tree being bound uses."""
         self._used = set()
+        self._state_keys = set()
 
     def retain_used(self) -> None:
         """Destroy what the current tree does not use (after a reload)."""
