@@ -18,9 +18,7 @@ from bt_ros.ros.interfaces import (
     describe_type,
     fields_of,
     format_path,
-    get_path,
     import_interface,
-    message_to_data,
 )
 
 from geometry_msgs.msg import Point, Pose, PoseStamped
@@ -604,12 +602,25 @@ def test_build_message_results_pass_the_generated_setter_checks():
     assert msg._check_fields is True  # the generated setters checked every assignment
 
 
+def _as_data(value):
+    """A message as the plain dicts and lists a tree file would give."""
+    if hasattr(type(value), "get_fields_and_field_types"):
+        return {name: _as_data(getattr(value, name)) for name in type(value).get_fields_and_field_types()}
+    if isinstance(value, numpy.ndarray):
+        return value.tolist()
+    if isinstance(value, (list, tuple, array.array)):
+        return [_as_data(item) for item in value]
+    if isinstance(value, bytes) and len(value) == 1:
+        return value[0]
+    return value
+
+
 def test_build_message_round_trips_every_test_msgs_fixture():
     names = ["Arrays", "BasicTypes", "BoundedPlainSequences", "BoundedSequences", "Builtins", "Constants",
              "Defaults", "Empty", "MultiNested", "Nested", "Strings", "UnboundedSequences", "WStrings"]
     for name in names:
         for msg in message_fixtures.get_test_msg(name):
-            data = message_to_data(msg, max_depth=20, max_items=1000)
+            data = _as_data(msg)
             rebuilt = build_message(type(msg), data)
             assert rebuilt == msg, name
 
@@ -623,122 +634,13 @@ def test_interface_error_is_a_value_error_and_keeps_message_and_path():
     assert format_path(()) == ""
 
 
-# --------------------------------------------------------------------------- get_path
-
-
-def _path_message() -> Path:
-    return build_message(Path, {
-        "header": {"frame_id": "map"},
-        "poses": [{"header": {"frame_id": "a"}}, {"pose": {"position": {"x": 7}}}],
-    })
-
-
-def test_get_path_follows_dotted_fields_and_indexes():
-    msg = _path_message()
-    assert get_path(msg, "header.frame_id") == "map"
-    assert get_path(msg, "poses[0].header.frame_id") == "a"
-    assert get_path(msg, "poses[1].pose.position.x") == 7.0
-    assert get_path(msg, "poses[-1].pose.position.x") == 7.0
-    assert isinstance(get_path(msg, "poses[0].header"), type(msg.header))
-    assert get_path(msg, "") is msg
-
-
-def test_get_path_reads_numeric_arrays_as_python_numbers():
-    camera = build_message(CameraInfo, {"k": [1, 2, 3, 4, 5, 6, 7, 8, 9], "d": [0.25]})
-    assert get_path(camera, "k[4]") == 5.0 and type(get_path(camera, "k[4]")) is float
-    assert get_path(camera, "d[0]") == 0.25
-
-
-def test_get_path_works_on_plain_data_too():
-    assert get_path({"a": [{"b": 1}]}, "a[0].b") == 1
-    assert get_path([10, 20], "[1]") == 20
-
-
-def test_get_path_on_a_missing_field_is_an_error_with_its_path():
-    error = error_of(get_path, _path_message(), "poses[1].pose.positon.x")
-    assert error.path == ("poses", 1, "pose", "positon")
-    assert "has no field 'positon' (did you mean 'position'?)" in error.message
-
-
-def test_get_path_with_an_index_out_of_range_is_an_error():
-    error = error_of(get_path, _path_message(), "poses[5].header")
-    assert error.path == ("poses", 5)
-    assert "out of range" in error.message
-
-
-def test_get_path_into_a_number_is_an_error():
-    error = error_of(get_path, _path_message(), "header.frame_id.x")
-    assert error.path == ("header", "frame_id", "x")
-    error = error_of(get_path, _path_message(), "header[0]")
-    assert error.path == ("header", 0)
-
-
-@pytest.mark.parametrize("path", ["pose..x", ".pose", "pose.", "poses[a]", "poses[0", "pose x", "a-b"])
-def test_get_path_with_a_malformed_path_is_an_error(path):
-    assert "malformed path" in error_of(get_path, PoseStamped(), path).message
-
-
-def test_get_path_does_not_reach_python_attributes():
-    error = error_of(get_path, PoseStamped(), "__class__")
-    assert "has no field '__class__'" in error.message
-
-
-# --------------------------------------------------------------------------- message_to_data
-
-
-def test_message_to_data_round_trips_a_pose_stamped():
-    msg = build_message(PoseStamped, {
-        "header": {"stamp": {"sec": 3, "nanosec": 5}, "frame_id": "map"},
-        "pose": {"position": {"x": 1, "y": -2.5}, "orientation": {"z": 0.7, "w": 0.7}},
-    })
-    data = message_to_data(msg)
-    assert data == {
-        "header": {"stamp": {"sec": 3, "nanosec": 5}, "frame_id": "map"},
-        "pose": {"position": {"x": 1.0, "y": -2.5, "z": 0.0}, "orientation": {"x": 0.0, "y": 0.0, "z": 0.7, "w": 0.7}},
-    }
-    assert build_message(PoseStamped, data) == msg
-
-
-def test_message_to_data_gives_plain_json_types():
-    import json
-
-    camera = build_message(CameraInfo, {"k": [1, 0, 0, 0, 1, 0, 0, 0, 1], "d": [0.5]})
-    data = message_to_data(camera)
-    assert data["k"] == [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
-    assert type(data["k"][0]) is float and type(data["d"]) is list
-    json.dumps(data)
-    raw = message_to_data(build_message(UnboundedSequences, {"byte_values": [1, 2], "uint8_values": [3]}))
-    assert raw["byte_values"] == [1, 2] and raw["uint8_values"] == [3]
-
-
-def test_message_to_data_truncates_long_arrays_with_a_marker():
-    msg = build_message(UInt8MultiArray, {"data": bytes(range(250))})
-    data = message_to_data(msg, max_items=10)
-    assert data["data"][:10] == list(range(10))
-    assert data["data"][10] == "... (240 more items)"
-    assert len(data["data"]) == 11
-
-
-def test_message_to_data_stops_at_the_depth_limit_with_a_marker():
-    data = message_to_data(PoseStamped(), max_depth=2)
-    assert data["pose"]["position"] == "<geometry_msgs/msg/Point>"
-    assert message_to_data(PoseStamped(), max_depth=0) == "<geometry_msgs/msg/PoseStamped>"
-
-
-def test_message_to_data_passes_plain_values_through():
-    assert message_to_data(3) == 3
-    assert message_to_data("x") == "x"
-    assert message_to_data(numpy.float32(0.5)) == 0.5
-    assert message_to_data({"a": (1, 2)}) == {"a": [1, 2]}
-
-
 def test_the_module_stays_quick():
     env = dict(os.environ)
     code = (
         "import time; t = time.perf_counter();"
         "import bt_ros.ros.interfaces as i; from nav_msgs.msg import Path;"
         "v = {'poses': [{'pose': {'position': {'x': n}}} for n in range(2000)]};"
-        "i.check_values(Path, v); i.message_to_data(i.build_message(Path, v), max_items=5000);"
+        "i.check_values(Path, v); i.build_message(Path, v);"
         "print(time.perf_counter() - t)"
     )
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env, timeout=60)

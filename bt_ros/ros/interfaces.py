@@ -11,7 +11,6 @@ are checked at load time, before any ROS node exists.
   at load time; leaves that are only known at run time (objects whose
   ``is_constant`` is False, like compiled templates) are checked by field name only.
 * :func:`build_message` makes the message from the rendered values at run time.
-* :func:`get_path` and :func:`message_to_data` read messages back.
 
 Every problem is an :class:`InterfaceError` whose ``path`` says where inside the
 given values it is, e.g. ``("poses", 2, "header")``.
@@ -48,9 +47,7 @@ __all__ = [
     "describe_type",
     "fields_of",
     "format_path",
-    "get_path",
     "import_interface",
-    "message_to_data",
 ]
 
 # --------------------------------------------------------------------------- errors
@@ -77,10 +74,6 @@ class InterfaceError(ValueError):
         self.message = message
         self.path = tuple(path)
         super().__init__(f"{format_path(self.path)}: {message}" if self.path else message)
-
-    @property
-    def path_text(self) -> str:
-        return format_path(self.path)
 
     def __reduce__(self):  # keep both attributes through pickling (multiprocessing)
         return (type(self), (self.message, self.path))
@@ -812,126 +805,3 @@ def build_message(msg_type: type, values: Mapping[str, Any] | None) -> Any:
     taken as it is, for the whole message or for any nested field.
     """
     return _Walker(build=True).message(msg_type, values, ())
-
-
-# --------------------------------------------------------------------------- reading messages
-
-_PATH_TOKEN = re.compile(r"\s*(?:(\.)?\s*([A-Za-z_][A-Za-z0-9_]*)|\[\s*(-?\d+)\s*\])")
-
-
-def _parse_path(text: str) -> list[str | int]:
-    if not isinstance(text, str):
-        raise InterfaceError(f"a path must be a string, not {type(text).__name__}")
-    parts: list[str | int] = []
-    position = 0
-    stripped = text.strip()
-    while position < len(stripped):
-        match = _PATH_TOKEN.match(stripped, position)
-        if match is None or (match.group(2) and parts and not match.group(1)) or (
-            match.group(1) and not parts
-        ):
-            raise InterfaceError(
-                f"malformed path {text!r} at {stripped[position:]!r} "
-                "(expected e.g. 'pose.position.x' or 'poses[0].header')"
-            )
-        parts.append(match.group(2) if match.group(2) else int(match.group(3)))
-        position = match.end()
-    return parts
-
-
-def _plain_scalar(value: Any) -> Any:
-    if numpy is not None and isinstance(value, numpy.generic):
-        return value.item()
-    return value
-
-
-def get_path(value: Any, path: str) -> Any:
-    """Follow ``"pose.position.x"`` or ``"poses[0].header"`` into a message (or dicts and lists)."""
-    current = value
-    walked: tuple[str | int, ...] = ()
-    for part in _parse_path(path):
-        here = (*walked, part)
-        if isinstance(part, str):
-            if _is_message_class(type(current)):
-                fields = _fields(type(current))
-                if part not in fields:
-                    raise InterfaceError(
-                        f"{describe_type(current)} has no field {part!r}{_did_you_mean(part, fields)}; "
-                        f"its fields are: {', '.join(fields) or 'none'}",
-                        here,
-                    )
-                current = getattr(current, part)
-            elif isinstance(current, Mapping):
-                if part not in current:
-                    keys = [k for k in current if isinstance(k, str)]
-                    raise InterfaceError(f"no key {part!r}{_did_you_mean(part, keys)}", here)
-                current = current[part]
-            else:
-                raise InterfaceError(f"cannot take field {part!r} of {_what(current)}", here)
-        else:
-            if isinstance(current, (str, bytes, bytearray, Mapping)) or not hasattr(current, "__getitem__") \
-                    or not hasattr(current, "__len__"):
-                raise InterfaceError(f"cannot index {_what(current)} with [{part}]", here)
-            if not -len(current) <= part < len(current):
-                raise InterfaceError(f"index {part} is out of range (length {len(current)})", here)
-            current = current[part]
-        walked = here
-    return _plain_scalar(current)
-
-
-def message_to_data(msg: Any, max_depth: int = 10, max_items: int = 100) -> Any:
-    """A message as plain dicts, lists, numbers and strings (for JSON and display).
-
-    Lists longer than ``max_items`` keep their first ``max_items`` items and end with
-    a marker string ``"... (N more items)"``; anything nested deeper than
-    ``max_depth`` becomes a marker string like ``"<geometry_msgs/msg/Pose>"``.
-    A single byte becomes an int, numpy arrays and scalars become lists and numbers.
-    """
-    return _to_data(msg, max_depth, max_items)
-
-
-def _more(count: int) -> str:
-    return f"... ({count} more item{'s' if count != 1 else ''})"
-
-
-def _to_data(value: Any, depth: int, max_items: int) -> Any:
-    if value is None or isinstance(value, (bool, int, float, str)):
-        return value
-    if numpy is not None and isinstance(value, numpy.generic):
-        return _to_data(value.item(), depth, max_items)
-    if isinstance(value, (bytes, bytearray)):
-        if len(value) == 1:
-            return value[0]
-        value = list(value)
-    if _is_message_class(type(value)):
-        if depth <= 0:
-            return f"<{describe_type(value)}>"
-        return {
-            name: _to_data(getattr(value, name), depth - 1, max_items)
-            for name in type(value).get_fields_and_field_types()
-        }
-    if isinstance(value, Mapping):
-        if depth <= 0:
-            return f"<mapping of {len(value)} items>"
-        out: dict = {}
-        for index, (key, item) in enumerate(value.items()):
-            if index >= max_items:
-                out["..."] = _more(len(value) - max_items)
-                break
-            out[key if isinstance(key, (str, int, float, bool)) or key is None else str(key)] = \
-                _to_data(item, depth - 1, max_items)
-        return out
-    if numpy is not None and isinstance(value, numpy.ndarray):
-        total = len(value) if value.ndim else 1
-        head = value[:max_items].tolist() if value.ndim else [value.item()]
-    elif isinstance(value, (list, tuple, array.array, set, frozenset)):
-        total = len(value)
-        head = list(value)[:max_items] if isinstance(value, (set, frozenset)) else value[:max_items]
-    else:
-        return repr(value)
-    if depth <= 0:
-        return f"<list of {total} items>"
-    items = [_to_data(item, depth - 1, max_items) for item in head]
-    if total > max_items:
-        items.append(_more(total - max_items))
-    return items
