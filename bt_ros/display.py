@@ -1,9 +1,10 @@
 """Drawing trees: indented text with the seed paper's symbols, and Graphviz DOT."""
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable, Mapping
 
 from bt_ros.node import Node
+from bt_ros.state_machine import StateMachine
 from bt_ros.status import Status
 from bt_ros.tree import Tree
 
@@ -24,77 +25,123 @@ ASCII_SYMBOLS = {
     "reactive_fallback": "? reactive",
     "parallel": "=>",
 }
-STATUS_MARKS = {"IDLE": "-", "RUNNING": "*", "SUCCESS": "✓", "FAILURE": "✗"}
+#: One mark per status, in front of each line of ``bt_ros tick`` and ``bt_ros watch``.
+STATUS_MARKS = {"IDLE": "·", "RUNNING": "*", "SUCCESS": "✓", "FAILURE": "✗"}
 ASCII_STATUS_MARKS = {"IDLE": "-", "RUNNING": "*", "SUCCESS": "+", "FAILURE": "x"}
+_UNICODE_LINES = ("├── ", "└── ", "│   ", "    ")
+_ASCII_LINES = ("|-- ", "`-- ", "|   ", "    ")
+
+#: ``paint(text, item)``: how a viewer dresses one rendered line (colours, bold).
+Painter = Callable[[str, Mapping[str, Any]], str]
 
 
-def label(node: Node, unicode: bool = True, show_name: bool = True) -> str:
-    """``symbol name (details)`` for one node."""
-    symbols = SYMBOLS if unicode else ASCII_SYMBOLS
-    head = symbols.get(node.KIND, node.KIND)
-    details = node.details()
-    if node.KIND == "parallel":
-        head = f"{head} {details}"
-        details = ""
-    default = not show_name or node.name == node.KIND or node.name.startswith(node.KIND + "_")
-    text = head if default else f"{head} {node.name}"
+def label(item: Mapping[str, Any], unicode: bool = True, show_name: bool = True) -> str:
+    """``symbol name (details)`` for one snapshot item; a leaf with a made-up name is ``kind: details``."""
+    kind, name = item.get("kind", "?"), item.get("name", "?")
+    head = (SYMBOLS if unicode else ASCII_SYMBOLS).get(kind, kind)
+    details = item.get("details", "")
+    if kind == "parallel":
+        head, details = f"{head} {details}", ""
+    default = not show_name or name == kind or name.startswith(kind + "_")
+    text = head if default else f"{head} {name}"
     if details:
-        text += f" ({details})" if node.CATEGORY != "leaf" or not default else f": {details}"
+        leaf = not item.get("children")  # controls and decorators always have children
+        text += f": {details}" if leaf and default else f" ({details})"
     return text
 
 
-def _role(node: Node) -> str:
-    """How a node hangs under a state machine: ``[state] `` or ``when a -> b: ``."""
-    parent = node.parent
-    states = getattr(parent, "states", None)
-    if not isinstance(states, dict):
-        return ""
-    for state, body in states.items():
-        if body is node:
-            return f"[{state}] "
-    for t in getattr(parent, "transitions", ()):
-        if t.when is node:
-            return f"when {t.source} -> {t.target}: "
-    return ""
+def _roles(item: Mapping[str, Any]) -> dict[str, str]:
+    """How each child hangs under a state machine, by path: ``[state] `` or ``when a -> b: ``."""
+    path = item.get("path", "")
+    roles: dict[str, str] = {}
+    for child in item.get("children") or ():
+        cpath = child.get("path", "")
+        if cpath.startswith(path + "[") and cpath.endswith("]"):
+            roles[cpath] = f"[{cpath[len(path) + 1:-1]}] "
+    for t in item.get("transitions") or ():
+        if "when" in t:
+            roles.setdefault(t["when"], f"when {t['from']} -> {t['to']}: ")
+    return roles
 
 
-def _machine_lines(node: Node) -> list[str]:
-    """The transitions of a state machine, as lines under it."""
-    lines = []
-    for t in getattr(node, "transitions", ()):
-        if t.on is not None:
-            lines.append(f"on {t.on.name}: {t.source} -> {t.target}")
-    for state, status in getattr(node, "final", {}).items():
-        lines.append(f"final {state}: {status.name}")
+def _notes(item: Mapping[str, Any]) -> list[str]:
+    """A state machine's result transitions and final states, as lines above its children."""
+    lines = [f"on {t['on']}: {t['from']} -> {t['to']}" for t in item.get("transitions") or () if "on" in t]
+    lines += [f"final {state}: {status}" for state, status in (item.get("final") or {}).items()]
     return lines
 
 
-def render_text(tree: Tree, statuses: dict[str, Status] | None = None, unicode: bool = True) -> str:
-    """The tree as indented lines; with ``statuses``, each line starts with a mark."""
-    marks = STATUS_MARKS if unicode else ASCII_STATUS_MARKS
-    branch, last, pipe, blank = ("├── ", "└── ", "│   ", "    ") if unicode else ("|-- ", "`-- ", "|   ", "    ")
+def render_lines(root: Mapping[str, Any], marks: bool = True, unicode: bool = True,
+                 width: int | None = None, paint: Painter | None = None) -> list[str]:
+    """The one renderer of a tree as indented lines, from ``Tree.snapshot()``'s ``root``.
+
+    ``bt_ros show``/``tick`` and ``bt_ros watch`` (which only has the JSON of the
+    executor's ``~/tree``) both draw with it, so they cannot drift apart. ``marks``
+    puts each item's status mark first; ``width`` cuts lines to less than ``width``
+    characters, ending them with "…";
+    ``paint`` dresses each line. Optional keys ``transitions`` and ``final`` on a
+    state machine's item add its result transitions and the roles of its ``when``
+    conditions (see :func:`describe`).
+    """
+    status_marks = STATUS_MARKS if unicode else ASCII_STATUS_MARKS
+    branch, last, pipe, blank = _UNICODE_LINES if unicode else _ASCII_LINES
     lines: list[str] = []
 
-    def walk(node: Node, prefix: str, connector: str) -> None:
-        mark = ""
-        role = _role(node)
-        text = role + label(node, unicode, show_name=role != f"[{node.name}] ")
-        if statuses is not None:
-            status = statuses.get(node.path, Status.IDLE)
-            mark = marks[status.name] + " "
-            if status is Status.FAILURE and node.reason:
-                text += f"  <- {node.reason}"
-        lines.append(f"{prefix}{connector}{mark}{text}")
-        kids = node.children
-        notes = _machine_lines(node)
+    def walk(item: Mapping[str, Any], prefix: str, connector: str, role: str) -> None:
+        status = item.get("status", "IDLE")
+        text = role + label(item, unicode, show_name=role != f"[{item.get('name')}] ")
+        if marks:
+            text = f"{status_marks.get(status, '?')} {text}"
+        extra = item.get("extra") or {}
+        if "state" in extra and extra["state"] not in item.get("details", ""):
+            text += f"  [state: {extra['state']}]"
+        if status == "FAILURE" and item.get("reason"):
+            text += f"  <- {item['reason']}"
+        if width is not None and len(prefix) + len(connector) + len(text) >= width:  # stay within the terminal
+            text = text[: max(10, width - len(prefix) - len(connector) - 2)] + "…"
+        lines.append(prefix + connector + (paint(text, item) if paint else text))
+        kids = item.get("children") or []
+        notes = _notes(item)
+        roles = _roles(item)
         child_prefix = prefix + (blank if connector in (last, "") else pipe)
         for i, note in enumerate(notes):
             lines.append(f"{child_prefix}{last if i == len(notes) - 1 and not kids else branch}{note}")
         for i, child in enumerate(kids):
-            walk(child, child_prefix, last if i == len(kids) - 1 else branch)
+            walk(child, child_prefix, last if i == len(kids) - 1 else branch, roles.get(child.get("path", ""), ""))
 
-    walk(tree.root, "", "")
-    return "\n".join(lines)
+    walk(root, "", "", "")
+    return lines
+
+
+def describe(tree: Tree, statuses: dict[str, Status] | None = None) -> dict[str, Any]:
+    """``tree.snapshot(statuses)`` plus each state machine's ``transitions`` and ``final``.
+
+    The extra keys hold structure only the loaded tree knows; the renderer uses them
+    when they are present and draws without them otherwise.
+    """
+    doc = tree.snapshot(statuses)
+    items: dict[str, dict[str, Any]] = {}
+    stack = [doc["root"]]
+    while stack:
+        item = stack.pop()
+        items[item["path"]] = item
+        stack.extend(item.get("children") or ())
+    for node in tree.nodes:
+        if isinstance(node, StateMachine):
+            item = items[node.path]
+            item["transitions"] = [
+                {"from": t.source, "to": t.target, **({"when": t.when.path} if t.when is not None else {}),
+                 **({"on": t.on.name} if t.on is not None else {})}
+                for t in node.transitions
+            ]
+            if node.final:
+                item["final"] = {state: status.name for state, status in node.final.items()}
+    return doc
+
+
+def render_text(tree: Tree, statuses: dict[str, Status] | None = None, unicode: bool = True) -> str:
+    """The tree as indented lines; with ``statuses``, each line starts with a status mark."""
+    return "\n".join(render_lines(describe(tree, statuses)["root"], marks=statuses is not None, unicode=unicode))
 
 
 def render_dot(tree: Tree, statuses: dict[str, Status] | None = None) -> str:

@@ -14,7 +14,7 @@ import sys
 import time
 from typing import Any, Callable, TextIO
 
-from bt_ros.display import SYMBOLS
+from bt_ros.display import render_lines
 
 #: Seconds ``bt_ros watch`` without NODE looks for executors before it picks one.
 MIN_DISCOVERY = 3.5  # Fast DDS re-announces participants every ~3 s after its first burst
@@ -23,20 +23,6 @@ STABLE_DISCOVERY = 3.0
 
 RESET, BOLD, DIM = "\x1b[0m", "\x1b[1m", "\x1b[2m"
 COLOURS = {"RUNNING": "\x1b[33m", "SUCCESS": "\x1b[32m", "FAILURE": "\x1b[31m", "IDLE": "\x1b[90m"}
-MARKS = {"RUNNING": "*", "SUCCESS": "✓", "FAILURE": "✗", "IDLE": "·"}
-
-
-def _label(item: dict[str, Any]) -> str:
-    kind, name = item.get("kind", "?"), item.get("name", "?")
-    head = SYMBOLS.get(kind, kind)
-    details = item.get("details", "")
-    if kind == "parallel":
-        head, details = f"{head} {details}", ""
-    default = name == kind or name.startswith(kind + "_")
-    text = head if default else f"{head} {name}"
-    if details:
-        text += f" ({details})"
-    return text
 
 
 def render_snapshot(doc: dict[str, Any], colour: bool = False, width: int = 120, blackboard_lines: int = 12) -> str:
@@ -62,31 +48,9 @@ def render_snapshot(doc: dict[str, Any], colour: bool = False, width: int = 120,
         lines.append(paint(f"refused a new tree: {doc['refused']}", "FAILURE"))
     lines.append("")
 
-    def walk(item: dict[str, Any], prefix: str, connector: str, role: str) -> None:
-        st = item.get("status", "IDLE")
-        path = item.get("path", "")
-        shown = dict(item)
-        if role == f"[{item.get('name')}] ":
-            shown["name"] = item.get("kind", "")  # the state's name is already in the role
-        text = f"{MARKS.get(st, '?')} {role}{_label(shown)}"
-        extra = item.get("extra") or {}
-        if "state" in extra and extra["state"] not in item.get("details", ""):
-            text += f"  [state: {extra['state']}]"
-        if st == "FAILURE" and item.get("reason"):
-            text += f"  <- {item['reason']}"
-        text = text if len(prefix) + len(text) < width else text[: max(10, width - len(prefix) - 1)] + "…"
-        lines.append(prefix + connector + paint(text, st, bold=path in on_path))
-        kids = item.get("children") or []
-        child_prefix = prefix + ("    " if connector in ("└── ", "") else "│   ")
-        for i, child in enumerate(kids):
-            child_role = ""
-            cpath = child.get("path", "")
-            if cpath.startswith(path + "[") and cpath.endswith("]"):
-                child_role = f"[{cpath[len(path) + 1:-1]}] "
-            walk(child, child_prefix, "└── " if i == len(kids) - 1 else "├── ", child_role)
-
     if doc.get("root"):
-        walk(doc["root"], "", "", "")
+        lines.extend(render_lines(doc["root"], width=width,
+                                  paint=lambda text, item: paint(text, item.get("status", "IDLE"), item.get("path") in on_path)))
     else:
         lines.append("(no tree loaded)")
 
