@@ -52,7 +52,7 @@ def test_a_valid_new_tree_file_cancels_the_old_goal_and_starts_at_a_tick_boundar
     new.write_text("root: {wait: {name: fresh, seconds: 100}}\n")
     with RosHarness(GOAL_TREE, tick_rate_hz=20.0) as h:
         server = PatientServer(h.peer)
-        h.spin_until(lambda: server.goals and h.tree.by_path["old/work"].state == "running")
+        h.spin_until(lambda: server.goals and h.tree.by_path["old/work"].state.value == "running")
         old_tree = h.tree
         result = h.bt.set_parameters([Parameter("tree_file", value=str(new))])[0]
         assert result.successful, result.reason

@@ -31,6 +31,7 @@ from test_msgs.action import Fibonacci
 
 from ros_helpers import RosHarness
 
+from bt_ros.ros.leaves import GoalPhase
 from bt_ros.status import FAILURE, IDLE, RUNNING, SUCCESS
 
 
@@ -424,7 +425,7 @@ def test_service_action_fails_and_does_not_hang_when_the_server_process_is_kille
             assert finished(h, timeout=5.0) is FAILURE
             assert time.monotonic() - killed < 2.0
             why = reason(h)
-            assert "no response from /fragile" in why or "went away" in why
+            assert "no response from /fragile" in why or "is gone from the ROS graph" in why
     finally:
         proc.kill()
         proc.wait(timeout=5)
@@ -439,7 +440,7 @@ def test_service_action_fails_with_went_away_when_the_server_withdraws_its_servi
         gone = time.monotonic()
         assert finished(h, timeout=5.0) is FAILURE
         assert time.monotonic() - gone < 3.0
-        assert "service /leaving went away during the call" in reason(h)
+        assert "service /leaving is gone from the ROS graph while a request was in flight" in reason(h)
 
 
 def test_halting_a_service_action_withdraws_the_request_and_the_late_response_changes_nothing():
@@ -479,7 +480,7 @@ def test_ros_action_runs_with_goal_from_blackboard_stores_feedback_and_result_an
     with FibServer(run_time=0.4) as server, \
             RosHarness(fib_tree(extra, goal='{order: "${n}"}', blackboard="{n: 7}"), tick_rate_hz=20.0) as h:
         node = leaf(h, "fib")
-        h.spin_until(lambda: node.state == "running", 5.0)
+        h.spin_until(lambda: node.state is GoalPhase.RUNNING, 5.0)
         assert server.goal_requests[0][1] == 7
         h.spin_until(lambda: h.tree.blackboard.get("progress") == 7, 3.0)
         assert node.status is RUNNING and h.bt.state.runs == 0
@@ -513,7 +514,7 @@ def test_ros_action_aborted_goal_is_failure_aborted():
 def test_ros_action_goal_canceled_by_someone_else_is_failure():
     with FibServer(outcome="hold") as server, RosHarness(fib_tree(), tick_rate_hz=20.0) as h:
         node = leaf(h, "fib")
-        h.spin_until(lambda: node.state == "running" and server.goals, 5.0)
+        h.spin_until(lambda: node.state is GoalPhase.RUNNING and server.goals, 5.0)
         client = h.peer.create_client(CancelGoal, "/fib/_action/cancel_goal")
         h.spin_until(client.service_is_ready, 3.0)
         client.call_async(CancelGoal.Request())  # zero id and stamp: cancel every goal
@@ -553,7 +554,7 @@ def test_ros_action_result_timeout_fails_and_cancels_the_goal():
 def test_halting_a_running_goal_sends_exactly_one_cancel_request():
     with FibServer(outcome="hold") as server, RosHarness(fib_tree(), tick_rate_hz=20.0) as h:
         node = leaf(h, "fib")
-        h.spin_until(lambda: node.state == "running", 5.0)
+        h.spin_until(lambda: node.state is GoalPhase.RUNNING, 5.0)
         h.bt.halt("test")
         assert node.status is IDLE
         h.spin_until(lambda: server.endings, 3.0)
@@ -569,7 +570,7 @@ def test_halting_before_the_goal_is_acknowledged_cancels_it_once_as_soon_as_it_i
     with FibServer(goal_delay=0.5, outcome="hold") as server, \
             RosHarness(fib_tree("    ack_timeout: 5"), tick_rate_hz=20.0) as h:
         node = leaf(h, "fib")
-        h.spin_until(lambda: server.goal_requests and node.state == "sent", 5.0)
+        h.spin_until(lambda: server.goal_requests and node.state is GoalPhase.SENT, 5.0)
         h.bt.halt("test")
         assert node.status is IDLE
         h.spin_until(lambda: server.cancels, 3.0)
@@ -587,10 +588,10 @@ def test_a_reactivated_goal_ignores_the_late_result_and_feedback_of_the_halted_o
     with FibServer(outcome="hold", honour_cancel=False) as server, \
             RosHarness(fib_tree(extra, goal='{order: "${n}"}', blackboard="{n: 3}"), tick_rate_hz=20.0) as h:
         node = leaf(h, "fib")
-        h.spin_until(lambda: node.state == "running" and len(server.goals) == 1, 5.0)
+        h.spin_until(lambda: node.state is GoalPhase.RUNNING and len(server.goals) == 1, 5.0)
         h.tree.blackboard.set("n", 6)
         h.tree.halt()  # the executor keeps ticking: the root starts again with a new goal
-        h.spin_until(lambda: node.state == "running" and len(server.goals) == 2, 5.0)
+        h.spin_until(lambda: node.state is GoalPhase.RUNNING and len(server.goals) == 2, 5.0)
         assert len(server.cancels) == 1  # the server refused it: goal 0 runs on
         h.tree.blackboard.set("from_goal", None)
         seen = set()
@@ -709,7 +710,7 @@ root:
         pub = h.peer.create_publisher(Bool, "ok", 10)
         _publish_until(h, pub, Bool(data=True), _cache(h, "ok"), timeout=3.0)
         node = leaf(h, "main/fib")
-        h.spin_until(lambda: node.state == "running", 3.0)
+        h.spin_until(lambda: node.state is GoalPhase.RUNNING, 3.0)
         # Publish right after a periodic tick, so the next periodic one is ~1 s away.
         stats = h.bt.state.stats
         periodic = stats.count - stats.early
@@ -812,7 +813,7 @@ def test_goals_halted_before_acknowledgement_leave_no_feedback_callbacks_behind(
         node = leaf(h, "fib")
         for _ in range(3):
             before = len(server.goal_requests)
-            h.spin_until(lambda: node.state == "sent" and len(server.goal_requests) > before, 3.0)
+            h.spin_until(lambda: node.state is GoalPhase.SENT and len(server.goal_requests) > before, 3.0)
             h.tree.halt()  # ticking goes on: the root starts a new goal
         h.bt.halt("test")
         h.spin_until(lambda: len(server.endings) == 3, 3.0)
@@ -824,12 +825,14 @@ def test_goals_halted_before_acknowledgement_leave_no_feedback_callbacks_behind(
 def test_ros_action_fails_with_went_away_when_the_action_server_is_destroyed_mid_goal():
     with FibServer(outcome="hold") as server, RosHarness(fib_tree(), tick_rate_hz=20.0) as h:
         node = leaf(h, "fib")
-        h.spin_until(lambda: node.state == "running", 5.0)
+        h.spin_until(lambda: node.state is GoalPhase.RUNNING, 5.0)
         server.destroy_server()
         gone = time.monotonic()
         assert finished(h, timeout=5.0) is FAILURE
         assert time.monotonic() - gone < 3.0
-        assert "action server /fib went away during the goal" in reason(h)
+        why = reason(h)
+        assert "action server /fib is gone from the ROS graph while goal " in why and "was active" in why
+        assert why.split("goal ")[1][:8] == bytes(server.goals[0]).hex()[:8]
 
 
 def test_a_check_over_an_array_that_a_ros_leaf_stored_fails_instead_of_crashing_the_executor():

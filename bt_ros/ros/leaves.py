@@ -6,13 +6,22 @@ clock (ROS time). Replies arriving for an activation that has ended (halted, tim
 out) are recognised by a per-activation token and change nothing, except that a
 goal accepted after its leaf was halted is cancelled at once, so no goal is ever
 left running on a server (the orphaned-goal trap of Nav2 #6426 / BT.ROS2 #18).
+While a goal or request is in flight, the server's presence in the ROS graph is
+checked from ticks every PRESENCE_PERIOD seconds (a graph query, never a wait).
+
+The goal and request machinery lives once, in :class:`ActionClientLeaf` and
+:class:`ServiceClientLeaf`; the tree-file kinds (:class:`ActionGoal`,
+:class:`ServiceCall`) and the plugin bases of :mod:`bt_ros.ros.plugin_leaves` only
+fill in their hooks.
 
 Instances are created by :mod:`bt_ros.ros.kinds` from checked tree-file fields.
 """
 from __future__ import annotations
 
-from collections import OrderedDict, deque
-from typing import Any, Mapping
+from collections import OrderedDict
+from collections.abc import Mapping
+from enum import Enum
+from typing import Any
 
 from bt_ros.expressions import EvaluationError, Expression
 from bt_ros.node import Context, Leaf, Node
@@ -20,6 +29,10 @@ from bt_ros.ros.binding import RosBinding
 from bt_ros.ros.interfaces import InterfaceError, build_message
 from bt_ros.status import FAILURE, RUNNING, SUCCESS, Status
 from bt_ros.templates import CompiledValue
+
+#: Seconds between checks that the server of an in-flight goal or request is still
+#: in the ROS graph (made from ticks: at low tick rates, less often).
+PRESENCE_PERIOD = 0.5
 
 
 def _binding(ctx: Context, node: Node) -> RosBinding:
@@ -65,6 +78,15 @@ class RosLeaf(Leaf):
     def _elapsed(self, since: float) -> float:
         return self.ctx.clock() - since
 
+    def _server_gone(self, is_ready: Any) -> bool:
+        """Whether ``is_ready()`` (a graph query) says the server left, asked at most
+        every PRESENCE_PERIOD s. ``next_presence_check`` is set when the work is sent."""
+        now = self.ctx.clock()
+        if now < self.next_presence_check:
+            return False
+        self.next_presence_check = now + PRESENCE_PERIOD
+        return not is_ready()
+
 
 class TopicPublish(RosLeaf):
     """Publishes one message, then SUCCESS."""
@@ -93,28 +115,38 @@ class TopicPublish(RosLeaf):
         return f"publish {self.topic}"
 
 
-class ServiceCall(RosLeaf):
-    """Calls a service and judges the response."""
+class ServiceClientLeaf(RosLeaf):
+    """What every service-calling leaf shares (the tree-file ``service`` action and
+    plugins' :class:`~bt_ros.ros.plugin_leaves.ServiceLeaf`): wait for the server,
+    send, a response timeout, a server gone from the graph, and withdrawing the
+    request on halt. Subclasses give the request and judge the response through the
+    ``_build_request`` / ``_judge_response`` / ``_failed`` hooks."""
 
-    LOCALS = frozenset({"response"})
-
-    def __init__(self, name: str, service: str, srv_type: type, request: CompiledValue | None,
-                 success: Expression | None, store: Mapping[str, Expression], timeout: float,
-                 wait_timeout: float) -> None:
+    def __init__(self, name: str, service: str, srv_type: type, timeout: float, wait_timeout: float) -> None:
         super().__init__(name)
         self.service, self.srv_type = service, srv_type
-        self.request = _Message(srv_type.Request, request)
-        self.success = success
-        self.default_success = "success" in srv_type.Response.get_fields_and_field_types()
-        self.store = dict(store)
         self.timeout, self.wait_timeout = timeout, wait_timeout
         self.future: Any = None
         self.token = 0
+        self.started = self.sent = 0.0
+        self.next_presence_check = 0.0
 
     def bind(self, ctx: Context) -> None:
         super().bind(ctx)
         self.client = self.ros.service_client(self.service, self.srv_type)
 
+    # -- hooks ---------------------------------------------------------------------
+    def _build_request(self) -> Any:
+        raise NotImplementedError
+
+    def _judge_response(self, response: Any) -> Status:
+        raise NotImplementedError
+
+    def _failed(self, reason: str) -> Status:
+        """Every failure of the call goes through here (plugins hear of it)."""
+        return self.fail(reason)
+
+    # -- ticks -----------------------------------------------------------------------
     def on_start(self) -> Status:
         self.token += 1
         self.future = None
@@ -126,34 +158,36 @@ class ServiceCall(RosLeaf):
         if self.future is None:
             if not self.client.service_is_ready():
                 if self._elapsed(self.started) >= self.wait_timeout:
-                    return self.fail(f"service {self.ros.resolved(self.service, True)} not available "
-                                     f"after {self.wait_timeout:g} s")
+                    return self._failed(f"service {self.ros.resolved(self.service, True)} not available "
+                                        f"after {self.wait_timeout:g} s")
                 return RUNNING
             return self._send()
         if not self.future.done():
             if self._elapsed(self.sent) >= self.timeout:
                 self._withdraw()
-                return self.fail(f"no response from {self.ros.resolved(self.service, True)} "
-                                 f"within {self.timeout:g} s")
-            if not self.client.service_is_ready():
+                return self._failed(f"no response from {self.ros.resolved(self.service, True)} "
+                                    f"within {self.timeout:g} s")
+            if self._server_gone(self.client.service_is_ready):
                 self._withdraw()
-                return self.fail(f"service {self.ros.resolved(self.service, True)} went away during the call")
+                return self._failed(f"service {self.ros.resolved(self.service, True)} is gone from the ROS "
+                                    "graph while a request was in flight")
             return RUNNING
         future, self.future = self.future, None
         try:
             response = future.result()
         except Exception as exc:  # noqa: BLE001 - the call failed in rclpy
-            return self.fail(f"call to {self.service} failed: {exc}")
+            return self._failed(f"call to {self.service} failed: {exc}")
         if response is None:
-            return self.fail(f"call to {self.service} was not answered")
-        return self._judge(response)
+            return self._failed(f"call to {self.service} was not answered")
+        return self._judge_response(response)
 
     def _send(self) -> Status:
         try:
-            request = self.request.build(self.bb.data)
-        except (EvaluationError, InterfaceError) as exc:
-            return self.fail(f"cannot build the request for {self.service}: {exc}")
+            request = self._build_request()
+        except Exception as exc:  # noqa: BLE001 - a bad request fails the leaf, whoever built it
+            return self._failed(f"cannot build the request for {self.service}: {exc}")
         self.sent = self.ctx.clock()
+        self.next_presence_check = self.sent + PRESENCE_PERIOD
         self.ctx.request_tick_at(self.sent + self.timeout)
         self.future = self.client.call_async(request)
         token = self.token
@@ -164,7 +198,38 @@ class ServiceCall(RosLeaf):
         if token == self.token and self.future is not None:
             self.ros.request_tick()
 
-    def _judge(self, response: Any) -> Status:
+    def _withdraw(self) -> None:
+        if self.future is not None and not self.future.done():
+            self.client.remove_pending_request(self.future)
+        self.future = None
+        self.token += 1
+
+    def on_halt(self) -> None:
+        # A late response then finds no pending request and changes nothing.
+        self._withdraw()
+
+    def details(self) -> str:
+        return f"call {self.service}"
+
+
+class ServiceCall(ServiceClientLeaf):
+    """The tree-file service call: request fields, a ``success`` expression, ``store``."""
+
+    LOCALS = frozenset({"response"})
+
+    def __init__(self, name: str, service: str, srv_type: type, request: CompiledValue | None,
+                 success: Expression | None, store: Mapping[str, Expression], timeout: float,
+                 wait_timeout: float) -> None:
+        super().__init__(name, service, srv_type, timeout, wait_timeout)
+        self.request = _Message(srv_type.Request, request)
+        self.success = success
+        self.default_success = "success" in srv_type.Response.get_fields_and_field_types()
+        self.store = dict(store)
+
+    def _build_request(self) -> Any:
+        return self.request.build(self.bb.data)
+
+    def _judge_response(self, response: Any) -> Status:
         local = {"response": response}
         data = self.bb.data
         try:
@@ -182,57 +247,75 @@ class ServiceCall(RosLeaf):
         why = f"{self.success.source!r} is false" if self.success is not None else "response.success is false"
         return self.fail(f"{self.service}: {why}" + (f" ({message})" if message else ""))
 
-    def _withdraw(self) -> None:
-        if self.future is not None and not self.future.done():
-            self.client.remove_pending_request(self.future)
-        self.future = None
-        self.token += 1
 
-    def on_halt(self) -> None:
-        # A late response then finds no pending request and changes nothing.
-        self._withdraw()
-
-    def details(self) -> str:
-        return f"call {self.service}"
-
-
-#: How many cancelled goal ids (and cancel outcomes) an ActionGoal remembers.
+#: How many cancelled goal ids an action leaf remembers (each gets one cancel request).
 _KEEP_CANCELLED = 256
 
 
-class ActionGoal(RosLeaf):
-    """Sends a goal to a ROS 2 action server and follows it to its result."""
+class GoalPhase(Enum):
+    """Where the current activation of an action leaf is."""
 
-    LOCALS = frozenset({"result", "feedback", "status"})
+    IDLE = "idle"
+    WAITING_FOR_SERVER = "waiting for server"
+    SENT = "sent"  # goal sent, acceptance not known yet
+    REJECTED = "rejected"
+    ERROR = "error"  # sending or getting the result failed in rclpy (``error`` says how)
+    RUNNING = "running"  # accepted, result pending
+    DONE = "done"  # result received
 
-    def __init__(self, name: str, action: str, action_type: type, goal: CompiledValue | None,
-                 success: Expression | None, store: Mapping[str, Expression],
-                 feedback: Mapping[str, Expression], timeout: float, ack_timeout: float,
-                 wait_timeout: float) -> None:
+
+class ActionClientLeaf(RosLeaf):
+    """What every goal-sending leaf shares (the tree-file ``ros_action`` action and
+    plugins' :class:`~bt_ros.ros.plugin_leaves.ActionLeaf`): wait for the server,
+    send, acknowledgement and result timeouts, a server gone from the graph, exactly
+    one cancel request per goal, and a goal accepted after its activation ended
+    cancelled on arrival. Subclasses give the goal, take feedback and judge a
+    succeeded result through the ``_build_goal`` / ``_take_feedback`` /
+    ``_judge_result`` / ``_failed`` hooks, all called from ticks."""
+
+    def __init__(self, name: str, action: str, action_type: type, timeout: float, ack_timeout: float,
+                 wait_timeout: float, wants_feedback: bool) -> None:
         super().__init__(name)
         self.action, self.action_type = action, action_type
-        self.goal = _Message(action_type.Goal, goal)
-        self.success = success
-        self.store, self.feedback_store = dict(store), dict(feedback)
         self.timeout, self.ack_timeout, self.wait_timeout = timeout, ack_timeout, wait_timeout
+        #: rclpy keeps a goal's feedback callback until its result is received, so one
+        #: is registered only when feedback is used (see _forget_feedback).
+        self.wants_feedback = wants_feedback
         self.token = 0
-        self.state = "idle"
+        self.state = GoalPhase.IDLE
         self.handle: Any = None
-        self.result: Any = None
+        self.result: Any = None  # the wrapped result: .status and .result
         self.last_feedback: Any = None
+        self.error = ""
+        self.started = self.sent = self.accepted = 0.0
+        self.next_presence_check = 0.0
         #: Goal ids we asked to cancel, so each goal gets exactly one cancel request
         #: (the most recent ones: a tree that runs for weeks must not grow this forever).
         self.cancelled: OrderedDict[bytes, None] = OrderedDict()
-        self.cancel_log: deque[str] = deque(maxlen=_KEEP_CANCELLED)
 
     def bind(self, ctx: Context) -> None:
         super().bind(ctx)
         self.client = self.ros.action_client(self.action, self.action_type)
 
-    # -- ticks -------------------------------------------------------------------
+    # -- hooks ---------------------------------------------------------------------
+    def _build_goal(self) -> Any:
+        raise NotImplementedError
+
+    def _take_feedback(self, feedback: Any) -> Status | None:
+        """The latest feedback since the last tick; SUCCESS or FAILURE ends the goal."""
+        return None
+
+    def _judge_result(self, result: Any) -> Status:
+        raise NotImplementedError
+
+    def _failed(self, reason: str) -> Status:
+        """Every failure of the goal goes through here (plugins hear of it)."""
+        return self.fail(reason)
+
+    # -- ticks -----------------------------------------------------------------------
     def on_start(self) -> Status:
         self.token += 1
-        self.state = "waiting for server"
+        self.state = GoalPhase.WAITING_FOR_SERVER
         self.handle = self.result = self.last_feedback = None
         self.started = self.ctx.clock()
         self.ctx.request_tick_at(self.started + self.wait_timeout)
@@ -240,53 +323,64 @@ class ActionGoal(RosLeaf):
 
     def on_running(self) -> Status:
         state = self.state
-        if state == "waiting for server":
+        if state is GoalPhase.RUNNING:
+            ended = self._apply_feedback()
+            if ended is not None:
+                return ended
+            if self._elapsed(self.accepted) >= self.timeout:
+                self._drop_goal()
+                return self._failed(f"no result from {self.action} within {self.timeout:g} s (goal cancelled)")
+            if self._server_gone(self.client.server_is_ready):
+                # Cancel all the same: a server that only dropped out of the graph for a
+                # moment must not keep running a goal nobody follows any more.
+                goal = bytes(self.handle.goal_id.uuid).hex()[:8]
+                self._drop_goal()
+                return self._failed(f"action server {self.ros.resolved(self.action)} is gone from the ROS graph "
+                                    f"while goal {goal} was active (cancel sent)")
+            return RUNNING
+        if state is GoalPhase.WAITING_FOR_SERVER:
             if self.client.server_is_ready():
                 return self._send()
             if self._elapsed(self.started) >= self.wait_timeout:
-                return self.fail(f"action server {self.ros.resolved(self.action)} not available after {self.wait_timeout:g} s")
+                return self._failed(f"action server {self.ros.resolved(self.action)} not available "
+                                    f"after {self.wait_timeout:g} s")
             return RUNNING
-        if state == "sent":
+        if state is GoalPhase.SENT:
             if self._elapsed(self.sent) >= self.ack_timeout:
                 self.token += 1  # a late acceptance is cancelled on arrival
-                return self.fail(f"goal to {self.action} not acknowledged within {self.ack_timeout:g} s")
-            return RUNNING
-        if state == "rejected":
-            return self.fail(f"goal rejected by {self.ros.resolved(self.action)}")
-        if state == "error":
-            return self.fail(self.error)
-        if state == "running":
-            self._apply_feedback()
-            if self._elapsed(self.accepted) >= self.timeout:
-                self._cancel(self.handle)
+                return self._failed(f"goal to {self.action} not acknowledged within {self.ack_timeout:g} s")
+            if self._server_gone(self.client.server_is_ready):
                 self.token += 1
-                return self.fail(f"no result from {self.action} within {self.timeout:g} s (goal cancelled)")
-            if not self.client.server_is_ready():
-                # Cancel all the same: a server that only dropped out of the graph for a
-                # moment must not keep running a goal nobody follows any more.
-                self._cancel(self.handle)
-                self.token += 1
-                return self.fail(f"action server {self.ros.resolved(self.action)} went away during the goal")
+                return self._failed(f"action server {self.ros.resolved(self.action)} is gone from the ROS graph "
+                                    "before it acknowledged the goal")
             return RUNNING
-        # done
-        self._apply_feedback()
-        return self._judge()
+        if state is GoalPhase.REJECTED:
+            return self._failed(f"goal rejected by {self.ros.resolved(self.action)}")
+        if state is GoalPhase.ERROR:
+            return self._failed(self.error)
+        # DONE
+        ended = self._apply_feedback()
+        return ended if ended is not None else self._finish()
 
     def _send(self) -> Status:
         try:
-            goal = self.goal.build(self.bb.data)
-        except (EvaluationError, InterfaceError) as exc:
-            return self.fail(f"cannot build the goal for {self.action}: {exc}")
+            goal = self._build_goal()
+        except Exception as exc:  # noqa: BLE001 - a bad goal fails the leaf, whoever built it
+            return self._failed(f"cannot build the goal for {self.action}: {exc}")
         token = self.token
         self.sent = self.ctx.clock()
+        self.next_presence_check = self.sent + PRESENCE_PERIOD
         self.ctx.request_tick_at(self.sent + self.ack_timeout)
-        self.state = "sent"
-        # rclpy keeps a goal's feedback callback until its result is received, so only
-        # register one when feedback is used (see _forget_feedback for the other cases).
-        on_feedback = (lambda fb: self._on_feedback(token, fb)) if self.feedback_store else None
+        self.state = GoalPhase.SENT
+        on_feedback = (lambda fb: self._on_feedback(token, fb)) if self.wants_feedback else None
         future = self.client.send_goal_async(goal, feedback_callback=on_feedback)
         future.add_done_callback(lambda f: self._on_response(token, f))
         return RUNNING
+
+    def _drop_goal(self) -> None:
+        """Give up the running goal: cancel it and ignore whatever it still sends."""
+        self._cancel(self.handle)
+        self.token += 1
 
     # -- callbacks (executor thread, between ticks) ---------------------------------
     def _on_response(self, token: int, future: Any) -> None:
@@ -294,7 +388,7 @@ class ActionGoal(RosLeaf):
             handle = future.result()
         except Exception as exc:  # noqa: BLE001
             if token == self.token:
-                self.state, self.error = "error", f"sending the goal to {self.action} failed: {exc}"
+                self.state, self.error = GoalPhase.ERROR, f"sending the goal to {self.action} failed: {exc}"
                 self.ros.request_tick()
             return
         if handle is None:
@@ -312,12 +406,13 @@ class ActionGoal(RosLeaf):
             return
         if not handle.accepted:
             self._forget_feedback(handle)
-            self.state = "rejected"
+            self.state = GoalPhase.REJECTED
         else:
             self.handle = handle
             self.accepted = self.ctx.clock()
+            self.next_presence_check = self.accepted + PRESENCE_PERIOD
             self.ctx.request_tick_at(self.accepted + self.timeout)
-            self.state = "running"
+            self.state = GoalPhase.RUNNING
             handle.get_result_async().add_done_callback(lambda f: self._on_result(token, f))
         self.ros.request_tick()
 
@@ -335,45 +430,41 @@ class ActionGoal(RosLeaf):
         try:
             self.result = future.result()
         except Exception as exc:  # noqa: BLE001
-            self.state, self.error = "error", f"getting the result of {self.action} failed: {exc}"
+            self.state, self.error = GoalPhase.ERROR, f"getting the result of {self.action} failed: {exc}"
         else:
-            self.state = "done"
+            self.state = GoalPhase.DONE
         self.ros.request_tick()
 
     def _on_feedback(self, token: int, feedback: Any) -> None:
         if token == self.token:
             self.last_feedback = feedback.feedback
 
-    def _apply_feedback(self) -> None:
-        if self.last_feedback is not None and self.feedback_store:
-            try:
-                _store(self.feedback_store, self.bb.data, self.bb, {"feedback": self.last_feedback})
-            except EvaluationError as exc:
-                self.ctx.logger.warning(f"{self.path}: cannot store feedback: {exc}")
-            self.last_feedback = None
+    def _apply_feedback(self) -> Status | None:
+        """Hand the latest feedback to the subclass; a SUCCESS or FAILURE it returns
+        ends the goal (cancelled if still running) with that status."""
+        feedback, self.last_feedback = self.last_feedback, None
+        if feedback is None:
+            return None
+        ended = self._take_feedback(feedback)
+        if ended is None or ended is RUNNING:
+            return None
+        if self.state is GoalPhase.RUNNING:
+            self._drop_goal()
+        if ended is FAILURE and self.reason is None:
+            self.reason = f"{self.action}: ended by its feedback"
+        return ended
 
-    def _judge(self) -> Status:
+    def _finish(self) -> Status:
         from action_msgs.msg import GoalStatus
 
-        wrapped = self.result
-        status, result = wrapped.status, wrapped.result
-        names = {GoalStatus.STATUS_SUCCEEDED: "SUCCEEDED", GoalStatus.STATUS_ABORTED: "ABORTED",
-                 GoalStatus.STATUS_CANCELED: "CANCELED"}
+        status = self.result.status
         if status == GoalStatus.STATUS_ABORTED:
-            return self.fail(f"goal aborted by {self.action}")
+            return self._failed(f"goal aborted by {self.action}")
         if status == GoalStatus.STATUS_CANCELED:
-            return self.fail(f"goal canceled by {self.action} (not by this tree)")
+            return self._failed(f"goal canceled by {self.action} (not by this tree)")
         if status != GoalStatus.STATUS_SUCCEEDED:
-            return self.fail(f"goal ended with status {names.get(status, status)}")
-        local = {"result": result, "status": "SUCCEEDED"}
-        data = self.bb.data
-        try:
-            ok = True if self.success is None else self.success.holds(data, local)
-            if self.store:
-                _store(self.store, data, self.bb, local)
-        except EvaluationError as exc:
-            return self.fail(str(exc))
-        return SUCCESS if ok else self.fail(f"{self.action}: {self.success.source!r} is false")  # type: ignore[union-attr]
+            return self._failed(f"goal ended with status {status}")
+        return self._judge_result(self.result.result)
 
     # -- halting -------------------------------------------------------------------
     def _cancel(self, handle: Any) -> None:
@@ -393,19 +484,54 @@ class ActionGoal(RosLeaf):
         except Exception:  # noqa: BLE001
             ok = False
         note = "confirmed" if ok else "not confirmed (the goal may have finished already)"
-        self.cancel_log.append(note)
         self.ctx.logger.debug(f"{self.path}: cancel of goal {goal_id.hex()[:8]} {note}")
 
     def on_halt(self) -> None:
-        if self.state == "running" and self.handle is not None:
+        if self.state is GoalPhase.RUNNING and self.handle is not None:
             self._cancel(self.handle)
-        # "sent": the acknowledgement is still on its way; bumping the token makes
+        # SENT: the acknowledgement is still on its way; bumping the token makes
         # _on_response cancel the goal the moment it is accepted.
         self.token += 1
-        self.state = "idle"
+        self.state = GoalPhase.IDLE
 
     def details(self) -> str:
         return f"goal {self.action}"
+
+
+class ActionGoal(ActionClientLeaf):
+    """The tree-file action goal: goal fields, ``success``, ``store`` and ``feedback``."""
+
+    LOCALS = frozenset({"result", "feedback", "status"})
+
+    def __init__(self, name: str, action: str, action_type: type, goal: CompiledValue | None,
+                 success: Expression | None, store: Mapping[str, Expression],
+                 feedback: Mapping[str, Expression], timeout: float, ack_timeout: float,
+                 wait_timeout: float) -> None:
+        super().__init__(name, action, action_type, timeout, ack_timeout, wait_timeout, bool(feedback))
+        self.goal = _Message(action_type.Goal, goal)
+        self.success = success
+        self.store, self.feedback_store = dict(store), dict(feedback)
+
+    def _build_goal(self) -> Any:
+        return self.goal.build(self.bb.data)
+
+    def _take_feedback(self, feedback: Any) -> Status | None:
+        try:
+            _store(self.feedback_store, self.bb.data, self.bb, {"feedback": feedback})
+        except EvaluationError as exc:
+            self.ctx.logger.warning(f"{self.path}: cannot store feedback: {exc}")
+        return None
+
+    def _judge_result(self, result: Any) -> Status:
+        local = {"result": result, "status": "SUCCEEDED"}
+        data = self.bb.data
+        try:
+            ok = True if self.success is None else self.success.holds(data, local)
+            if self.store:
+                _store(self.store, data, self.bb, local)
+        except EvaluationError as exc:
+            return self.fail(str(exc))
+        return SUCCESS if ok else self.fail(f"{self.action}: {self.success.source!r} is false")  # type: ignore[union-attr]
 
 
 class TopicCondition(Node):
@@ -420,21 +546,43 @@ class TopicCondition(Node):
         super().__init__(name)
         self.topic, self.msg_type, self.expr, self.qos, self.max_age = topic, msg_type, expr, qos, max_age
         self.last: bool | None = None
+        #: An expression over ``msg`` alone has one answer per message: it is judged
+        #: once (on arrival or on the first tick after) and reused until the next one,
+        #: so ``max(msg.data) < 10`` over a huge array does not cost every tick.
+        self.msg_only = expr.names <= self.LOCALS
+        self.judged_count = -1  # cache.count of the message ``verdict`` is about
+        self.verdict: bool | EvaluationError = False
 
     def bind(self, ctx: Context) -> None:
         super().bind(ctx)
         self.ros = _binding(ctx, self)
         self.data = ctx.blackboard.data
-        self.cache = self.ros.subscription(self.topic, self.msg_type, self.qos)
+        # state=True: the executor holds a new tree's first tick until a message came.
+        self.cache = self.ros.subscription(self.topic, self.msg_type, self.qos, state=True)
         self.cache.listeners.append(self._on_message)
 
     def unbind(self) -> None:
         if self._on_message in self.cache.listeners:
             self.cache.listeners.remove(self._on_message)
 
+    def _judge(self, msg: Any) -> bool:
+        """``expr`` over ``msg`` (the cache's latest); raises EvaluationError."""
+        if not self.msg_only:
+            return self.expr.holds(self.data, {"msg": msg})
+        count = self.cache.count
+        if count != self.judged_count:
+            try:
+                self.verdict = self.expr.holds(self.data, {"msg": msg})
+            except EvaluationError as exc:
+                self.verdict = exc
+            self.judged_count = count
+        if isinstance(self.verdict, EvaluationError):
+            raise self.verdict
+        return self.verdict
+
     def _holds(self, msg: Any) -> bool:
         try:
-            return self.expr.holds(self.data, {"msg": msg})
+            return self._judge(msg)
         except EvaluationError:
             return False
 
@@ -460,7 +608,7 @@ class TopicCondition(Node):
                 self.status = FAILURE
                 return FAILURE
         try:
-            ok = self.expr.holds(self.data, {"msg": msg})
+            ok = self._judge(msg)
         except EvaluationError as exc:
             self.last = False
             self.reason = str(exc)
