@@ -677,6 +677,80 @@ def test_condition_fails_when_the_latest_message_is_older_than_max_age():
         assert "old (max_age 0.3 s)" in h.tree.root.reason
 
 
+BIG_PUBLISHER = """
+import sys, time
+import rclpy
+from std_msgs.msg import Float64MultiArray
+rclpy.init()
+node = rclpy.create_node("big_publisher")
+pub = node.create_publisher(Float64MultiArray, "big", 10)
+msg = Float64MultiArray(data=[float(i % 7) for i in range(1_000_000)])
+print("READY", flush=True)
+end = time.monotonic() + float(sys.argv[1])  # stops by itself if the test forgets it
+while rclpy.ok() and time.monotonic() < end:
+    pub.publish(msg)
+    rclpy.spin_once(node, timeout_sec=0.5)  # 2 messages a second
+"""
+
+
+def _ticks_per_second(h: RosHarness, seconds: float) -> float:
+    stats = h.bt.state.stats
+    before, start = stats.count, time.monotonic()
+    h.spin(seconds)
+    return (stats.count - before) / (time.monotonic() - start)
+
+
+def test_cost_a_condition_over_msg_alone_is_judged_once_per_message_not_every_tick():
+    """Issue 8: max(msg.data) over a 10^6-element array used to cost every tick."""
+    proc = subprocess.Popen([sys.executable, "-c", BIG_PUBLISHER, "40"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, env=os.environ.copy(), cwd="/tmp")
+    tree = "root: {condition: {name: big, topic: big, type: std_msgs/msg/Float64MultiArray, expr: 'max(msg.data) < 10'}}"
+    try:
+        with RosHarness(tree, tick_rate_hz=200.0, on_finish="restart") as h:
+            node, cache = leaf(h, "big"), _cache(h, "big")
+            assert node.msg_only
+            h.spin_until(lambda: cache.count >= 2 and h.tree.root.status is SUCCESS, 20.0)
+            cached = _ticks_per_second(h, 2.0)
+            assert node.judged_count == cache.count  # judged once, on arrival or the tick after
+            node.msg_only = False  # the old way: judged on every tick
+            every_tick = _ticks_per_second(h, 2.0)
+            node.msg_only = True
+            print(f"ticks/s with a 10^6-element condition: judged per message {cached:.0f}, "
+                  f"judged every tick {every_tick:.0f}")
+            assert h.tree.root.status is SUCCESS
+            assert cached > 2 * every_tick
+    finally:
+        proc.kill()
+        proc.wait(timeout=5)
+
+
+def test_cost_a_condition_that_reads_the_blackboard_is_still_judged_every_tick():
+    tree = """
+blackboard: {limit: 5}
+root: {condition: {name: c, topic: level, type: std_msgs/msg/Int32, expr: "msg.data > limit"}}
+"""
+    with RosHarness(tree, tick_rate_hz=50.0, on_finish="restart") as h:
+        node = leaf(h, "c")
+        assert not node.msg_only
+        pub = h.peer.create_publisher(Int32, "level", 10)
+        _publish_until(h, pub, Int32(data=9), _cache(h, "level"))
+        h.spin_until(lambda: h.tree.root.status is SUCCESS, 2.0)
+        h.tree.blackboard.set("limit", 20)  # same message, new answer
+        h.spin_until(lambda: h.tree.root.status is FAILURE, 2.0)
+
+
+def test_cost_a_msg_only_condition_with_a_bad_expression_keeps_failing_with_its_reason_from_the_cache():
+    tree = "root: {condition: {name: c, topic: level, type: std_msgs/msg/Int32, expr: 'msg.data / 0 > 1'}}"
+    with RosHarness(tree, tick_rate_hz=50.0, on_finish="restart") as h:
+        node, cache = leaf(h, "c"), _cache(h, "level")
+        pub = h.peer.create_publisher(Int32, "level", 10)
+        _publish_until(h, pub, Int32(data=9), cache)
+        runs = h.bt.state.runs
+        h.spin_until(lambda: h.bt.state.runs > runs + 3, 2.0)
+        assert node.judged_count == cache.count
+        assert h.tree.root.status is FAILURE and "division by zero" in h.tree.root.reason.lower()
+
+
 def test_two_conditions_on_the_same_topic_and_type_share_one_subscription():
     tree = """
 root:
