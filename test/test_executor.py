@@ -15,7 +15,7 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
-from rcl_interfaces.srv import DescribeParameters, SetParameters
+from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
 from rclpy.action import ActionServer, CancelResponse
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from std_msgs.msg import String
@@ -222,9 +222,9 @@ def test_reload_swaps_in_a_valid_tree_and_refuses_an_invalid_one(write_tree, exe
     with open(path, "w") as f:
         f.write("root: {wiat: {name: second, seconds: 1000}}\n")
     response = peer.call(Trigger, "/bt_executor/reload")
-    assert not response.success
-    assert "unknown node kind 'wiat' (did you mean 'wait'?)" in response.message
+    assert response.success and response.message.startswith("loading ")  # the load runs in the background
     peer.spin_until(lambda: "refused" in diags[-1].message, timeout=5)
+    assert "unknown node kind 'wiat' (did you mean 'wait'?)" in diags[-1].message
     assert diags[-1].message.startswith("RUNNING: first")  # the old tree keeps running
     assert diags[-1].level == b"\x01"
 
@@ -245,10 +245,13 @@ def test_setting_tree_file_loads_a_valid_tree_and_refuses_an_invalid_one_with_th
     peer.spin_until(lambda: diags and "first" in diags[-1].message, timeout=15)
 
     result = set_parameter(peer, "/bt_executor", "tree_file", bad)
-    assert not result.successful
-    assert f"{bad}:1:36" in result.reason and "'seconds': expected a number" in result.reason
+    assert result.successful, result.reason  # accepted: loading in the background
     peer.spin_until(lambda: "refused" in diags[-1].message, timeout=5)
+    assert f"{bad}:1:36" in diags[-1].message and "'seconds': expected a number" in diags[-1].message
     assert diags[-1].message.startswith("RUNNING: first")
+    assert values(diags[-1])["tree_file"] == first
+    got = peer.call(GetParameters, "/bt_executor/get_parameters", GetParameters.Request(names=["tree_file"]))
+    assert got.values[0].string_value == first  # put back to the file still running
 
     result = set_parameter(peer, "/bt_executor", "tree_file", good)
     assert result.successful, result.reason

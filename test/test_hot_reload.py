@@ -70,14 +70,38 @@ def test_an_invalid_new_tree_file_is_refused_and_the_goal_keeps_running(tmp_path
     with RosHarness(GOAL_TREE, tick_rate_hz=20.0) as h:
         server = PatientServer(h.peer)
         h.spin_until(lambda: server.goals)
+        # The load runs in the background: set_parameters accepts, the refusal follows.
         result = h.bt.set_parameters([Parameter("tree_file", value=str(bad))])[0]
-        assert not result.successful
-        assert "test_msgs/action/Fibonaci is not an action type of test_msgs (did you mean 'Fibonacci'?)" in result.reason
+        assert result.successful, result.reason
+        h.spin_until(lambda: h.bt.state.refused, timeout=5)
+        assert "test_msgs/action/Fibonaci is not an action type of test_msgs (did you mean 'Fibonacci'?)" in h.bt.state.refused
+        assert h.bt.state.refused.startswith(f"tree_file {str(bad)!r}")
+        # tree_file is put back to the file still running, so ros2 param get tells the truth
         assert h.bt.get_parameter("tree_file").value == h.tree_path
+        assert not h.bt.slot.loading  # putting it back did not start another load
         h.spin(0.3)
         assert server.cancels == []
         assert h.tree.root.status is RUNNING
-        assert "refused" in h.bt.state.refused or h.bt.state.refused.startswith("tree_file")
+
+
+def test_hardening_cheap_refusals_answer_in_the_set_parameters_reply(tmp_path):
+    """Item 1: names that cannot be a tree file are refused at once, nothing is loaded."""
+    import os
+    fifo = tmp_path / "tree.fifo"
+    os.mkfifo(fifo)
+    big = tmp_path / "big.yaml"
+    big.write_bytes(b"#" * (9 * 1024 * 1024))
+    with RosHarness("root: {wait: {name: old, seconds: 100}}\n", tick_rate_hz=20.0) as h:
+        h.spin_until(lambda: h.tree.tick_count > 0)
+        cases = {"": "the name is empty", "bad\x01name.yaml": "control characters",
+                 str(tmp_path / "nothere.yaml"): "file not found", str(fifo): "a FIFO, not a regular file",
+                 "/dev/zero": "outside allowed_tree_dirs", str(tmp_path): "a directory, not a regular file",
+                 str(big): "more than the"}
+        for value, expected in cases.items():
+            result = h.bt.set_parameters([Parameter("tree_file", value=value)])[0]
+            assert not result.successful and expected in result.reason, (value, result.reason)
+            assert h.bt.slot.loading is None
+        assert h.tree.root.name == "old" and h.bt.get_parameter("tree_file").value == h.tree_path
 
 
 def test_reload_rereads_the_same_file(tmp_path):
@@ -94,7 +118,7 @@ def test_reload_rereads_the_same_file(tmp_path):
         h.spin_until(future.done)
         response = future.result()
         assert response.success, response.message
-        assert response.message.startswith("loaded ")
+        assert response.message.startswith("loading ")  # answered at once; the load runs in the background
         h.spin_until(lambda: h.tree.root.name == "after" and h.tree.tick_count > 0)
         assert h.tree.blackboard.data == {"x": 1}
 

@@ -1,66 +1,195 @@
 """The ``bt_executor`` node: loads a tree file, ticks it on a ROS timer, reports on
 /diagnostics and ~/tree, and swaps trees at run time.
 
-Threading model: one SingleThreadedExecutor runs the tick timer and every ROS
-callback (subscriptions, service responses, action results, parameter changes,
-control services) on one thread, so the tree and its blackboard are never touched
-concurrently and need no locks. No callback blocks: leaves start work and return,
-and replies arrive as callbacks that at most request an early tick.
+Threading model: one executor thread runs the tick timer and every ROS callback
+(subscriptions, service responses, action results, parameter changes, control
+services), so the tree and its blackboard are never touched concurrently and need no
+locks. No callback blocks: leaves start work and return, and replies arrive as
+callbacks that at most request an early tick. The one exception to "one thread" is
+loading a new tree file at run time: a worker thread parses and validates it (no ROS
+objects), and the executor thread picks the result up and swaps it in at a tick
+boundary (see :mod:`bt_ros.ros.tree_slot`).
 
-Phases, kept apart: *load* (parse and validate the file, import message types: no
-ROS objects), *bind* (create publishers, subscriptions and clients: never blocks),
-*run* (ticks). A tree that fails to load never replaces the running one.
+When to tick is decided by :class:`bt_ros.scheduler.TickScheduler`; this node turns
+its answers into timers. Nothing that happens inside a tick (a plugin raising, text
+that cannot be encoded) reaches the executor's spin: the run ends with ERROR, the
+tree is halted, and the node stays up.
 """
 from __future__ import annotations
 
-import heapq
+import copy
 import json
+import math
+import os
 import sys
 import time
+import traceback
 from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node as RosNode
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
-from bt_ros.diagnostics import TreeLoadError
-from bt_ros.loader import load_file
-from bt_ros.node import Context
+from bt_ros.node import Context, Node
 from bt_ros.ros.binding import RosBinding
 from bt_ros.ros.process import StopOnSignal, close, spin_until_stopped, wants_help
+from bt_ros.ros.qos import latched_profile
 from bt_ros.ros.status_report import ExecutorState, TickStats, diagnostic_values, headline, snapshot
-from bt_ros.status import RUNNING, Status
+from bt_ros.ros.tree_slot import DEFAULT_TIMEOUT, Outcome, TreeSlot, default_allowed_dirs
+from bt_ros.scheduler import TickScheduler
+from bt_ros.status import FAILURE, RUNNING, SUCCESS
 from bt_ros.tree import Tree
 
 ON_FINISH = ("stop", "restart")
-#: Pending tick deadlines kept at most (stale ones of halted nodes only cost a tick).
-MAX_DEADLINES = 10_000
+EXECUTORS = ("single", "events")
 #: Seconds after a swap before entities the new tree does not use are destroyed, so
 #: the cancel requests the old tree just sent are on the wire first.
 CLEANUP_DELAY = 2.0
+#: How often the executor thread looks for the outcome of a load in flight (seconds).
+LOAD_POLL_PERIOD = 0.02
 
 
-def _describe(text: str, lo: float | None = None, hi: float | None = None, read_only: bool = False) -> ParameterDescriptor:
+class ParameterError(ValueError):
+    """A start-up parameter with a value the executor cannot run with (one line)."""
+
+
+def safe_text(text: Any) -> str:
+    """``text`` as a string every ROS message and log call can encode: lone surrogates
+    and other unencodable code points become backslash escapes."""
+    s = text if isinstance(text, str) else str(text)
+    try:
+        s.encode("utf-8")
+        return s
+    except UnicodeEncodeError:
+        return s.encode("utf-8", "backslashreplace").decode("utf-8")
+
+
+def _finite(value: Any) -> Any:
+    """A JSON-ready document with NaN and infinities replaced by null (strict JSON)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_finite(v) for v in value]
+    return value
+
+
+def tree_json(doc: dict[str, Any]) -> str:
+    """The ~/tree text: strict JSON (no NaN), encodable as UTF-8."""
+    try:
+        text = json.dumps(doc, ensure_ascii=False, allow_nan=False)
+    except ValueError:
+        text = json.dumps(_finite(doc), ensure_ascii=False, allow_nan=False)
+    return safe_text(text)
+
+
+class SafeLogger:
+    """The logger trees get: messages are made encodable first (rclpy raises on a lone
+    surrogate, which would end the tick of a ``log`` node with an exception)."""
+
+    def __init__(self, logger: Any) -> None:
+        self._logger = logger
+
+    # One rclpy call per level, each on its own line: rclpy keys a call site to one severity.
+    def debug(self, message: Any, **kwargs: Any) -> Any:
+        return self._logger.debug(safe_text(message), **kwargs)
+
+    def info(self, message: Any, **kwargs: Any) -> Any:
+        return self._logger.info(safe_text(message), **kwargs)
+
+    def warning(self, message: Any, **kwargs: Any) -> Any:
+        return self._logger.warning(safe_text(message), **kwargs)
+
+    warn = warning
+
+    def error(self, message: Any, **kwargs: Any) -> Any:
+        return self._logger.error(safe_text(message), **kwargs)
+
+    def fatal(self, message: Any, **kwargs: Any) -> Any:
+        return self._logger.fatal(safe_text(message), **kwargs)
+
+    critical = fatal
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._logger, name)
+
+
+#: (name, default, description, (lo, hi) for numbers or choices for strings, read_only)
+PARAMETERS: tuple[tuple[str, Any, str, Any, bool], ...] = (
+    ("tree_file", "", "Tree file: a path, or package://PKG/path. Setting it at run time loads the new tree in the background "
+     "(the old one keeps running); a tree that fails to load is refused, logged and reported on /diagnostics, and "
+     "tree_file goes back to the running file.", None, False),
+    ("allowed_tree_dirs", Parameter.Type.STRING_ARRAY, "Directories tree files and their includes may be read from. "
+     "Default: the directory of the start-up tree_file and the share directories of installed packages; ['/'] allows "
+     "any file. Read at start.", None, True),
+    ("tick_rate_hz", 10.0, "Periodic tick rate.", (0.1, 1000.0), False),
+    ("autostart", True, "Start ticking as soon as the tree is loaded (else wait for ~/start).", None, False),
+    ("on_finish", "stop", "When the root finishes: 'stop' keeps the final status and stops ticking; 'restart' starts "
+     "a new run on the next tick.", ON_FINISH, False),
+    ("status_period", 1.0, "Longest gap between two /diagnostics messages, seconds.", (0.05, 60.0), False),
+    ("early_ticks", True, "Tick at once when a reply, result or message flips a condition, instead of waiting for the "
+     "next period.", None, False),
+    ("early_tick_min_interval", 0.002, "Shortest gap between two ticks caused by early-tick requests, seconds (rate "
+     "limit).", (0.0, 1.0), False),
+    ("tree_topic_period", 0.1, "Shortest gap between two ~/tree snapshots, seconds (published only on change).",
+     (0.0, 10.0), False),
+    ("diagnostics_node_statuses", True, "List every node's status by path in the /diagnostics values.", None, False),
+    ("startup_timeout", 5.0, "Before the first tick of a new tree, wait up to this many seconds for the first message "
+     "on every topic a condition reads (DDS discovery takes a moment); 0 disables.", (0.0, 3600.0), False),
+    ("executor", "single", "rclpy executor: 'single' (SingleThreadedExecutor) or 'events' "
+     "(rclpy.experimental.EventsExecutor, less CPU per callback; experimental in Jazzy). Read at start.", EXECUTORS, True),
+)
+_DOUBLES = frozenset(name for name, default, *_ in PARAMETERS if isinstance(default, float))
+_TYPE_WORDS = {bool: "true or false", float: "a number", str: "a string"}
+
+
+def _descriptor(text: str, limits: Any, read_only: bool, array: bool) -> ParameterDescriptor:
     d = ParameterDescriptor(description=text, read_only=read_only)
-    if lo is not None and hi is not None:
-        d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+    if isinstance(limits, tuple) and limits and isinstance(limits[0], float):
+        d.floating_point_range = [FloatingPointRange(from_value=limits[0], to_value=limits[1], step=0.0)]
+    elif isinstance(limits, tuple) and limits:
+        d.additional_constraints = "one of: " + ", ".join(limits)
+    if array:
+        d.type = Parameter.Type.STRING_ARRAY.value
     return d
 
 
-def _summary(exc: TreeLoadError, limit: int = 5) -> str:
-    lines = [str(d) for d in exc.errors[:limit]]
-    more = len(exc.errors) - limit
-    if more > 0:
-        lines.append(f"... and {more} more")
-    return f"{len(exc.errors)} error(s): " + " | ".join(lines)
+def _allowed(name: str, default: Any, limits: Any) -> str:
+    """What a parameter accepts, in words (for one-line errors)."""
+    if isinstance(limits, tuple) and limits and isinstance(limits[0], float):
+        return f"a number from {limits[0]:g} to {limits[1]:g}"
+    if isinstance(limits, tuple) and limits:
+        return "one of " + ", ".join(limits)
+    if default is Parameter.Type.STRING_ARRAY:
+        return "a list of directories"
+    return _TYPE_WORDS.get(type(default), type(default).__name__)
+
+
+def _check_value(name: str, value: Any) -> str | None:
+    """Why ``value`` is not acceptable for ``name`` (beyond rclpy's own type check)."""
+    for pname, default, _text, limits, _ro in PARAMETERS:
+        if pname != name:
+            continue
+        if isinstance(limits, tuple) and limits and isinstance(limits[0], float):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not limits[0] <= value <= limits[1]:
+                return f"{name} must be {_allowed(name, default, limits)}, got {value!r}"
+        elif isinstance(limits, tuple) and limits and value not in limits:
+            return f"{name} must be {_allowed(name, default, limits)}, got {value!r}"
+    return None
+
+
+def _node_waits(owner: object) -> bool:
+    """A deadline justifies a tick only while the node that asked is still RUNNING."""
+    return getattr(owner, "status", RUNNING) is RUNNING
 
 
 class BtExecutor(RosNode):
@@ -68,124 +197,213 @@ class BtExecutor(RosNode):
 
     def __init__(self, node_name: str = "bt_executor", **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        p = self.declare_parameter
-        p("tree_file", "", _describe("Tree file: a path, or package://PKG/path. Setting it at run time loads the new tree; an invalid one is refused and the old one keeps running."))
-        p("tick_rate_hz", 10.0, _describe("Periodic tick rate.", 0.1, 1000.0))
-        p("autostart", True, _describe("Start ticking as soon as the tree is loaded (else wait for ~/start)."))
-        p("on_finish", "stop", _describe("When the root finishes: 'stop' keeps the final status and stops ticking; 'restart' starts a new run on the next tick."))
-        p("status_period", 1.0, _describe("Longest gap between two /diagnostics messages, seconds.", 0.05, 60.0))
-        p("early_ticks", True, _describe("Tick at once when a reply, result or message flips a condition, instead of waiting for the next period."))
-        p("early_tick_min_interval", 0.002, _describe("Shortest gap between two ticks caused by early-tick requests, seconds (rate limit).", 0.0, 1.0))
-        p("tree_topic_period", 0.1, _describe("Shortest gap between two ~/tree snapshots, seconds (published only on change).", 0.0, 10.0))
-        p("diagnostics_node_statuses", True, _describe("List every node's status by path in the /diagnostics values."))
-        p("executor", "single", _describe("rclpy executor: 'single' (SingleThreadedExecutor) or 'events' (rclpy.experimental.EventsExecutor, less CPU per callback; experimental in Jazzy). Read at start.", read_only=True))
-
+        self._declare_parameters()
         self._clock_ros = self.get_clock()
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.binding = RosBinding(self, self.now_s, self.request_tick)
-        self.tree: Tree | None = None
-        self.pending: tuple[Tree, str] | None = None
+        self.scheduler = TickScheduler(
+            steady=self.now_wall, tree_clock=self.now_s, period=1.0 / self._param("tick_rate_hz"),
+            min_interval=float(self._param("early_tick_min_interval")), early_enabled=bool(self._param("early_ticks")),
+            still_waiting=_node_waits)
+        start_file = self._param("tree_file")
+        self.allowed_dirs = list(self._param("allowed_tree_dirs") or default_allowed_dirs(start_file))
+        self.slot = TreeSlot(self.allowed_dirs, DEFAULT_TIMEOUT)
         self.state = ExecutorState(
-            name=self.get_fully_qualified_name(),
-            tree_file="",
-            running=False,
-            tick_rate_hz=self._param("tick_rate_hz"),
-            stats=TickStats(window_start=self.now_s()),
-        )
+            name=self.get_fully_qualified_name(), tree_file="", running=False,
+            tick_rate_hz=float(self._param("tick_rate_hz")), stats=TickStats(window_start=self.now_s()))
+        self._logger = SafeLogger(self.get_logger())
         self._last_headline: tuple[Any, ...] = ()
-        self._last_diag = 0.0
-        self._early_wanted = False
-        self._early_enabled = bool(self._param("early_ticks"))
-        self._early_min = float(self._param("early_tick_min_interval"))
         self._tree_period = float(self._param("tree_topic_period"))
-        if self._param("on_finish") not in ON_FINISH:
-            self.get_logger().error(f"on_finish must be one of {', '.join(ON_FINISH)}, got {self._param('on_finish')!r}; using 'stop'")
-            self.set_parameters([Parameter("on_finish", value="stop")])
-        self._last_tick_wall = 0.0
         self._ticking = False
         self._last_tree_check = -1e9
         self._tree_signature: Any = None
         self._retry_timer: Any = None
-        #: Clock times at which a node wants a tick (timers, timeouts), soonest first.
-        self._deadlines: list[float] = []
         self._deadline_timer: Any = None
         self._deadline_armed_for: float | None = None
+        self._poll_timer: Any = None
+        self._reverting: str | None = None
         self._cleanup_at: float | None = None
+        #: Steady time the current tree first wanted to tick (start-up wait), or None;
+        #: _waited: that wait is over for this tree.
+        self._wait_since: float | None = None
+        self._waited = self._wait_logged = False
+        self._report_failed = False
         self.shutdown_requested = False
 
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
-        self._tree_pub = self.create_publisher(String, "~/tree", latched)
+        self._tree_pub = self.create_publisher(String, "~/tree", latched_profile())
         self.create_service(Trigger, "~/start", self._srv_start)
         self.create_service(Trigger, "~/stop", self._srv_stop)
         self.create_service(Trigger, "~/reload", self._srv_reload)
-        self._tick_timer = self.create_timer(1.0 / self.state.tick_rate_hz, self._on_timer)
+        self._tick_timer = self.create_timer(self.scheduler.period, self._on_timer)
         self._status_timer = self.create_timer(self._param("status_period"), self._on_status_timer)
+        self.add_pre_set_parameters_callback(self._coerce_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
-        path = self._param("tree_file")
-        if path:
-            self._load_and_swap(path, initial=True)
+        if start_file:
+            self._take(self.slot.load_now(start_file))
         else:
-            self.get_logger().error("no tree to run: set the tree_file parameter (--ros-args -p tree_file:=/path/tree.yaml)")
+            self._logger.error("no tree to run: set the tree_file parameter (--ros-args -p tree_file:=/path/tree.yaml)")
         self.publish_status(force=True)
 
-    # -- small helpers --------------------------------------------------------------
+    # -- parameters ---------------------------------------------------------------------
+    def _declare_parameters(self) -> None:
+        """Declare every parameter; a bad start-up value raises ParameterError (one line).
+
+        An integer given for a number parameter (``-p tick_rate_hz:=100``) is taken as
+        a double: rclpy would refuse it for a parameter declared with a double default.
+        """
+        overrides = self._parameter_overrides  # rclpy's start-up values (no public accessor)
+        for name in _DOUBLES:
+            given = overrides.get(name)
+            if given is not None and given.type_ == Parameter.Type.INTEGER:
+                overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(given.value))
+        for name, default, text, limits, read_only in PARAMETERS:
+            array = default is Parameter.Type.STRING_ARRAY
+            try:
+                self.declare_parameter(name, default, _descriptor(text, limits, read_only, array))
+            except (InvalidParameterTypeException, InvalidParameterValueException) as exc:
+                given = overrides.get(name)
+                got = f", got {given.value!r}" if given is not None else ""
+                raise ParameterError(f"{name} must be {_allowed(name, default, limits)}{got}") from exc
+            problem = _check_value(name, self._param(name))
+            if problem is not None:
+                raise ParameterError(problem)
+        dirs = self._param("allowed_tree_dirs") or []
+        bad = [d for d in dirs if not os.path.isabs(d)]
+        if bad:
+            raise ParameterError(f"allowed_tree_dirs must list absolute directories, got {bad[0]!r}")
+
     def _param(self, name: str) -> Any:
+        if name == "allowed_tree_dirs":  # statically typed with no default: may be unset
+            return self.get_parameter_or(name, Parameter(name, value=[])).value or []
         return self.get_parameter(name).value
 
+    def _coerce_parameters(self, params: list[Parameter]) -> list[Parameter]:
+        """Run-time integers for number parameters (``ros2 param set ... 100``) become doubles."""
+        return [Parameter(p.name, Parameter.Type.DOUBLE, float(p.value))
+                if p.name in _DOUBLES and p.type_ == Parameter.Type.INTEGER else p for p in params]
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        for param in params:
+            problem = _check_value(param.name, param.value)
+            if problem is not None:
+                return SetParametersResult(successful=False, reason=problem)
+        for param in params:
+            name, value = param.name, param.value
+            if name == "tree_file":
+                if self._reverting is not None and value == self._reverting:
+                    continue  # we are putting back the running file after a refusal
+                problem = self.slot.start(value)
+                if problem is not None:
+                    self._refused([problem], problem)
+                    return SetParametersResult(successful=False, reason=problem)
+                self._loading_started(value)
+            elif name == "tick_rate_hz":
+                self.state.tick_rate_hz = float(value)
+                self.scheduler.period = 1.0 / float(value)
+                self.destroy_timer(self._tick_timer)
+                self._tick_timer = self.create_timer(self.scheduler.period, self._on_timer)
+            elif name == "status_period":
+                self.destroy_timer(self._status_timer)
+                self._status_timer = self.create_timer(float(value), self._on_status_timer)
+            elif name == "early_ticks":
+                self.scheduler.early_enabled = bool(value)
+            elif name == "early_tick_min_interval":
+                self.scheduler.min_interval = float(value)
+            elif name == "tree_topic_period":
+                self._tree_period = float(value)
+        return SetParametersResult(successful=True)
+
+    # -- small helpers --------------------------------------------------------------
     def now_s(self) -> float:
         """ROS time in seconds: the clock every leaf and decorator of the tree reads."""
         return self._clock_ros.now().nanoseconds * 1e-9
 
-    # -- loading and swapping ---------------------------------------------------------
-    def _load(self, path: str) -> Tree:
-        tree = load_file(path)
-        for warning in tree.warnings:
-            self.get_logger().warning(str(warning))
-        return tree
-
-    def _load_and_swap(self, path: str, initial: bool = False) -> tuple[bool, str]:
-        try:
-            tree = self._load(path)
-        except TreeLoadError as exc:
-            reason = f"tree_file {path!r}: {_summary(exc)}"
-            for d in exc.errors:
-                self.get_logger().error(str(d))
-            self.state.refused = reason
-            if self.tree is not None:
-                self.get_logger().error(f"refused the new tree; still running {self.state.tree_file}")
-            self.publish_status(force=True)
-            return False, reason
-        if initial or self.tree is None:
-            self._install(tree, path)
-        else:
-            self.pending = (tree, path)  # swapped at the next tick boundary
-        return True, f"loaded {path} ({len(tree.nodes)} nodes)"
-
-    def _install(self, tree: Tree, path: str) -> None:
-        """Halt and unbind the old tree (its goals cancelled), bind the new one."""
-        old = self.tree
-        if old is not None:
-            old.halt()
-            old.unbind()
-        self.binding.begin()
-        tree.bind(Context(clock=self.now_s, blackboard=tree.blackboard, logger=self.get_logger(),
-                          request_tick=self.request_tick, request_tick_at=self.request_tick_at,
-                          ros=self.binding))
-        self._cleanup_at = self.now_wall() + CLEANUP_DELAY
-        self.tree = tree
-        self.state.tree_file = path
-        self.state.refused = ""
-        self.state.last_result = ""
-        self.state.stopped_by = ""
-        self.state.running = bool(self._param("autostart")) if old is None else self.state.running or bool(self._param("autostart"))
-        self.get_logger().info(f"loaded {path}: {len(tree.nodes)} nodes" + ("" if self.state.running else " (waiting for ~/start)"))
-        self.publish_status(force=True)
-
     @staticmethod
     def now_wall() -> float:
         return time.monotonic()
+
+    @property
+    def tree(self) -> Tree | None:
+        return self.slot.tree
+
+    @property
+    def pending(self) -> tuple[Tree, str] | None:
+        return self.slot.pending
+
+    # -- loading and swapping ---------------------------------------------------------
+    def _loading_started(self, path: str) -> None:
+        self.state.loading = path
+        if self._poll_timer is None:
+            # A steady timer, not a guard condition: the EventsExecutor supports none.
+            self._poll_timer = self.create_timer(LOAD_POLL_PERIOD, self._on_poll, clock=self._steady)
+        self.publish_status(force=True)
+
+    def _on_poll(self) -> None:
+        outcome = self.slot.poll()
+        if outcome is None:
+            return
+        if self.slot.loading is None and self._poll_timer is not None:
+            self.destroy_timer(self._poll_timer)
+            self._poll_timer = None
+        self.state.loading = self.slot.loading or ""
+        self._take(outcome)
+
+    def _take(self, outcome: Outcome) -> None:
+        """Act on a finished load: swap the tree in (now or at the next tick), or refuse it."""
+        if outcome.tree is None:
+            self._refused(outcome.errors, outcome.reason)
+            return
+        for warning in outcome.warnings:
+            self._logger.warning(warning)
+        if self.tree is None or not self.state.running:
+            self._install(outcome.tree, outcome.path)
+        else:
+            self.slot.pending = (outcome.tree, outcome.path)  # swapped at the next tick boundary
+            self.request_tick()
+
+    def _refused(self, errors: list[str], reason: str) -> None:
+        for error in errors:
+            self._logger.error(error)
+        self.state.refused = reason
+        if self.tree is not None:
+            self._logger.error(f"refused the new tree; still running {self.state.tree_file}")
+            if self._param("tree_file") != self.slot.path:
+                self._reverting = self.slot.path  # so that ros2 param get tells the truth
+                try:
+                    self.set_parameters([Parameter("tree_file", value=self.slot.path)])
+                finally:
+                    self._reverting = None
+        self.publish_status(force=True)
+
+    def _bind(self, tree: Tree) -> None:
+        """Bind ``tree``: each node gets its own view of the context, whose
+        ``request_tick_at`` names it, so its deadlines are its own (see scheduler)."""
+        self.binding.begin()
+        shared = Context(clock=self.now_s, blackboard=tree.blackboard, logger=self._logger,
+                         request_tick=self.request_tick, request_tick_at=self.request_tick_at, ros=self.binding)
+        for node in tree.nodes:
+            node.bind(self._node_context(shared, node))
+        tree.ctx = shared
+
+    def _node_context(self, shared: Context, node: Node) -> Context:
+        ctx = copy.copy(shared)
+        ctx.request_tick_at = lambda when: self.request_tick_at(when, node)
+        return ctx
+
+    def _install(self, tree: Tree, path: str) -> None:
+        """Halt and unbind the old tree (its goals cancelled), bind the new one."""
+        self.slot.pending = None
+        self.scheduler.forget_deadlines()
+        old = self.slot.install(tree, path, self._bind)
+        self._cleanup_at = self.now_wall() + CLEANUP_DELAY
+        self._wait_since, self._waited, self._wait_logged = None, False, False
+        st = self.state
+        st.tree_file, st.refused, st.last_result, st.stopped_by, st.error, st.waiting = path, "", "", "", "", ""
+        st.running = bool(self._param("autostart")) if old is None else st.running or bool(self._param("autostart"))
+        self._logger.info(f"loaded {path}: {len(tree.nodes)} nodes" + ("" if st.running else " (waiting for ~/start)"))
+        self.publish_status(force=True)
 
     # -- ticking ------------------------------------------------------------------------
     def _on_timer(self) -> None:
@@ -196,33 +414,46 @@ class BtExecutor(RosNode):
 
         Called from a callback on the executor thread, it ticks right there when the rate
         limit allows (saving a round through the wait set); otherwise, or when a tick is
-        in progress, a one-shot timer brings the tick as soon as the limit allows.
+        in progress, the one retry timer brings the tick as soon as the limit allows.
         """
-        if not self._early_enabled:
+        wait = self.scheduler.request()
+        if wait is None:
             return
-        wait = self._early_min - (self.now_wall() - self._last_tick_wall)
-        if not self._ticking and wait <= 0:
+        if wait == 0.0 and not self._ticking:
             self._tick(early=True)
             return
-        if self._early_wanted:
-            return
-        self._early_wanted = True
-        # A one-shot steady-clock timer rather than a guard condition: the EventsExecutor
-        # supports no guard conditions.
-        self._retry_timer = self.create_timer(max(wait, 1e-4), self._on_retry_timer, clock=self._steady)
+        self.scheduler.early_wanted = True
+        self._arm_retry(max(wait, 1e-4))
 
-    def request_tick_at(self, when: float) -> None:
-        """Ask for a tick at ROS time ``when`` (a wait ends, a timeout expires)."""
-        if not self._early_enabled or len(self._deadlines) > MAX_DEADLINES:
+    def _arm_retry(self, delay: float) -> None:
+        # One one-shot steady timer at most (a guard condition would be cheaper, but the
+        # EventsExecutor supports none). A pending one is kept: when it fires it looks
+        # again at what the scheduler wants.
+        if self._retry_timer is None:
+            self._retry_timer = self.create_timer(delay, self._on_retry_timer, clock=self._steady)
+
+    def _on_retry_timer(self) -> None:
+        if self._retry_timer is not None:
+            self.destroy_timer(self._retry_timer)
+            self._retry_timer = None
+        delay = self.scheduler.early_delay()
+        if delay is None:
             return
-        heapq.heappush(self._deadlines, when)
+        if delay > 0 or self._ticking:
+            self._arm_retry(max(delay, 1e-4))
+        else:
+            self._tick(early=True)
+
+    def request_tick_at(self, when: float, owner: object = None) -> None:
+        """Ask for a tick at ROS time ``when`` (a wait ends, a timeout expires)."""
+        self.scheduler.at(when, owner)
         self._arm_deadline()
 
     def _arm_deadline(self) -> None:
         """Keep one timer, for the soonest deadline still ahead."""
-        if not self._deadlines:
+        soonest = self.scheduler.next_deadline()
+        if soonest is None:
             return
-        soonest = self._deadlines[0]
         if self._deadline_timer is not None:
             if self._deadline_armed_for is not None and self._deadline_armed_for <= soonest:
                 return
@@ -234,90 +465,136 @@ class BtExecutor(RosNode):
         if self._deadline_timer is not None:
             self.destroy_timer(self._deadline_timer)
         self._deadline_timer = self._deadline_armed_for = None
-        now = self.now_s()
-        due = False
-        while self._deadlines and self._deadlines[0] <= now + 1e-6:
-            heapq.heappop(self._deadlines)
-            due = True
-        if due:
+        if self.scheduler.take_due():
             self.request_tick()
         self._arm_deadline()
-
-    def _on_retry_timer(self) -> None:
-        if self._retry_timer is not None:
-            self.destroy_timer(self._retry_timer)
-            self._retry_timer = None
-        if self._early_wanted:
-            self._early_wanted = False
-            self._tick(early=True)
 
     def _tick(self, early: bool) -> None:
         if self._ticking:  # a callback fired inside a tick asked again: do it next
             self.request_tick()
             return
-        self._early_wanted = False
         self._ticking = True
         try:
-            if self.pending is not None:
-                tree, path = self.pending
-                self.pending = None
-                self._install(tree, path)
+            self.scheduler.ticked()
+            if self.slot.pending is not None:
+                self._install(*self.slot.pending)
             tree = self.tree
-            if tree is None or not self.state.running:
+            if tree is None or not self.state.running or self._still_waiting_to_start():
                 return
-            self._last_tick_wall = self.now_wall()
             started = time.perf_counter()
-            status = tree.tick()
-            if status is not RUNNING:
-                self._finished(tree, status)
+            try:
+                status = tree.tick()
+                if status not in (RUNNING, SUCCESS, FAILURE):
+                    raise TypeError(f"the root returned {status!r}, not RUNNING, SUCCESS or FAILURE")
+            except Exception as exc:  # noqa: BLE001 - a tick must never take the node down
+                self._tick_failed(tree, exc)
+            else:
+                if status is not RUNNING:
+                    self._finished(tree, status)
             self.publish_status()
             # The whole callback counts (tick and status reports): that is what the period must hold.
-            self.state.stats.record(time.perf_counter() - started, 1.0 / self.state.tick_rate_hz, early)
+            self.state.stats.record(time.perf_counter() - started, self.scheduler.period, early)
         finally:
             self._ticking = False
 
-    def _finished(self, tree: Tree, status: Status) -> None:
+    def _still_waiting_to_start(self) -> bool:
+        """Hold the first tick of a new tree until its condition topics have spoken
+        (or ``startup_timeout`` has passed), so it does not fail on discovery latency."""
+        if self._waited:
+            return False
+        timeout = float(self._param("startup_timeout"))
+        silent = self.binding.awaiting_first_message() if timeout > 0 else []
+        now = self.now_wall()
+        if self._wait_since is None:
+            self._wait_since = now
+            if silent:
+                self.scheduler.at(self.now_s() + timeout)
+                self._arm_deadline()
+        waited = now - self._wait_since
+        if silent and waited < timeout:
+            self.state.waiting = f"waiting for first message on {', '.join(silent)} ({waited:.1f} of {timeout:.1f} s)"
+            if not self._wait_logged:
+                self._wait_logged = True
+                self._logger.info(f"{self.state.waiting}; the tree starts when it arrives")
+            self.publish_status()
+            return True
+        if silent:
+            self._logger.warning(f"no message on {', '.join(silent)} within startup_timeout {timeout:g} s; starting anyway")
+        self.state.waiting = ""
+        self._waited = True
+        return False
+
+    def _tick_failed(self, tree: Tree, exc: Exception) -> None:
+        where = traceback.extract_tb(exc.__traceback__)[-1:] if exc.__traceback__ else []
+        at = f" (at {os.path.basename(where[0].filename)}:{where[0].lineno})" if where else ""
+        message = f"tick raised {type(exc).__name__}: {exc}{at}"
+        self._logger.error(f"{message}; halting the tree")
+        try:
+            tree.halt()
+        except Exception as halt_exc:  # noqa: BLE001
+            self._logger.error(f"halting after the error raised {type(halt_exc).__name__}: {halt_exc}")
         self.state.runs += 1
-        if status is Status.FAILURE:
+        self.state.error = safe_text(message)
+        self.state.last_result = f"ERROR: {self.state.error}"
+        self.state.running = False
+        self.publish_status(force=True)
+
+    def _finished(self, tree: Tree, status: Any) -> None:
+        self.state.runs += 1
+        if status is FAILURE:
             cause = tree.failure()
             self.state.last_result = f"FAILURE at {cause[0]}: {cause[1]}" if cause else "FAILURE"
-            self.get_logger().error(f"tree finished: {self.state.last_result}")
+            self._logger.error(f"tree finished: {self.state.last_result}")
         else:
             self.state.last_result = "SUCCESS"
-            self.get_logger().info("tree finished: SUCCESS")
+            self._logger.info("tree finished: SUCCESS")
         if self._param("on_finish") == "stop":
             self.state.running = False
 
     def halt(self, why: str) -> None:
         """Halt the tree (goals cancelled, requests withdrawn) and stop ticking."""
-        if self.tree is not None:
-            self.tree.halt()
-        self.state.running = False
-        self.state.stopped_by = why
-        self.publish_status(force=True)
+        try:
+            if self.tree is not None:
+                self.tree.halt()
+        finally:
+            self.state.running = False
+            self.state.stopped_by = why
+            self.publish_status(force=True)
 
     # -- status -------------------------------------------------------------------------
     def _on_status_timer(self) -> None:
-        now = self.now_s()
-        self.state.stats.roll_window(now)
+        self.state.stats.roll_window(self.now_s())
         if self._cleanup_at is not None and self.now_wall() >= self._cleanup_at:
             self._cleanup_at = None
             self.binding.retain_used()
         self.publish_status(force=True)
 
     def publish_status(self, force: bool = False) -> None:
+        """Publish /diagnostics (on change, or ``force``) and ~/tree; never raises (a
+        plugin's details() or unencodable text must not stop the tree)."""
+        try:
+            self._publish_diagnostics(force)
+            self._publish_tree(force)
+            self._report_failed = False
+        except Exception as exc:  # noqa: BLE001
+            if not self._report_failed:  # once per streak, not at every tick
+                self._report_failed = True
+                self._logger.error(f"status report failed: {type(exc).__name__}: {exc}")
+
+    def _publish_diagnostics(self, force: bool) -> None:
         tree = self.tree
         level, message = headline(tree, self.state)
         key = (level, message, self.state.running)
-        if force or key != self._last_headline:
-            self._last_headline = key
-            status = DiagnosticStatus(level=level, name=self.state.name, message=message, hardware_id=self.state.name)
-            status.values = [KeyValue(key=k, value=v) for k, v in
-                             diagnostic_values(tree, self.state, bool(self._param("diagnostics_node_statuses")))]
-            array = DiagnosticArray(status=[status])
-            array.header.stamp = self._clock_ros.now().to_msg()
-            self._diag_pub.publish(array)
-        self._publish_tree(force)
+        if not force and key == self._last_headline:
+            return
+        self._last_headline = key
+        name = safe_text(self.state.name)
+        status = DiagnosticStatus(level=level, name=name, message=safe_text(message), hardware_id=name)
+        status.values = [KeyValue(key=safe_text(k), value=safe_text(v)) for k, v in
+                         diagnostic_values(tree, self.state, bool(self._param("diagnostics_node_statuses")))]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self._clock_ros.now().to_msg()
+        self._diag_pub.publish(array)
 
     def _publish_tree(self, force: bool) -> None:
         """Publish ~/tree when something a viewer would see changed, at most every period.
@@ -333,31 +610,31 @@ class BtExecutor(RosNode):
         self._last_tree_check = now
         tree = self.tree
         statuses = None if tree is None else tree.statuses()
+        st = self.state
         signature = (
-            id(tree), self.state.running, self.state.last_result, self.state.refused,
+            id(tree), st.running, st.last_result, st.refused, st.loading, st.waiting,
             None if tree is None else (tree.blackboard.revision, tuple(statuses.values())),  # type: ignore[union-attr]
         )
         if signature == self._tree_signature and not force:
             return
         self._tree_signature = signature
-        doc = snapshot(tree, self.state, statuses)
-        stats = self.state.stats
+        doc = snapshot(tree, st, statuses)
+        stats = st.stats
         doc["stats"] = {"ticks": stats.count, "achieved_rate_hz": round(stats.achieved_hz, 2),
                         "tick_ms_last": round(stats.last_ms, 3), "tick_ms_worst": round(stats.worst_ms, 3),
                         "overruns": stats.overruns, "early_ticks": stats.early}
-        self._tree_pub.publish(String(data=json.dumps(doc, ensure_ascii=False)))
+        self._tree_pub.publish(String(data=tree_json(doc)))
 
     # -- control services ---------------------------------------------------------------
     def _srv_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if self.tree is None:
-            response.success, response.message = False, self.state.refused or "no tree loaded"
+            response.success, response.message = False, safe_text(self.state.refused or "no tree loaded")
         elif self.state.running:
             response.success, response.message = True, "already running"
         else:
             self.state.running = True
-            self.state.stopped_by = ""
-            self.state.last_result = ""
-            response.success, response.message = True, f"started {self.state.tree_file}"
+            self.state.stopped_by = self.state.last_result = self.state.error = ""
+            response.success, response.message = True, safe_text(f"started {self.state.tree_file}")
             self.request_tick()
         self.publish_status(force=True)
         return response
@@ -372,107 +649,115 @@ class BtExecutor(RosNode):
         return response
 
     def _srv_reload(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """Re-read tree_file in the background; the answer says the load started (or
+        why it cannot), the outcome is on /diagnostics and in the log."""
         path = self._param("tree_file")
         if not path:
             response.success, response.message = False, "tree_file is not set"
             return response
-        ok, message = self._load_and_swap(path)
-        if ok and self.pending is not None and not self.state.running:
-            tree, p = self.pending  # not ticking: nothing to wait for
-            self.pending = None
-            self._install(tree, p)
-        response.success, response.message = ok, message
+        problem = self.slot.start(path)
+        if problem is not None:
+            self._refused([problem], problem)
+            response.success, response.message = False, safe_text(problem)
+            return response
+        self._loading_started(path)
+        response.success, response.message = True, safe_text(f"loading {path}; the outcome is reported on /diagnostics")
         return response
 
-    # -- parameters -----------------------------------------------------------------------
-    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        for param in params:
-            name, value = param.name, param.value
-            if name == "on_finish" and value not in ON_FINISH:
-                return SetParametersResult(successful=False, reason=f"on_finish must be one of {', '.join(ON_FINISH)}, got {value!r}")
-        for param in params:
-            name, value = param.name, param.value
-            if name == "tree_file":
-                if not value:
-                    return SetParametersResult(successful=False, reason="tree_file may not be empty")
-                ok, message = self._load_and_swap(value)
-                if not ok:
-                    return SetParametersResult(successful=False, reason=message)
-                if self.pending is not None and not self.state.running:
-                    tree, p = self.pending
-                    self.pending = None
-                    self._install(tree, p)
-            elif name == "tick_rate_hz":
-                self.state.tick_rate_hz = float(value)
-                self.destroy_timer(self._tick_timer)
-                self._tick_timer = self.create_timer(1.0 / float(value), self._on_timer)
-            elif name == "status_period":
-                self.destroy_timer(self._status_timer)
-                self._status_timer = self.create_timer(float(value), self._on_status_timer)
-            elif name == "early_ticks":
-                self._early_enabled = bool(value)
-            elif name == "early_tick_min_interval":
-                self._early_min = float(value)
-            elif name == "tree_topic_period":
-                self._tree_period = float(value)
-        return SetParametersResult(successful=True)
-
     # -- shutdown ------------------------------------------------------------------------
-    def shutdown_tree(self, executor: SingleThreadedExecutor, grace: float = 1.0) -> None:
+    def shutdown_tree(self, executor: Any, grace: float = 1.0) -> None:
         """Halt the tree, then keep spinning briefly so cancel requests go out and answers come in."""
         running = self.tree is not None and self.tree.root.status is RUNNING
-        self.halt("shutting down")
-        if running:
-            deadline = time.monotonic() + grace
-            while time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.05)
-        if self.tree is not None:
-            self.tree.unbind()
-        self.binding.destroy_all()
+        try:
+            self.halt("shutting down")
+            if running:
+                deadline = time.monotonic() + grace
+                while time.monotonic() < deadline:
+                    try:
+                        executor.spin_once(timeout_sec=0.05)
+                    except Exception as exc:  # noqa: BLE001 - keep sending the cancels
+                        self._logger.error(f"while shutting down: {type(exc).__name__}: {exc}")
+        finally:
+            if self.tree is not None:
+                self.tree.unbind()
+            self.binding.destroy_all()
 
 
 USAGE = """usage: bt_executor --ros-args -p tree_file:=TREE.yaml [-p NAME:=VALUE ...] [--params-file FILE]
 
 Runs a bt_ros behavior tree as a ROS 2 node (also: ros2 run bt_ros bt_executor ...).
 TREE may be a path or package://PKG/path. Parameters (ros2 param describe shows each):
-  tree_file, tick_rate_hz (10), autostart (true), on_finish (stop|restart), status_period (1.0),
+  tree_file, allowed_tree_dirs (start-up file's directory + package shares; ['/'] = any),
+  tick_rate_hz (10), autostart (true), on_finish (stop|restart), status_period (1.0),
   early_ticks (true), early_tick_min_interval (0.002), tree_topic_period (0.1),
-  diagnostics_node_statuses (true), executor (single|events), use_sim_time
+  diagnostics_node_statuses (true), startup_timeout (5.0), executor (single|events), use_sim_time
 Publishes /diagnostics and ~/tree; services ~/start, ~/stop, ~/reload (std_srvs/Trigger).
 Watch it with: ros2 topic echo /diagnostics, or bt_ros watch"""
 
 
 def make_executor(node: BtExecutor) -> Any:
     """The executor the ``executor`` parameter names (both run every callback on one thread)."""
-    kind = node.get_parameter("executor").value
-    if kind == "events":
+    if node.get_parameter("executor").value == "events":
         from rclpy.experimental import EventsExecutor
 
         return EventsExecutor()
-    if kind != "single":
-        node.get_logger().error(f"executor must be 'single' or 'events', got {kind!r}; using 'single'")
     return SingleThreadedExecutor()
 
 
+def _missing_params_file(argv: list[str]) -> str | None:
+    """A ``--params-file`` that does not exist (rcl would fail with a two-line error)."""
+    if "--ros-args" not in argv:
+        return None
+    ros = argv[argv.index("--ros-args") + 1:]
+    for i, arg in enumerate(ros[:-1]):
+        if arg == "--params-file" and not os.path.isfile(ros[i + 1]):
+            return ros[i + 1]
+    return None
+
+
 def main(args: list[str] | None = None) -> int:
-    """Console script ``bt_executor``: ``bt_executor --ros-args -p tree_file:=tree.yaml``."""
+    """Console script ``bt_executor``: ``bt_executor --ros-args -p tree_file:=tree.yaml``.
+
+    Exit status 0 after SIGINT/SIGTERM, 2 for bad arguments or parameters (one line on
+    stderr). The tree is halted (goals cancelled) on every way out of the spin.
+    """
     argv = args if args is not None else sys.argv
     if wants_help(argv):
         print(USAGE)
         return 0
-    rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
-    node = BtExecutor()
+    missing = _missing_params_file(argv)
+    if missing is not None:
+        print(f"bt_executor: --params-file {missing}: no such file", file=sys.stderr)
+        return 2
+    try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: BLE001 - rcl's RCLError: bad --ros-args
+        print(f"bt_executor: bad ROS arguments: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return 2
+    try:
+        node = BtExecutor()
+    except ParameterError as exc:
+        print(f"bt_executor: bad parameter: {exc}", file=sys.stderr)
+        rclpy.shutdown()
+        return 2
     executor = make_executor(node)
     executor.add_node(node)
-
     try:
         with StopOnSignal() as stop:
-            spin_until_stopped(executor, stop)
-            node.get_logger().info("shutting down: halting the tree")
-            node.shutdown_tree(executor)
+            try:
+                spin_until_stopped(executor, stop, on_error=_report_callback_error(node))
+            finally:
+                node.get_logger().info("shutting down: halting the tree")
+                node.shutdown_tree(executor)
     finally:
         close(executor, node)
     return 0
+
+
+def _report_callback_error(node: BtExecutor) -> Any:
+    def report(exc: BaseException) -> None:
+        node._logger.error(f"a callback raised {type(exc).__name__}: {exc}")
+    return report
 
 
 if __name__ == "__main__":  # pragma: no cover

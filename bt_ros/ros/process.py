@@ -7,6 +7,7 @@ and send cancel requests with before it exits.
 from __future__ import annotations
 
 import signal
+from collections.abc import Callable
 from typing import Any
 
 import rclpy
@@ -40,10 +41,21 @@ def wants_help(argv: list[str]) -> bool:
     return any(a in ("-h", "--help") for a in user)
 
 
-def spin_until_stopped(executor: Any, stop: StopOnSignal, period: float = 0.2) -> None:
-    """Spin (waking at least every ``period`` s to notice a signal) until asked to stop."""
+def spin_until_stopped(executor: Any, stop: StopOnSignal, period: float = 0.2,
+                       on_error: Callable[[Exception], None] | None = None) -> None:
+    """Spin (waking at least every ``period`` s to notice a signal) until asked to stop.
+
+    With ``on_error``, an exception a callback raised is handed to it and spinning goes
+    on (one bad callback must not take a node with running goals down); without, it
+    propagates.
+    """
     while rclpy.ok() and not stop.requested:
-        executor.spin_once(timeout_sec=period)
+        try:
+            executor.spin_once(timeout_sec=period)
+        except Exception as exc:
+            if on_error is None:
+                raise
+            on_error(exc)
 
 
 def close(executor: Any, node: Any) -> None:

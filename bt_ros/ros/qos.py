@@ -75,3 +75,8 @@ def to_profile(description: tuple[tuple[str, Any], ...]) -> Any:
         durability=DurabilityPolicy.TRANSIENT_LOCAL if s["durability"] == "transient_local" else DurabilityPolicy.VOLATILE,
         history=HistoryPolicy.KEEP_LAST if s["history"] == "keep_last" else HistoryPolicy.KEEP_ALL,
     )
+
+
+def latched_profile() -> Any:
+    """The ``latched`` preset as an rclpy profile (the executor's ~/tree and its viewers)."""
+    return to_profile(parse_qos("latched"))

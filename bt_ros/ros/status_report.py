@@ -6,7 +6,7 @@ Kept apart from the node so the wording (what a person reads in
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from bt_ros.status import FAILURE, RUNNING, SUCCESS, Status
@@ -60,7 +60,9 @@ class ExecutorState:
     refused: str = ""  # why the last tree change was refused
     stopped_by: str = ""
     runs: int = 0
-    extra: dict[str, str] = field(default_factory=dict)
+    error: str = ""  # what escaped the tick that ended the last run ("" when none did)
+    loading: str = ""  # the tree file being loaded in the background
+    waiting: str = ""  # what the first tick of a new tree waits for
 
 
 def running_paths(tree: Tree) -> list[str]:
@@ -75,6 +77,10 @@ def headline(tree: Tree | None, state: ExecutorState) -> tuple[bytes, str]:
         return ERROR, why
     status = tree.root.status
     suffix = f"; refused a new tree: {state.refused}" if state.refused else ""
+    if state.error and not state.running:
+        return ERROR, f"ERROR: {state.error} (stopped){suffix}"
+    if state.waiting and state.running:
+        return WARN, f"{state.waiting}{suffix}"
     if not state.running and status is not RUNNING and not state.last_result:
         return WARN, f"stopped{f' ({state.stopped_by})' if state.stopped_by else ''}{suffix}"
     if status is RUNNING:
@@ -112,7 +118,12 @@ def diagnostic_values(tree: Tree | None, state: ExecutorState, node_statuses: bo
     ]
     if state.refused:
         values.append(("refused", state.refused))
-    values.extend(state.extra.items())
+    if state.error:
+        values.append(("error", state.error))
+    if state.loading:
+        values.append(("loading", state.loading))
+    if state.waiting:
+        values.append(("waiting", state.waiting))
     if tree is not None:
         for node in tree.nodes:
             for key, value in node.extra_status().items():
@@ -135,6 +146,8 @@ def snapshot(tree: Tree | None, state: ExecutorState, statuses: dict[str, Status
         "state": "running" if state.running else "stopped",
         "last_result": state.last_result,
         "refused": state.refused,
+        "error": state.error,
+        "loading": state.loading,
     }
     if tree is not None:
         doc.update(tree.snapshot(statuses))

@@ -1,0 +1,249 @@
+"""The executor's tree slot: which file may be loaded, loading it off the executor
+thread, and swapping the loaded tree in.
+
+Loading is the one unbounded thing an executor does on request (a huge file, an
+include that is a FIFO nobody writes): it runs in a worker thread so the old tree
+keeps ticking, reacting and cancelling meanwhile. Cheap checks (the name, the allowed
+directories, that it is a regular file of sane size) are answered at once, so a bad
+``tree_file`` is refused in the set_parameters reply. Only the executor thread touches
+the trees; a worker only builds a new one and hands it over (:meth:`TreeSlot.poll`).
+No ROS imports: the node wires the slot to its timers and parameters.
+"""
+from __future__ import annotations
+
+import inspect
+import os
+import stat
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+from bt_ros import loader
+from bt_ros.diagnostics import TreeLoadError
+from bt_ros.paths import PREFIX, PackagePathError, resolve_package_url
+from bt_ros.tree import Tree
+
+#: Largest tree file accepted (bytes): anything bigger is refused before reading.
+MAX_TREE_BYTES = 8 * 1024 * 1024
+#: Loads that may be still running at once (superseded ones finish in the background).
+MAX_WORKERS = 4
+#: Seconds past the loader's own deadline after which a load is given up as stuck.
+STUCK_GRACE = 2.0
+DEFAULT_TIMEOUT = 5.0
+
+try:  # helper A's bounded loader; until it lands, loads are bounded by the worker's deadline
+    from bt_ros.loader import LoadLimits  # type: ignore[attr-defined]
+except ImportError:  # pragma: no cover - depends on the loader version
+    LoadLimits = None  # type: ignore[assignment,misc]
+
+
+@dataclass
+class Outcome:
+    """What one load produced: a tree, or the reasons it was refused."""
+
+    path: str
+    tree: Tree | None = None
+    errors: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def reason(self) -> str:
+        """One line for a set_parameters/service reply and /diagnostics."""
+        shown = self.errors[:5]
+        more = len(self.errors) - len(shown)
+        tail = f" | ... and {more} more" if more > 0 else ""
+        return f"tree_file {self.path!r}: {len(self.errors)} error(s): " + " | ".join(shown) + tail
+
+
+def share_roots() -> list[str]:
+    """The share/ directories ``package://`` URLs resolve into (ament prefixes, this
+    Python environment, and the bt_ros checkout of an editable install)."""
+    prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    prefixes += [sys.prefix, sys.base_prefix]
+    roots = [os.path.join(p, "share") for p in prefixes]
+    checkout = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    if os.path.isfile(os.path.join(checkout, "package.xml")):
+        roots.append(checkout)
+    return list(dict.fromkeys(os.path.realpath(r) for r in roots if os.path.isdir(r)))
+
+
+def default_allowed_dirs(start_file: str) -> list[str]:
+    """The directory of the start-up tree file plus the package share directories."""
+    dirs = []
+    if start_file and not start_file.startswith(PREFIX) and not _bad_chars(start_file):
+        dirs.append(os.path.dirname(os.path.realpath(start_file)))
+    return list(dict.fromkeys(dirs + share_roots()))
+
+
+def _bad_chars(path: str) -> bool:
+    return any(ord(c) < 32 or ord(c) == 127 for c in path)
+
+
+def _within(real: str, dirs: Iterable[str]) -> bool:
+    for d in dirs:
+        d = os.path.realpath(d)
+        if d == os.sep or real == d or real.startswith(d.rstrip(os.sep) + os.sep):
+            return True
+    return False
+
+
+def _kind(mode: int) -> str:
+    for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def check_path(path: str, allowed_dirs: list[str] | None) -> str | None:
+    """Why ``path`` cannot be loaded, found without reading it (None: try loading it).
+
+    Only stat() is called: nothing here can block on a FIFO or read a large file.
+    """
+    if not path:
+        return "the name is empty"
+    if "\x00" in path or _bad_chars(path):
+        return "the name holds control characters"
+    target = path
+    if path.startswith(PREFIX):
+        try:
+            target = resolve_package_url(path)
+        except PackagePathError as exc:
+            return f"file not found: {exc}"
+    real = os.path.realpath(target)
+    if allowed_dirs is not None and not _within(real, allowed_dirs):
+        return f"outside allowed_tree_dirs ({', '.join(allowed_dirs) or 'none'})"
+    try:
+        info = os.stat(real)
+    except FileNotFoundError:
+        return "file not found"
+    except OSError as exc:
+        return f"cannot read it ({exc.strerror or type(exc).__name__})"
+    if not stat.S_ISREG(info.st_mode):
+        return f"{_kind(info.st_mode)}, not a regular file"
+    if info.st_size > MAX_TREE_BYTES:
+        return f"{info.st_size} bytes, more than the {MAX_TREE_BYTES} a tree file may have"
+    return None
+
+
+def _accepts_limits() -> bool:
+    try:
+        return LoadLimits is not None and "limits" in inspect.signature(loader.load_file).parameters
+    except (TypeError, ValueError):  # pragma: no cover
+        return False
+
+
+def load(path: str, allowed_dirs: list[str] | None, timeout_s: float) -> Outcome:
+    """Load one file; never raises (anything unexpected becomes a refusal naming it)."""
+    try:
+        if _accepts_limits():
+            limits = LoadLimits(allowed_dirs=None if allowed_dirs is None else tuple(allowed_dirs), timeout_s=timeout_s)
+            tree = loader.load_file(path, limits=limits)  # type: ignore[call-arg]
+        else:
+            tree = loader.load_file(path)
+    except TreeLoadError as exc:
+        return Outcome(path, errors=[str(d) for d in exc.errors] or ["refused"])
+    except Exception as exc:  # noqa: BLE001 - a loader bug must refuse the tree, not kill the worker
+        return Outcome(path, errors=[f"{path}: loading raised {type(exc).__name__}: {exc}"])
+    if tree is None:
+        return Outcome(path, errors=[f"{path}: no root: (a library file cannot be run)"])
+    return Outcome(path, tree=tree, warnings=[str(w) for w in tree.warnings])
+
+
+class _Job:
+    def __init__(self, path: str, generation: int, allowed: list[str] | None, timeout_s: float) -> None:
+        self.path, self.generation = path, generation
+        self.started = time.monotonic()
+        self.outcome: Outcome | None = None
+        self.thread = threading.Thread(target=self._run, args=(allowed, timeout_s),
+                                       name=f"bt_ros-load-{generation}", daemon=True)
+
+    def _run(self, allowed: list[str] | None, timeout_s: float) -> None:
+        self.outcome = load(self.path, allowed, timeout_s)  # one reference assignment: atomic
+
+
+class TreeSlot:
+    """The running tree, the one waiting for the next tick boundary, and loads in flight."""
+
+    def __init__(self, allowed_dirs: list[str] | None, timeout_s: float = DEFAULT_TIMEOUT) -> None:
+        self.allowed_dirs = allowed_dirs
+        self.timeout_s = timeout_s
+        self.tree: Tree | None = None
+        self.path = ""
+        #: Loaded and waiting for the next tick boundary to be swapped in.
+        self.pending: tuple[Tree, str] | None = None
+        self._job: _Job | None = None
+        self._jobs: list[_Job] = []  # every worker still alive, superseded ones included
+        self._generation = 0
+
+    # -- loading -------------------------------------------------------------------
+    def check(self, path: str) -> str | None:
+        return check_path(path, self.allowed_dirs)
+
+    def start(self, path: str) -> str | None:
+        """Start loading ``path`` in a worker (superseding a load in flight); returns
+        a refusal reason instead when the cheap checks or the worker limit say no."""
+        problem = self.check(path)
+        if problem is not None:
+            return f"tree_file {path!r}: {problem}"
+        self._jobs = [j for j in self._jobs if j.thread.is_alive()]
+        if len(self._jobs) >= MAX_WORKERS:
+            return f"tree_file {path!r}: {len(self._jobs)} earlier loads are still running; try again later"
+        self._generation += 1
+        job = _Job(path, self._generation, self.allowed_dirs, self.timeout_s)
+        self._job = job
+        self._jobs.append(job)
+        job.thread.start()
+        return None
+
+    @property
+    def loading(self) -> str | None:
+        """The file being loaded (the newest request), if any."""
+        return self._job.path if self._job is not None else None
+
+    def poll(self) -> Outcome | None:
+        """The outcome of the newest load once it is known (each outcome once)."""
+        job = self._job
+        if job is None:
+            return None
+        outcome = job.outcome
+        if outcome is None:
+            waited = time.monotonic() - job.started
+            if waited <= self.timeout_s + STUCK_GRACE:
+                return None
+            outcome = Outcome(job.path, errors=[f"{job.path}: still loading after {waited:.1f} s (a file that never ends?); gave up"])
+        self._job = None
+        return outcome
+
+    def load_now(self, path: str) -> Outcome:
+        """Load synchronously, but bounded (start-up: nothing runs yet)."""
+        problem = self.check(path)
+        if problem is not None:
+            return Outcome(path, errors=[f"{path}: {problem}"])
+        if self.start(path) is not None:  # pragma: no cover - no worker runs at start-up
+            return Outcome(path, errors=[f"{path}: could not start loading"])
+        job = self._job
+        assert job is not None
+        job.thread.join(self.timeout_s + STUCK_GRACE)
+        if job.outcome is None:
+            job.started -= self.timeout_s + STUCK_GRACE + 1.0  # poll() gives up on it now
+        outcome = self.poll()
+        assert outcome is not None
+        return outcome
+
+    # -- swapping ------------------------------------------------------------------
+    def install(self, tree: Tree, path: str, bind: Callable[[Tree], Any]) -> Tree | None:
+        """Halt and unbind the running tree (its goals cancelled), bind ``tree``;
+        returns the old tree."""
+        old = self.tree
+        if old is not None:
+            try:
+                old.halt()
+            finally:
+                old.unbind()
+        bind(tree)
+        self.tree, self.path = tree, path
+        return old
