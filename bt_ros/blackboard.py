@@ -3,13 +3,44 @@
 Unlike py_trees' process-global blackboard, each tree owns its own, so two trees in
 one process (or a tree and its hot-reloaded successor) never share state by accident.
 Reads are plain dict lookups (expressions evaluate against :attr:`Blackboard.data`
-directly, and that dict keeps its identity for the tree's lifetime); writes go through :meth:`Blackboard.set` so observers can tell that
-something changed without diffing.
+directly, and that dict keeps its identity for the tree's lifetime); writes go through
+:meth:`Blackboard.set` / :meth:`Blackboard.update`, so observers can tell that
+something changed without diffing, and so every value written is bounded
+(:mod:`bt_ros.bounds`): a tree that feeds a value back into itself each tick fails
+with a reason instead of exhausting memory.
 """
 from __future__ import annotations
 
 import copy
 from typing import Any, Iterator, Mapping
+
+from bt_ros.bounds import value_problem
+from bt_ros.expressions import EvaluationError
+
+__all__ = ["Blackboard", "BlackboardValueError"]
+
+_PLAIN = frozenset({bool, float, type(None)})  # never over a limit: skip the call
+
+
+class BlackboardValueError(EvaluationError):
+    """A write refused: the value is over a limit or holds unencodable text.
+
+    An EvaluationError, so every node that catches failed expressions (``set``,
+    ``store:`` of ROS leaves) turns it into FAILURE with this reason.
+    """
+
+    def __init__(self, key: str, problem: str) -> None:
+        super().__init__(f"value of {key!r} {problem}", None)
+        self.key = key
+        self.problem = problem
+
+
+def refused(key: str, value: Any) -> BlackboardValueError | None:
+    """The error writing ``value`` to ``key`` would raise, or None when it may be written."""
+    if value.__class__ in _PLAIN:
+        return None
+    problem = value_problem(value)
+    return None if problem is None else BlackboardValueError(key, problem)
 
 
 class Blackboard:
@@ -19,6 +50,10 @@ class Blackboard:
 
     def __init__(self, initial: Mapping[str, Any] | None = None) -> None:
         self._initial = dict(initial or {})
+        for key, value in self._initial.items():
+            error = refused(key, value)
+            if error is not None:  # the loader reports these with a position first
+                raise ValueError(f"initial blackboard {error}")
         self.data: dict[str, Any] = copy.deepcopy(self._initial)
         #: Incremented on every write; lets publishers send snapshots only on change.
         self.revision = 0
@@ -27,11 +62,22 @@ class Blackboard:
         return self.data.get(key, default)
 
     def set(self, key: str, value: Any) -> None:
+        """Write one value; raises BlackboardValueError (nothing written) when refused."""
+        if value.__class__ not in _PLAIN:
+            error = refused(key, value)
+            if error is not None:
+                raise error
         self.data[key] = value
         self.revision += 1
 
     def update(self, values: Mapping[str, Any]) -> None:
+        """Write several values at once: all of them, or (BlackboardValueError) none."""
         if values:
+            for key, value in values.items():
+                if value.__class__ not in _PLAIN:
+                    error = refused(key, value)
+                    if error is not None:
+                        raise error
             self.data.update(values)
             self.revision += 1
 

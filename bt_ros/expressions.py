@@ -19,6 +19,8 @@ import warnings
 from collections.abc import Callable, Mapping
 from typing import Any
 
+from bt_ros.bounds import MAX_INT_BITS, MAX_ITEMS, MAX_TEXT_LENGTH, expanded_items, text_problem, value_problem
+
 __all__ = [
     "ALLOWED_FUNCTIONS",
     "EvaluationError",
@@ -30,7 +32,6 @@ __all__ = [
 MAX_SOURCE_LENGTH = 2000
 MAX_DEPTH = 50
 MAX_NODES = 500
-MAX_INT_BITS = 4096
 MAX_SEQUENCE_LENGTH = 10_000
 MAX_ROUND_DIGITS = 1000
 
@@ -65,12 +66,14 @@ class ExpressionError(ValueError):
 class EvaluationError(Exception):
     """A run-time problem (unknown name, missing key/attribute, type error, bound exceeded)."""
 
-    def __init__(self, message: str, source: str) -> None:
+    def __init__(self, message: str, source: str | None) -> None:
         super().__init__(message, source)
         self.message = message
-        self.source = source
+        self.source = source  # None when no expression is involved (a refused write)
 
     def __str__(self) -> str:
+        if self.source is None:
+            return self.message
         return f"{self.message} (expression {_shorten(self.source)!r})"
 
 
@@ -139,6 +142,68 @@ def _check_repeat(sequence: Any, count: int) -> None:
         )
 
 
+_NUMBERS = frozenset({int, float, bool})
+# Results that can grow without bound when a tree feeds them back each tick.
+_BUILT = frozenset({list, tuple, dict, set, frozenset, collections.deque})
+_DEEP = _BUILT  # containers whose ==, < and hash() walk every nested element
+_HASHED = frozenset({dict, set, frozenset})
+
+
+def _check_built(value: Any) -> Any:
+    """Refuse a built container over the limits of :mod:`bt_ros.bounds` (it is at most
+    about MAX_ITEMS elements, so measuring costs no more than building it)."""
+    problem = value_problem(value)
+    if problem is not None:
+        raise _Refusal(f"result {problem}")
+    return value
+
+
+def _add(a: Any, b: Any) -> Any:
+    """``a + b`` refusing text over MAX_TEXT_LENGTH and containers over MAX_ITEMS."""
+    cls = a.__class__
+    if cls in _NUMBERS:
+        return a + b
+    if cls is str:
+        if b.__class__ is str and len(a) + len(b) > MAX_TEXT_LENGTH:
+            raise _Refusal(
+                f"result would be {len(a) + len(b):,} characters; the limit is {MAX_TEXT_LENGTH:,}"
+            )
+        return a + b
+    result = a + b
+    if result.__class__ in _BUILT:
+        _check_built(result)
+    elif isinstance(result, (bytes, bytearray, array.array)) and len(result) > MAX_TEXT_LENGTH:
+        raise _Refusal(f"result would be {len(result):,} long; the limit is {MAX_TEXT_LENGTH:,}")
+    return result
+
+
+def _too_costly(what: str) -> _Refusal:
+    return _Refusal(
+        f"{what} would walk more than {MAX_ITEMS:,} nested items (a part used twice counts twice)"
+    )
+
+
+def _bounded(op: Callable[[Any, Any], Any], what: str) -> Callable[[Any, Any], Any]:
+    """``op`` (==, <, ...) refusing to compare two containers that both expand past
+    MAX_ITEMS: Python compares ``[w, w]`` nested 40 deep in 2**40 steps. The work is
+    at most the smaller side, so one side under the limit is enough."""
+    def compare(a: Any, b: Any) -> Any:
+        if (a.__class__ in _DEEP and b.__class__ in _DEEP
+                and expanded_items(a) is None and expanded_items(b) is None):
+            raise _too_costly(f"comparison with {what!r}")
+        return op(a, b)
+    return compare
+
+
+def _check_membership(a: Any, b: Any) -> None:
+    """``a in b`` hashes ``a`` (dicts, sets) or compares it with each item of ``b``."""
+    if b.__class__ in _HASHED:
+        if a.__class__ in _DEEP and expanded_items(a) is None:
+            raise _too_costly("'in'")
+    elif b.__class__ in _DEEP and a.__class__ in _DEEP and expanded_items(b) is None:
+        raise _too_costly("'in'")
+
+
 def _mul(a: Any, b: Any) -> Any:
     """``a * b`` refusing huge integers and long repetitions."""
     if isinstance(a, int):
@@ -175,10 +240,14 @@ def _round_to(number: Any, ndigits: Any) -> Any:
 
 
 def _contains(a: Any, b: Any) -> bool:
+    if a.__class__ in _DEEP:
+        _check_membership(a, b)
     return a in b
 
 
 def _not_contains(a: Any, b: Any) -> bool:
+    if a.__class__ in _DEEP:
+        _check_membership(a, b)
     return a not in b
 
 
@@ -188,7 +257,7 @@ _BINARY_SYMBOLS: dict[type[ast.operator], str] = {
     ast.BitXor: "^", ast.LShift: "<<", ast.RShift: ">>",
 }
 _BINARY_OPS: dict[type[ast.operator], Callable[[Any, Any], Any]] = {
-    ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: _mul,
+    ast.Add: _add, ast.Sub: operator.sub, ast.Mult: _mul,
     ast.Div: operator.truediv, ast.FloorDiv: operator.floordiv, ast.Mod: _mod,
     ast.Pow: _pow,
 }
@@ -196,8 +265,9 @@ _UNARY_OPS: dict[type[ast.unaryop], Callable[[Any], Any]] = {
     ast.USub: operator.neg, ast.UAdd: operator.pos, ast.Not: operator.not_,
 }
 _COMPARE_OPS: dict[type[ast.cmpop], Callable[[Any, Any], Any]] = {
-    ast.Eq: operator.eq, ast.NotEq: operator.ne, ast.Lt: operator.lt,
-    ast.LtE: operator.le, ast.Gt: operator.gt, ast.GtE: operator.ge,
+    ast.Eq: _bounded(operator.eq, "=="), ast.NotEq: _bounded(operator.ne, "!="),
+    ast.Lt: _bounded(operator.lt, "<"), ast.LtE: _bounded(operator.le, "<="),
+    ast.Gt: _bounded(operator.gt, ">"), ast.GtE: _bounded(operator.ge, ">="),
     ast.In: _contains, ast.NotIn: _not_contains, ast.Is: operator.is_,
     ast.IsNot: operator.is_not,
 }
@@ -587,7 +657,12 @@ class _Compiler:
         return visit(node)
 
     def visit_Constant(self, node: ast.Constant) -> _Compiled:
-        if node.value is None or type(node.value) in (bool, int, float, str):
+        if type(node.value) is str:
+            problem = text_problem(node.value)
+            if problem is not None:  # '\ud800' would fail later, when published or logged
+                raise self.error(f"string literal {problem}", node)
+            return _Const(node.value)
+        if node.value is None or type(node.value) in (bool, int, float):
             return _Const(node.value)
         kinds = {bytes: "bytes literal", complex: "complex number"}
         what = kinds.get(type(node.value), repr(node.value))
@@ -723,7 +798,7 @@ class _Compiler:
         fns = [_as_fn(item) for item in items]
 
         def build_list(ns: Mapping[str, Any]) -> list[Any]:
-            return [fn(ns) for fn in fns]
+            return _check_built([fn(ns) for fn in fns])
         return self.fold(build_list, items, node)
 
     def visit_Tuple(self, node: ast.Tuple) -> _Compiled:
@@ -731,7 +806,7 @@ class _Compiler:
         fns = [_as_fn(item) for item in items]
 
         def build_tuple(ns: Mapping[str, Any]) -> tuple[Any, ...]:
-            return tuple([fn(ns) for fn in fns])
+            return _check_built(tuple([fn(ns) for fn in fns]))
         return self.fold(build_tuple, items, node)
 
     def visit_Set(self, node: ast.Set) -> _Compiled:
@@ -739,7 +814,9 @@ class _Compiler:
         fns = [_as_fn(item) for item in items]
 
         def build_set(ns: Mapping[str, Any]) -> set[Any]:
-            return {fn(ns) for fn in fns}
+            items = [fn(ns) for fn in fns]
+            _check_built(items)  # before hashing them
+            return set(items)
         return self.fold(build_set, items, node)
 
     def visit_Dict(self, node: ast.Dict) -> _Compiled:
@@ -751,7 +828,9 @@ class _Compiler:
         pairs = [(_as_fn(key), _as_fn(value)) for key, value in zip(keys, values)]
 
         def build_dict(ns: Mapping[str, Any]) -> dict[Any, Any]:
-            return {key(ns): value(ns) for key, value in pairs}
+            items = [(key(ns), value(ns)) for key, value in pairs]
+            _check_built(items)  # before hashing the keys
+            return dict(items)
         return self.fold(build_dict, keys + values, node)
 
 
@@ -837,6 +916,10 @@ def compile_expression(source: str) -> Expression:
             f"expression is too long ({len(source)} characters, limit {MAX_SOURCE_LENGTH})",
             source,
         )
+    problem = text_problem(source)
+    if problem is not None:
+        column = next(i for i, char in enumerate(source) if text_problem(char))
+        raise ExpressionError(f"expression {problem}", source, column)
     text = source.lstrip()  # ast.parse refuses leading indentation
     if not text.strip():
         raise ExpressionError("expression is empty", source)

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 from typing import Any, Mapping, Sequence
 
+from bt_ros.blackboard import refused
+from bt_ros.bounds import text_problem
 from bt_ros.clock import EPSILON
 from bt_ros.expressions import EvaluationError, Expression
 from bt_ros.fields import ASSIGNMENTS, EXPRESSION, SECONDS, STATUS, STATUS_LIST, STRING, TEMPLATE, Field
 from bt_ros.node import Context, Leaf, Node
 from bt_ros.status import FAILURE, RUNNING, SUCCESS, Status
-from bt_ros.templates import Template
+from bt_ros.templates import MAX_LOG_LENGTH, Template, shown
 
 
 class AlwaysSuccess(Node):
@@ -124,7 +126,11 @@ class SetValues(Node):
         try:
             if self._one is not None:  # the common case, without building a dict
                 key, value = self._one
-                data[key] = value.evaluate(data) if value.__class__ is Expression else value
+                result = value.evaluate(data) if value.__class__ is Expression else value
+                error = refused(key, result)  # the bounds Blackboard.set enforces, inline
+                if error is not None:
+                    raise error
+                data[key] = result
                 bb.revision += 1
             else:
                 bb.update({k: v.evaluate(data) if isinstance(v, Expression) else v for k, v in self.values.items()})
@@ -164,10 +170,12 @@ class Log(Node):
 
     def tick(self) -> Status:
         try:
-            text = self.message.render(self._data)
+            text = self.message.render_text(self._data, limit=MAX_LOG_LENGTH)
         except EvaluationError as exc:
-            text = f"{self.message.text} (cannot substitute: {exc})"
-        self._emit(str(text))
+            text = shown(f"{self.message.text} (cannot substitute: {exc})", MAX_LOG_LENGTH)
+        if text_problem(text) is not None:  # e.g. from a plugin's write; loggers refuse it
+            text = text.encode("utf-8", "backslashreplace").decode("utf-8")
+        self._emit(text)
         self.status = SUCCESS
         return SUCCESS
 

@@ -6,10 +6,12 @@ message field); text around substitutions makes the result a str. ``$${`` is a l
 """
 from __future__ import annotations
 
+import collections
 import reprlib
 from collections.abc import Callable, Mapping
 from typing import Any
 
+from bt_ros.bounds import MAX_NESTING, MAX_TEXT_LENGTH, expanded_items, text_problem
 from bt_ros.expressions import EvaluationError, Expression, ExpressionError, compile_expression
 
 __all__ = [
@@ -19,10 +21,13 @@ __all__ = [
     "Template",
     "compile_template",
     "compile_value",
+    "shown",
 ]
 
 MAX_VALUE_DEPTH = 100  # also stops YAML alias cycles
 MAX_VALUE_ITEMS = 100_000  # also stops "billion laughs" alias expansion
+MAX_LOG_LENGTH = 10_000  # characters of one ``log`` message; the rest is cut
+_DIRECT_ITEMS = 10_000  # up to this many nested items str() is used as it is
 
 _Renderer = Callable[[Mapping[str, Any], Mapping[str, Any] | None], Any]
 
@@ -42,28 +47,125 @@ class Template:
         self._single = parts[0] if only_one else None
 
     def render(self, env: Mapping[str, Any], local: Mapping[str, Any] | None = None) -> Any:
-        """The value itself for a lone ``${expr}``; otherwise the substituted str."""
+        """The value itself for a lone ``${expr}``; otherwise the substituted str
+        (at most MAX_TEXT_LENGTH characters, see :func:`shown`)."""
         if self._single is not None:
             return self._single.evaluate(env, local)
-        return "".join([
-            part if isinstance(part, str) else _as_text(part, env, local)
-            for part in self._parts
-        ])
+        return self.render_text(env, local)
+
+    def render_text(
+        self, env: Mapping[str, Any], local: Mapping[str, Any] | None = None,
+        limit: int = MAX_TEXT_LENGTH,
+    ) -> str:
+        """Always text, and at most ``limit`` characters plus a note saying it was cut."""
+        texts: list[str] = []
+        total: int | None = 0
+        for part in self._parts:
+            if isinstance(part, str):
+                text, length = part, len(part)
+            else:
+                text, length = _as_text(part, env, local, limit)
+            texts.append(text)
+            total = None if total is None or length is None else total + length
+        return _cut("".join(texts), limit, total)
 
     def __repr__(self) -> str:
         return f"Template({self.text!r})"
 
 
 def _as_text(
-    expression: Expression, env: Mapping[str, Any], local: Mapping[str, Any] | None
-) -> str:
+    expression: Expression, env: Mapping[str, Any], local: Mapping[str, Any] | None, limit: int
+) -> tuple[str, int | None]:
     value = expression.evaluate(env, local)
     try:
-        return str(value)
+        return _text(value, limit)
     except Exception as exc:  # e.g. an int over Python's 4300-digit str() limit
         raise EvaluationError(
             f"value cannot be shown as text ({type(exc).__name__}: {exc})", expression.source
         ) from exc
+
+
+def _cut(text: str, limit: int, total: int | None) -> str:
+    """``text`` (``total`` characters in full, None: unknown but more) cut to ``limit``."""
+    if total is not None and total <= limit:
+        return text
+    of = f"more than {limit:,}" if total is None else f"{total:,}"
+    return f"{text[:limit]}… [cut at {limit:,} of {of} characters]"
+
+
+class _Full(Exception):
+    """The text being written has reached its limit."""
+
+
+_BRACKETS: dict[type, tuple[str, str]] = {
+    list: ("[", "]"), tuple: ("(", ")"), dict: ("{", "}"), set: ("{", "}"),
+    frozenset: ("frozenset({", "})"), collections.deque: ("deque([", "])"),
+}
+_EMPTY = {set: "set()", frozenset: "frozenset()"}
+
+
+class _Writer:
+    """Writes what ``str()`` would, stopping after ``room`` characters, so showing a
+    value that expands to 2**40 items costs ``room`` steps, not 2**40."""
+
+    def __init__(self, room: int) -> None:
+        self.room = room
+        self.pieces: list[str] = []
+
+    def add(self, text: str) -> None:
+        self.pieces.append(text[:self.room])
+        self.room -= len(text)
+        if self.room <= 0:
+            raise _Full
+
+    def write(self, value: Any, depth: int) -> None:
+        brackets = _BRACKETS.get(value.__class__)
+        if brackets is None:
+            self.add(repr(value))
+            return
+        if not value and value.__class__ in _EMPTY:
+            self.add(_EMPTY[value.__class__])
+            return
+        if depth >= MAX_NESTING:
+            self.add(brackets[0] + "..." + brackets[1])
+            return
+        self.add(brackets[0])
+        pairs = value.items() if value.__class__ is dict else None
+        for index, item in enumerate(pairs if pairs is not None else value):
+            if index:
+                self.add(", ")
+            if pairs is not None:
+                self.write(item[0], depth + 1)
+                self.add(": ")
+                self.write(item[1], depth + 1)
+            else:
+                self.write(item, depth + 1)
+        if value.__class__ is tuple and len(value) == 1:
+            self.add(",")
+        self.add(brackets[1])
+
+
+def _text(value: Any, limit: int) -> tuple[str, int | None]:
+    """``str(value)``, or its first ``limit`` characters or more, and its full length
+    (None when unknown: it was not worth computing)."""
+    if value.__class__ is not str:
+        if value.__class__ in _BRACKETS and expanded_items(value, _DIRECT_ITEMS) is None:
+            writer = _Writer(limit + 1)
+            try:
+                writer.write(value, 0)
+            except _Full:
+                return "".join(writer.pieces), None
+            value = "".join(writer.pieces)
+        else:
+            value = str(value)
+    return value[:limit + 1], len(value)
+
+
+def shown(value: Any, limit: int = MAX_TEXT_LENGTH) -> str:
+    """``str(value)`` cut to ``limit`` characters (saying so), in at most about
+    ``limit`` steps even for a value whose parts are shared many times over."""
+    text, total = _text(value, limit)
+    return _cut(text, limit, total)
 
 
 def _closing_brace(text: str, start: int) -> int | None:
@@ -105,6 +207,10 @@ def compile_template(text: str) -> Template:
         raise ExpressionError(
             f"a template must be a string, not {type(text).__name__}", repr(text)
         )
+    problem = text_problem(text)
+    if problem is not None:
+        column = next(i for i, char in enumerate(text) if text_problem(char))
+        raise ExpressionError(f"text {problem}", text, column)
     parts: list[str | Expression] = []
     pending = ""  # literal text not yet in parts
     position = 0
@@ -178,6 +284,10 @@ class _ValueCompiler:
             return self.texts[value]
         if isinstance(value, dict):
             keys = list(value)
+            for key in keys:
+                problem = text_problem(key) if isinstance(key, str) else None
+                if problem is not None:
+                    raise self.error(f"key {key!r} {problem}")
             return self.compile_items(
                 [value[key] for key in keys], depth, lambda items: dict(zip(keys, items))
             )
@@ -189,6 +299,9 @@ class _ValueCompiler:
 
     def compile_text(self, text: str) -> tuple[bool, Any, frozenset[str]]:
         if "${" not in text:
+            problem = text_problem(text)
+            if problem is not None:  # it would fail when the message is published
+                raise self.error(f"text {text!r} {problem}")
             return True, text, frozenset()
         template = compile_template(text)
         if template.is_constant:

@@ -1,0 +1,233 @@
+"""Size limits for the values expressions build and the blackboard holds.
+
+A tree can feed a value back into itself on every tick (``set: {s: "s + s"}`` under a
+``repeat``), so without a bound a valid tree doubles a string until the process runs
+out of memory, or nests ``[w, w]`` until printing or comparing it takes 2**40 steps.
+Every such value is measured here, cheaply: shared parts are counted once per use
+(as ``str()`` or ``==`` would walk them) but visited once, and the walk stops as
+soon as a limit is crossed, so measuring costs at most the limit, never the
+expanded size. The limits are far above what a real tree holds.
+"""
+from __future__ import annotations
+
+import array
+import collections
+import re
+import sys
+from typing import Any
+
+__all__ = [
+    "MAX_INT_BITS",
+    "MAX_ITEMS",
+    "MAX_NESTING",
+    "MAX_TEXT_LENGTH",
+    "ValueRefused",
+    "check_value",
+    "expanded_items",
+    "text_problem",
+    "value_problem",
+]
+
+MAX_TEXT_LENGTH = 1_000_000  # characters in one value (all its strings together)
+MAX_ITEMS = 100_000  # elements of a value's containers, nested ones included
+MAX_NESTING = 100  # levels of containers inside containers
+MAX_INT_BITS = 4096  # an integer's size (Python's str() refuses ~14,000 bits anyway)
+
+_SURROGATE = re.compile("[\ud800-\udfff]")
+_SCALARS = frozenset({bool, float, complex, type(None)})
+_CONTAINERS = frozenset({list, tuple, set, frozenset, dict, collections.deque})
+_FLAT_TEXT = frozenset({bytes, bytearray})
+_LEAF_TYPES = _SCALARS | {int, str}
+
+
+class ValueRefused(ValueError):
+    """A value over a limit, or text that cannot be encoded (a lone surrogate)."""
+
+    def __init__(self, problem: str) -> None:
+        super().__init__(problem)
+        self.problem = problem  # reads after "value of 'key' ..." or "result ..."
+
+
+class _Over(Exception):
+    """Unwinds the walk the moment a limit is crossed."""
+
+    def __init__(self, problem: str) -> None:
+        super().__init__(problem)
+        self.problem = problem
+
+
+def text_problem(text: str) -> str | None:
+    """Why ``text`` cannot be published or logged: only a lone surrogate (U+D800..U+DFFF)
+    makes UTF-8 encoding fail, and only escapes (``'\\ud800'``) produce one."""
+    if text.isascii():  # O(1) in CPython
+        return None
+    found = _SURROGATE.search(text)
+    if found is None:
+        return None
+    return (
+        f"holds a lone surrogate (U+{ord(found.group()):04X}) at character {found.start() + 1}, "
+        "which cannot be encoded as UTF-8"
+    )
+
+
+def _int_problem(value: int) -> str | None:
+    bits = value.bit_length()
+    if bits > MAX_INT_BITS:
+        return f"would be an integer of {bits:,} bits; the limit is {MAX_INT_BITS:,}"
+    return None
+
+
+class _Walk:
+    """One measurement: expanded ``items`` and ``chars`` per container, memoised by id
+    (the objects stay alive during the walk, so ids are stable)."""
+
+    __slots__ = ("memo", "strict", "item_limit", "char_limit")
+
+    def __init__(self, strict: bool, item_limit: int, char_limit: int) -> None:
+        self.memo: dict[int, tuple[int, int]] = {}
+        self.strict = strict  # also refuse lone surrogates and huge ints
+        self.item_limit = item_limit
+        self.char_limit = char_limit
+
+    def scalar(self, value: Any) -> tuple[int, int]:
+        """Size of a non-container: text counts its characters, arrays their elements."""
+        cls = value.__class__
+        if cls is str:
+            if self.strict:
+                problem = text_problem(value)
+                if problem is not None:
+                    raise _Over(problem)
+            return 0, len(value)
+        if cls is int:
+            if self.strict:
+                problem = _int_problem(value)
+                if problem is not None:
+                    raise _Over(problem)
+            return 0, 0
+        if cls in _FLAT_TEXT:
+            return 0, len(value)
+        if cls is array.array:
+            return len(value), 0
+        if cls.__name__ == "ndarray":  # numpy, from fixed-size message fields
+            return int(getattr(value, "size", 0)), 0
+        return 0, 0  # a number, None, or an opaque object such as a ROS message
+
+    def flat(self, parts: Any, kinds: set[type]) -> int:
+        """Characters in a container of numbers and strings, refusing what strict refuses."""
+        chars = 0
+        if str in kinds:
+            texts = [part for part in parts if part.__class__ is str]
+            chars = sum(map(len, texts))
+            if self.strict and not all(map(str.isascii, texts)):
+                for text in texts:
+                    problem = text_problem(text)
+                    if problem is not None:
+                        raise _Over(problem)
+        if int in kinds and self.strict:
+            widest = max((part for part in parts if part.__class__ is int), key=int.bit_length)
+            problem = _int_problem(widest)
+            if problem is not None:
+                raise _Over(problem)
+        return chars
+
+    def size(self, value: Any, depth: int) -> tuple[int, int]:
+        cls = value.__class__
+        if cls not in _CONTAINERS:
+            return self.scalar(value)
+        key = id(value)
+        known = self.memo.get(key)
+        if known is not None:
+            return known
+        if depth >= MAX_NESTING:  # also ends a walk round a reference cycle
+            raise _Over(f"would be nested deeper than {MAX_NESTING:,} levels (or contains itself)")
+        if cls is dict:
+            items, parts = 2 * len(value), [*value.keys(), *value.values()]
+        else:
+            items, parts = len(value), value
+        limit, char_limit, strict = self.item_limit, self.char_limit, self.strict
+        kinds = set(map(type, parts))
+        if not kinds & _CONTAINERS and kinds <= _LEAF_TYPES:  # flat: measured at C speed
+            chars = self.flat(parts, kinds)
+            if items > limit:
+                raise _Over(f"would hold {items:,} items; the limit is {limit:,}")
+            if chars > char_limit:
+                raise _Over(
+                    f"would hold {chars:,} characters of text; the limit is {char_limit:,}"
+                )
+            self.memo[key] = (items, chars)
+            return items, chars
+        chars = 0
+        for part in parts:
+            part_cls = part.__class__
+            if part_cls in _SCALARS:
+                continue
+            if part_cls is int:
+                if strict and part.bit_length() > MAX_INT_BITS:
+                    raise _Over(_int_problem(part) or "")
+                continue
+            if part_cls is str and not strict:
+                chars += len(part)
+            else:
+                more, more_chars = self.size(part, depth + 1)
+                items += more
+                chars += more_chars
+            if items > limit:
+                raise _Over(
+                    f"would hold at least {items:,} items (a part used twice counts twice); "
+                    f"the limit is {limit:,}"
+                )
+            if chars > char_limit:
+                raise _Over(
+                    f"would hold at least {chars:,} characters of text; "
+                    f"the limit is {char_limit:,}"
+                )
+        if items > limit:
+            raise _Over(f"would hold {items:,} items; the limit is {limit:,}")
+        self.memo[key] = (items, chars)
+        return items, chars
+
+
+def value_problem(value: Any) -> str | None:
+    """Why ``value`` may not be kept (on the blackboard), or None when it may.
+
+    Text over MAX_TEXT_LENGTH characters, containers over MAX_ITEMS elements or
+    MAX_NESTING levels, integers over MAX_INT_BITS, and lone surrogates are refused.
+    """
+    cls = value.__class__
+    if cls in _SCALARS:
+        return None
+    if cls is int:
+        return _int_problem(value)
+    if cls is str:
+        if len(value) > MAX_TEXT_LENGTH:
+            return f"would be {len(value):,} characters; the limit is {MAX_TEXT_LENGTH:,}"
+        return text_problem(value)
+    try:
+        items, chars = _Walk(True, MAX_ITEMS, MAX_TEXT_LENGTH).size(value, 0)
+    except _Over as over:
+        return over.problem
+    if items > MAX_ITEMS:
+        return f"would hold {items:,} items; the limit is {MAX_ITEMS:,}"
+    if chars > MAX_TEXT_LENGTH:
+        return f"would be {chars:,} characters; the limit is {MAX_TEXT_LENGTH:,}"
+    return None
+
+
+def check_value(value: Any) -> None:
+    """Raise :class:`ValueRefused` when :func:`value_problem` finds one."""
+    problem = value_problem(value)
+    if problem is not None:
+        raise ValueRefused(problem)
+
+
+def expanded_items(value: Any, limit: int = MAX_ITEMS) -> int | None:
+    """Container elements ``==``, ``<`` or ``hash()`` would visit in ``value`` (a part
+    used twice counts twice), or None when more than ``limit``; costs at most about
+    ``limit`` steps. Text is not counted: comparing it is one C loop."""
+    if value.__class__ not in _CONTAINERS:
+        return 0
+    try:
+        items, _ = _Walk(False, limit, sys.maxsize).size(value, 0)
+    except _Over:
+        return None
+    return items
