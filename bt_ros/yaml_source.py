@@ -4,21 +4,50 @@ Built on ``yaml.SafeLoader`` (no tag can construct Python objects), with mapping
 and sequences constructed as :class:`MarkedDict` / :class:`MarkedList`, which carry
 the line and column of each key and value so that every later error can name its
 place in the file. Duplicate keys, which PyYAML silently overwrites, are reported.
+
+Tree files are untrusted input, so reading is bounded: the events of the C parser
+are composed here, iteratively, counting nodes, nesting and what aliases expand to
+and watching a deadline, so that an alias bomb or a deep file is refused at a
+position before anything is constructed. A file whose top level names none of the
+tree keys is refused without quoting it (it may be a secret, included on purpose).
 """
 from __future__ import annotations
 
 import re
+import time
 from typing import Any, NamedTuple
 
 import yaml
+from yaml.constructor import SafeConstructor
+from yaml.events import (AliasEvent, DocumentEndEvent, DocumentStartEvent, MappingEndEvent, MappingStartEvent,
+                         ScalarEvent, SequenceEndEvent, SequenceStartEvent, StreamEndEvent, StreamStartEvent)
+from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
-try:  # the C parser is much faster; the constructors stay the safe Python ones
-    from yaml import CSafeLoader as _BaseLoader
+try:  # the C parser is much faster; composing and constructing stay the safe Python code
+    from yaml._yaml import CParser as _Parser
 except ImportError:  # pragma: no cover - pure-Python PyYAML
-    from yaml import SafeLoader as _BaseLoader  # type: ignore[assignment]
+    from yaml.parser import Parser as _PyParser
+    from yaml.reader import Reader as _Reader
+    from yaml.scanner import Scanner as _Scanner
+
+    class _Parser(_Reader, _Scanner, _PyParser):  # type: ignore[no-redef]
+        def __init__(self, stream: str) -> None:
+            _Reader.__init__(self, stream)
+            _Scanner.__init__(self)
+            _PyParser.__init__(self)
+
+_C_PARSER = _Parser.__module__.startswith("yaml._yaml")
 
 #: Files larger than this are refused before parsing (trees are small; this bounds work).
 MAX_BYTES = 8 * 1024 * 1024
+#: YAML nodes in one file (scalars, lists and mappings, each alias counted once).
+MAX_YAML_NODES = 100_000
+#: Nodes the file's data has with every alias expanded: what later traversals visit.
+MAX_EXPANDED_NODES = 1_000_000
+#: Nesting of lists and mappings (constructing recurses; this stays far from Python's limit).
+MAX_YAML_DEPTH = 300
+#: How often (in YAML nodes) composing looks at the clock.
+_CLOCK_EVERY = 256
 
 
 class Mark(NamedTuple):
@@ -71,16 +100,140 @@ class YamlProblem(Exception):
         self.mark = mark
 
 
+class NotATreeFile(YamlProblem):
+    """The file's top level is not a mapping with a tree key; nothing of it is quoted."""
+
+
+class LoadTimeout(YamlProblem):
+    """The deadline of the load passed while this file was read."""
+
+
+def timeout_message(seconds: float) -> str:
+    return f"loading took longer than {seconds:g} s (the file is too large or too complex)"
+
+
 def _mark(node: yaml.Node) -> Mark:
     start = node.start_mark
     style = getattr(node, "style", None) if isinstance(node, yaml.ScalarNode) else None
     return Mark(start.line + 1, start.column + 1, style or None)
 
 
-class _Loader(_BaseLoader):  # type: ignore[misc, valid-type]
-    def __init__(self, stream: str) -> None:
-        super().__init__(stream)
+def _event_mark(event: Any) -> Mark:
+    start = event.start_mark
+    return Mark(start.line + 1, start.column + 1) if start is not None else Mark(1, 1)
+
+
+class _Loader(_Parser, SafeConstructor, yaml.resolver.Resolver):  # type: ignore[misc, valid-type]
+    def __init__(self, stream: str, deadline: float | None = None, timeout_s: float = 0.0) -> None:
+        _Parser.__init__(self, stream)
+        SafeConstructor.__init__(self)
+        yaml.resolver.Resolver.__init__(self)
         self.duplicates: list[tuple[str, Mark]] = []
+        self.deadline = deadline
+        self.timeout_s = timeout_s
+
+    # -- composing: C parser events -> nodes, bounded ---------------------------
+    def compose_single(self) -> Node | None:
+        """The document's node graph (None for an empty stream), checking every bound."""
+        self.get_event()  # StreamStart
+        if self.check_event(StreamEndEvent):
+            self.get_event()
+            return None
+        self.get_event()  # DocumentStart
+        node = self._compose_document()
+        self.get_event()  # DocumentEnd
+        if not self.check_event(StreamEndEvent):
+            raise YamlProblem("expected a single document in the file, found another", _event_mark(self.peek_event()))
+        return node
+
+    def _compose_document(self) -> Node:
+        anchors: dict[str, Node] = {}
+        sizes: dict[int, int] = {}  # id(anchored node) -> its expanded size, once complete
+        expanded = 0
+        count = 0
+        # each open collection: [node, anchor, expanded-before, pending mapping key or None]
+        stack: list[list[Any]] = []
+        result: Node | None = None
+        while result is None:
+            event = self.get_event()
+            if isinstance(event, (SequenceEndEvent, MappingEndEvent)):
+                entry = stack.pop()
+                node = entry[0]
+                node.end_mark = event.end_mark
+                if entry[1] is not None:
+                    sizes[id(node)] = expanded - entry[2]
+            elif isinstance(event, AliasEvent):
+                target = anchors.get(event.anchor)
+                if target is None:
+                    raise YamlProblem("an alias (*name) names no anchor (&name) defined before it", _event_mark(event))
+                size = sizes.get(id(target))
+                if size is None:
+                    raise YamlProblem("an alias may not refer to the list or mapping that contains it", _event_mark(event))
+                expanded += size
+                if expanded > MAX_EXPANDED_NODES:
+                    raise YamlProblem(f"aliases here expand the file to more than {MAX_EXPANDED_NODES} nodes", _event_mark(event))
+                node = target
+            elif isinstance(event, (ScalarEvent, SequenceStartEvent, MappingStartEvent)):
+                count += 1
+                expanded += 1
+                if count > MAX_YAML_NODES:
+                    raise YamlProblem(f"the file has more than {MAX_YAML_NODES} YAML values", _event_mark(event))
+                if expanded > MAX_EXPANDED_NODES:
+                    raise YamlProblem(f"aliases expand the file to more than {MAX_EXPANDED_NODES} nodes", _event_mark(event))
+                if count % _CLOCK_EVERY == 0 and self.deadline is not None and time.monotonic() > self.deadline:
+                    raise LoadTimeout(timeout_message(self.timeout_s), _event_mark(event))
+                if event.anchor is not None and event.anchor in anchors:
+                    raise YamlProblem("an anchor (&name) is defined twice", _event_mark(event))
+                if isinstance(event, ScalarEvent):
+                    tag = event.tag
+                    if tag is None or tag == "!":
+                        tag = self.resolve(ScalarNode, event.value, event.implicit)
+                    node = ScalarNode(tag, event.value, event.start_mark, event.end_mark, style=event.style)
+                    if event.anchor is not None:
+                        sizes[id(node)] = 1
+                else:
+                    cls = SequenceNode if isinstance(event, SequenceStartEvent) else MappingNode
+                    tag = event.tag
+                    if tag is None or tag == "!":
+                        tag = self.resolve(cls, None, event.implicit)
+                    node = cls(tag, [], event.start_mark, None, flow_style=event.flow_style)
+                if event.anchor is not None:
+                    anchors[event.anchor] = node
+                if not isinstance(event, ScalarEvent):
+                    if len(stack) >= MAX_YAML_DEPTH:
+                        raise YamlProblem(f"YAML nested deeper than {MAX_YAML_DEPTH} levels", _event_mark(event))
+                    stack.append([node, event.anchor, expanded - 1, None])
+                    continue
+            else:  # pragma: no cover - the parser emits no other events inside a document
+                raise YamlProblem(f"unexpected YAML event {type(event).__name__}", _event_mark(event))
+            # a complete node: attach it to the open collection, or it is the document
+            if not stack:
+                result = node
+            else:
+                parent = stack[-1]
+                if isinstance(parent[0], SequenceNode):
+                    parent[0].value.append(node)
+                elif parent[3] is None:
+                    parent[3] = (node,)
+                else:
+                    parent[0].value.append((parent[3][0], node))
+                    parent[3] = None
+        return result
+
+    def construct_object(self, node: Node, deep: bool = False) -> Any:
+        try:
+            return super().construct_object(node, deep)
+        except (YamlProblem, yaml.YAMLError, RecursionError):
+            raise
+        except Exception as exc:  # noqa: BLE001 - e.g. !!int 'x', a 5000-digit number
+            text = str(exc)
+            if "digits" in text and "limit" in text:
+                raise YamlProblem("number too large (more than 4300 digits)", _mark(node)) from None
+            raise YamlProblem(f"this value cannot be read as {_short_tag(node.tag)}", _mark(node)) from None
+
+
+def _short_tag(tag: str) -> str:
+    return "!!" + tag[len("tag:yaml.org,2002:"):] if tag.startswith("tag:yaml.org,2002:") else "its tag"
 
 
 def _construct_mapping(loader: _Loader, node: yaml.MappingNode) -> MarkedDict:
@@ -124,35 +277,76 @@ _Loader.yaml_implicit_resolvers = {
     for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
 }
 _Loader.add_implicit_resolver(_BOOL, re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"), list("tTfF"))
+# YAML 1.2 core-schema floats on top of YAML 1.1's (which need a dot, so `1e3` and
+# `5e-1` were strings). Tried after int, so `1` stays an int; `089` stays a string.
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:\.[0-9]+(?:[eE][-+]?[0-9]+)?|[0-9]+\.[0-9]*(?:[eE][-+]?[0-9]+)?|[0-9]+[eE][-+]?[0-9]+)$"),
+    list("-+0123456789."),
+)
 
 _Loader.add_constructor("tag:yaml.org,2002:map", _construct_mapping)
 _Loader.add_constructor("tag:yaml.org,2002:seq", _construct_sequence)
 _Loader.add_constructor(None, _refuse)
 
+# PyYAML quotes tokens of the text in some messages ("found undefined alias 'x'");
+# those are dropped, keeping its own token names such as '<block end>'.
+_QUOTED = re.compile(r"'(?!<[a-z ]+>')(?!\\t')[^']*'|\"[^\"]*\"")
 
-def parse(text: str) -> tuple[Any, list[tuple[str, Mark]]]:
+
+def _sanitised(message: str) -> str:
+    return _QUOTED.sub("a token", message)
+
+
+def _reader_mark(text: str, position: int) -> Mark:
+    """Line:column of the ``position``-th UTF-8 byte (what libyaml reports) or character."""
+    prefix = text.encode("utf-8", "surrogatepass")[:position].decode("utf-8", "ignore") if _C_PARSER else text[:position]
+    line = prefix.count("\n") + 1
+    return Mark(line, len(prefix) - (prefix.rfind("\n") + 1) + 1)
+
+
+def _is_tree_top(node: Node | None, tree_keys: tuple[str, ...]) -> bool:
+    return isinstance(node, MappingNode) and any(
+        isinstance(k, ScalarNode) and k.value in tree_keys for k, _ in node.value
+    )
+
+
+def parse(text: str, tree_keys: tuple[str, ...] | None = None, deadline: float | None = None,
+          timeout_s: float = 0.0) -> tuple[Any, list[tuple[str, Mark]]]:
     """Parse one YAML document; returns the data and the duplicate-key problems.
 
-    Raises :class:`YamlProblem` for anything that is not plain, acceptable YAML.
+    With ``tree_keys``, a document whose top level is not a mapping with one of them
+    raises :class:`NotATreeFile` (an empty document is returned as None). ``deadline``
+    is a ``time.monotonic()`` value. Raises :class:`YamlProblem` for anything that is
+    not plain, acceptable YAML, positioned, without quoting the text it could not read.
     """
     if len(text) > MAX_BYTES:
-        raise YamlProblem(f"file is larger than {MAX_BYTES // (1024 * 1024)} MiB", NOWHERE)
-    loader = _Loader(text)
+        raise YamlProblem(f"file is larger than {MAX_BYTES // (1024 * 1024)} MiB", Mark(1, 1))
+    loader = _Loader(text, deadline, timeout_s)
     try:
-        data = loader.get_single_data()
+        node = loader.compose_single()
+        if node is None:
+            return None, []
+        if tree_keys is not None and not _is_tree_top(node, tree_keys):
+            raise NotATreeFile("", Mark(1, 1))
+        data = loader.construct_document(node)
     except YamlProblem:
         raise
+    except yaml.reader.ReaderError as exc:
+        char = f"U+{exc.character:04X}" if isinstance(exc.character, int) else "a byte"
+        raise YamlProblem(f"invalid YAML: character {char} is not allowed ({exc.reason})",
+                          _reader_mark(text, exc.position)) from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
-        where = Mark(mark.line + 1, mark.column + 1) if mark else NOWHERE
+        where = Mark(mark.line + 1, mark.column + 1) if mark else Mark(1, 1)
         problem = exc.problem or "invalid YAML"
         if exc.context:
             problem = f"{exc.context}: {problem}"
-        raise YamlProblem(f"invalid YAML: {problem}", where) from None
+        raise YamlProblem(f"invalid YAML: {_sanitised(problem)}", where) from None
     except yaml.YAMLError as exc:
-        raise YamlProblem(f"invalid YAML: {exc}", NOWHERE) from None
+        raise YamlProblem(f"invalid YAML: {_sanitised(str(exc))}", Mark(1, 1)) from None
     except RecursionError:
-        raise YamlProblem("YAML nesting is too deep", NOWHERE) from None
+        raise YamlProblem("YAML nesting is too deep", Mark(1, 1)) from None
     finally:
         loader.dispose()
     return data, loader.duplicates

@@ -329,7 +329,7 @@ def test_an_alias_bomb_is_bounded():
         lines.append(f"a{i}: &a{i} {{sequence: [*a{i-1}, *a{i-1}]}}")
     text = "blackboard:\n  dummy: 1\nsubtrees:\n" + "\n".join("  " + l for l in lines) + "\nroot: *a19\n"
     errs = errors_of(text)
-    assert any("more than 100000 nodes" in e for e in errs)
+    assert any("more than 100000 nodes" in e or "expand the file to more than" in e for e in errs)
 
 
 def test_example_trees_in_the_repository_are_valid():
