@@ -61,7 +61,7 @@ setup(
     license="Apache-2.0",
     python_requires=">=3.10",
     packages=find_packages(include=[PACKAGE, PACKAGE + ".*"]),
-    package_data={PACKAGE: ["tree.schema.json"]},
+    package_data={PACKAGE: ["tree.schema.json", "py.typed"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
@@ -84,5 +84,7 @@ setup(
             "bt_executor = bt_ros.ros.executor:main",
             "bt_ros_sim = bt_ros.sim.robot:main",
         ],
+        # The ROS kinds reach the registry the way teams' own leaves do.
+        "bt_ros.leaves": ["ros = bt_ros.ros.kinds:KINDS"],
     },
 )

@@ -175,7 +175,7 @@ def _param_text(value: Any) -> str:
     return str(value)
 
 
-CHILDREN: list["ExecutorProc"] = []
+CHILDREN: list[ExecutorProc] = []
 
 
 #: The bt_executor `executor` parameter for every run (set from --executor-type).

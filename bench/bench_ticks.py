@@ -54,12 +54,13 @@ import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Union
+from typing import Any, Callable
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import bt_ros  # noqa: E402  (after the path fix so the checkout is used)
 from bt_ros import SUCCESS, load_string  # noqa: E402
+
 from machine import cpu_model  # noqa: E402  bench/machine.py, beside this script
 
 try:
@@ -89,7 +90,7 @@ ENGINE_LABELS = {
 # --------------------------------------------------------------------------------------
 # A leaf is "ok" (always succeeds) or "fail" (always fails); a composite is
 # ("seq" | "fb", [children]).
-Spec = Union[str, tuple[str, list["Spec"]]]
+Spec = str | tuple[str, list["Spec"]]
 OK, FAIL, SEQ, FB = "ok", "fail", "seq", "fb"
 
 
@@ -474,10 +475,6 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
     lines = [head, "|" + "---|" * head.count(" | ") + "---|"]
     for r in rows:
         e = r["engines"]
-
-        def ns(key: str) -> str:
-            return fmt_ns(e[key]["ns_per_node"]) if key in e else "–"
-
         speed = (
             f"{fmt_ratio(r['speedup_vs_py_trees_tick_once'])} / {fmt_ratio(r['speedup_vs_py_trees_tree_tick'])}"
             if r["speedup_vs_py_trees_tick_once"] is not None
@@ -485,11 +482,16 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
         )
         load = r["load_us_per_node"]
         lines.append(
-            f"| {r['shape']} | {r['n']} | {r['nodes']:,} | {ns(BTROS)} | {fmt_rate(e[BTROS]['ticks_per_s'])} "
-            f"| {ns(PT_ONCE)} | {ns(PT_TREE)} | {ns(BTCPP)} | {speed} | {fmt_ratio(r['ratio_to_btcpp'])} "
+            f"| {r['shape']} | {r['n']} | {r['nodes']:,} | {_ns_cell(e, BTROS)} | {fmt_rate(e[BTROS]['ticks_per_s'])} "
+            f"| {_ns_cell(e, PT_ONCE)} | {_ns_cell(e, PT_TREE)} | {_ns_cell(e, BTCPP)} | {speed} | {fmt_ratio(r['ratio_to_btcpp'])} "
             f"| {'–' if load is None else f'{load:.1f}'} |"
         )
     return "\n".join(lines)
+
+
+def _ns_cell(engines: dict[str, Any], key: str) -> str:
+    """One engine's ns/node cell of a row, "–" when that engine did not run."""
+    return fmt_ns(engines[key]["ns_per_node"]) if key in engines else "–"
 
 
 def target_lines(rows: list[dict[str, Any]]) -> list[str]:

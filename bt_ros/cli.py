@@ -20,12 +20,17 @@ from bt_ros.tree import Tree
 EXIT_SUCCESS, EXIT_FAILURE, EXIT_USAGE, EXIT_RUNNING = 0, 1, 2, 3
 
 
-def _load(path: str) -> Tree | None:
+def _load(path: str, command: str) -> Tree | None:
+    """The tree in ``path``, or None after saying on stderr why there is none to use."""
     try:
-        tree = load_file(path)
+        tree = load_file(path, library=True)
     except TreeLoadError as exc:
         for d in exc.errors + exc.warnings:
             print(d, file=sys.stderr)
+        return None
+    if tree is None:  # valid, but only subtrees for include: (what validate calls a library)
+        print(f"{path}: a library of subtrees (for include:), with no 'root:' for 'bt_ros {command}' to use; "
+              "include it from a tree file", file=sys.stderr)
         return None
     for d in tree.warnings:
         print(d, file=sys.stderr)
@@ -50,12 +55,13 @@ def cmd_validate(args: argparse.Namespace) -> int:
         for d in tree.warnings:
             print(d)
         ros = " (uses ROS leaves)" if tree.needs_ros() else ""
-        print(f"{path}: OK, {len(tree.nodes)} nodes{ros}")
+        n = len(tree.nodes)
+        print(f"{path}: OK, {n} node{'s' if n != 1 else ''}{ros}")
     return EXIT_FAILURE if bad else EXIT_SUCCESS
 
 
 def cmd_show(args: argparse.Namespace) -> int:
-    tree = _load(args.file)
+    tree = _load(args.file, args.command)
     if tree is None:
         return EXIT_FAILURE
     print(render_text(tree, unicode=not args.ascii))
@@ -63,7 +69,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 
 def cmd_dot(args: argparse.Namespace) -> int:
-    tree = _load(args.file)
+    tree = _load(args.file, args.command)
     if tree is None:
         return EXIT_FAILURE
     sys.stdout.write(render_dot(tree))
@@ -78,15 +84,19 @@ def cmd_schema(args: argparse.Namespace) -> int:
     # The built-in and ROS kinds only: the shipped schema must not depend on installed plugins.
     text = schema_text(Registry([*builtin_classes(), *ros_classes()]) if args.builtin else None)
     if args.output:
-        with open(args.output, "w", encoding="utf-8") as f:
-            f.write(text)
+        try:
+            with open(args.output, "w", encoding="utf-8") as f:
+                f.write(text)
+        except OSError as exc:
+            print(f"bt_ros schema: cannot write {args.output}: {exc.strerror or exc}", file=sys.stderr)
+            return EXIT_USAGE
     else:
         sys.stdout.write(text)
     return EXIT_SUCCESS
 
 
 def cmd_tick(args: argparse.Namespace) -> int:
-    tree = _load(args.file)
+    tree = _load(args.file, args.command)
     if tree is None:
         return EXIT_FAILURE
     ros = tree.needs_ros()
@@ -99,8 +109,8 @@ def cmd_tick(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_FAILURE
-    clock = monotonic if args.realtime else ManualClock()
-    tree.bind(clock=clock, logger=logging.getLogger("bt_ros.tick"))
+    manual = None if args.realtime else ManualClock()
+    tree.bind(clock=monotonic if manual is None else manual, logger=logging.getLogger("bt_ros.tick"))
     ticked: list[str] = []
     halted: list[str] = []
     status = tree.status
@@ -128,10 +138,10 @@ def cmd_tick(args: argparse.Namespace) -> int:
                 print(f"tick {i}: {status.name}{extra}", flush=True)
             if status is not RUNNING:
                 break
-            if args.realtime:
+            if manual is None:
                 time.sleep(args.period)
             else:
-                clock.advance(args.period)  # type: ignore[union-attr]
+                manual.advance(args.period)
     if not args.json:
         print(render_text(tree, tree.statuses(), unicode=not args.ascii))
     if status is SUCCESS:
@@ -155,7 +165,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     import shutil
     import subprocess
 
-    tree = _load(args.file)
+    tree = _load(args.file, args.command)
     if tree is None:
         return EXIT_FAILURE
     fmt = os.path.splitext(args.output)[1].lstrip(".").lower()

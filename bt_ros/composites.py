@@ -11,6 +11,7 @@ from typing import Sequence as Seq
 
 from bt_ros.fields import INTEGER, Field
 from bt_ros.node import Control, Node
+from bt_ros.spec import NodeKind, Problem, specs_of
 from bt_ros.status import FAILURE, RUNNING, SUCCESS, Status
 
 
@@ -134,11 +135,14 @@ class ReactiveFallback(_Reactive):
 class Parallel(Control):
     """Ticks all children; "⇒" in the seed paper (its Algorithm 3).
 
-    Each tick, every child that has not finished in this activation is ticked.
-    Then the parallel returns SUCCESS if at least ``success_threshold`` (M) children
-    have succeeded, else FAILURE if at least ``failure_threshold`` have failed, else
-    RUNNING. When it decides, children still RUNNING are halted. The defaults (M = N,
-    failure threshold N - M + 1) make it fail as soon as success becomes impossible.
+    Each tick, the children that have not finished in this activation are ticked in
+    order, and the parallel decides as soon as the outcome is certain, like
+    BehaviorTree.CPP: right after a child makes ``success_threshold`` (M) successes it
+    returns SUCCESS, right after a child makes ``failure_threshold`` failures (or makes
+    M successes impossible) it returns FAILURE; the children still RUNNING are halted
+    and the later ones are not ticked (a goal is never sent only to be cancelled).
+    Otherwise RUNNING. The defaults (M = N, failure threshold N - M + 1) make it fail
+    as soon as success becomes impossible.
     """
 
     KIND = "parallel"
@@ -148,10 +152,11 @@ class Parallel(Control):
     )
 
     @classmethod
-    def check(cls, values: dict, n_children: int) -> list[str]:
-        return threshold_problems(
+    def check(cls, values: dict, n_children: int) -> list[Problem]:
+        found = threshold_problems(
             n_children, values.get("success_threshold"), values.get("failure_threshold")
         )
+        return [Problem(message) for message in found]
 
     def __init__(
         self,
@@ -180,33 +185,47 @@ class Parallel(Control):
             self.reason = None
         successes = self.successes
         failures = self.failures
-        for i, child in enumerate(children):
+        n = len(children)
+        need, fail_at = self.success_threshold, self.failure_threshold
+        for i in range(n):
             if done[i]:
                 continue
-            status = child.tick()
+            status = children[i].tick()
             if status is SUCCESS:
                 done[i] = True
                 successes += 1
+                if successes >= need:  # decided: the children after i are not started
+                    return self._decide(SUCCESS, i, successes, failures)
             elif status is FAILURE:
                 done[i] = True
                 failures += 1
+                if failures >= fail_at or n - failures < need:
+                    return self._decide(FAILURE, i, successes, failures)
         self.successes = successes
         self.failures = failures
-        self.index = len(children) - 1
-        if successes >= self.success_threshold:
-            result = SUCCESS
-        elif failures >= self.failure_threshold:
-            result = FAILURE
+        self.index = n - 1
+        self.status = RUNNING
+        return RUNNING
+
+    def _decide(self, result: Status, i: int, successes: int, failures: int) -> Status:
+        """End the activation at child ``i``: halt the children still RUNNING from this
+        or an earlier tick, and leave the rest unticked."""
+        self.successes = successes
+        self.failures = failures
+        self.index = i
+        if result is FAILURE:
             self.reason = (
-                f"{failures} of {len(children)} children failed "
+                f"{failures} of {len(self.children)} children failed "
                 f"(failure_threshold {self.failure_threshold})"
             )
-        else:
-            self.status = RUNNING
-            return RUNNING
         self.halt_running_children()
         self.status = result
         return result
+
+    def child_active(self, index: int) -> bool:
+        """Ticked in this activation: finished, or still RUNNING. A child after the one
+        that decided was never started, whatever it returned in an earlier activation."""
+        return self._done[index] or self.children[index].status is RUNNING
 
     def details(self) -> str:
         return f"{self.success_threshold}/{len(self.children)}"
@@ -254,3 +273,6 @@ CONTROLS: tuple[type[Control], ...] = (
     ReactiveFallback,
     Parallel,
 )
+
+#: The specs the registry takes (see :mod:`bt_ros.spec`).
+KINDS: tuple[NodeKind, ...] = specs_of(CONTROLS)

@@ -12,6 +12,7 @@ from bt_ros.clock import EPSILON
 from bt_ros.expressions import EvaluationError, Expression
 from bt_ros.fields import EXPRESSION, INTEGER, SECONDS, Field
 from bt_ros.node import Decorator, Node
+from bt_ros.spec import NodeKind, specs_of
 from bt_ros.status import FAILURE, RUNNING, SUCCESS, Status
 
 
@@ -286,3 +287,6 @@ DECORATORS: tuple[type[Decorator], ...] = (
     RunOnce,
     Guard,
 )
+
+#: The specs the registry takes (see :mod:`bt_ros.spec`).
+KINDS: tuple[NodeKind, ...] = specs_of(DECORATORS)

@@ -10,6 +10,7 @@ from bt_ros.clock import EPSILON
 from bt_ros.expressions import EvaluationError, Expression
 from bt_ros.fields import ASSIGNMENTS, EXPRESSION, SECONDS, STATUS, STATUS_LIST, STRING, TEMPLATE, Field
 from bt_ros.node import Context, Leaf, Node
+from bt_ros.spec import NodeKind, Problem, specs_of
 from bt_ros.status import FAILURE, RUNNING, SUCCESS, Status
 from bt_ros.templates import MAX_LOG_LENGTH, Template, shown
 
@@ -197,9 +198,9 @@ class StatusQueue(Node):
     )
 
     @classmethod
-    def check(cls, values: dict, n_children: int) -> list[str]:
+    def check(cls, values: dict, n_children: int) -> list[Problem]:
         if not values.get("queue") and values.get("eventually") is None:
-            return ["an empty queue needs 'eventually'"]
+            return [Problem("an empty queue needs 'eventually'", "queue")]
         return []
 
     def __init__(
@@ -234,3 +235,6 @@ LEAVES: tuple[type[Node], ...] = (
     Log,
     StatusQueue,
 )
+
+#: The specs the registry takes (see :mod:`bt_ros.spec`).
+KINDS: tuple[NodeKind, ...] = specs_of(LEAVES)

@@ -10,7 +10,6 @@ and a required ``root:``. A node is a mapping with exactly one key, its kind.
 """
 from __future__ import annotations
 
-import difflib
 import os
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -19,6 +18,8 @@ from bt_ros.diagnostics import Diagnostic, TreeLoadError
 from bt_ros.fields import NAME, FieldError, check_key
 from bt_ros.node import Node
 from bt_ros.registry import Registry, default_registry
+from bt_ros.spec import Category, NodeKind, Problem, problems_of
+from bt_ros.suggest import did_you_mean
 from bt_ros.tree import Tree
 from bt_ros.yaml_source import NOWHERE, Mark, MarkedDict, MarkedList, YamlProblem, parse
 
@@ -65,7 +66,8 @@ class _Loader:
         self.problems: list[Diagnostic] = []
         self._seen: set[tuple[str, int, int, str]] = set()
         self.node_count = 0
-        self.reads: list[tuple[frozenset[str], str, Mark, str]] = []
+        #: Names each expression reads: (names, the reading kind's locals, file, mark, path).
+        self.reads: list[tuple[frozenset[str], frozenset[str], str, Mark, str]] = []
         self.writes: set[str] = set()
 
     # -- reporting ---------------------------------------------------------------
@@ -221,12 +223,12 @@ class _Loader:
         if kind == "subtree":
             return self._subtree_use(body, kmark, vmark, file, parent_path, index, subtrees, expanding, depth,
                                      default_name, exact_path)
-        cls = self.registry.get(kind) if isinstance(kind, str) else None
-        if cls is None:
+        spec = self.registry.get(kind) if isinstance(kind, str) else None
+        if spec is None:
             hint = self.registry.suggest(kind)
             self.error(file, kmark, f"unknown node kind {kind!r}" + (f" (did you mean {hint!r}?)" if hint else ""), where)
             return None
-        if getattr(cls, "STRUCTURED", False):  # nodes with their own body layout (state_machine)
+        if spec.parse is not None:  # kinds with their own body layout (state_machine)
             if not isinstance(body, MarkedDict):
                 self.error(file, vmark, f"{kind} takes a mapping", where)
                 return None
@@ -234,38 +236,39 @@ class _Loader:
             path = exact_path or (f"{parent_path}/{name}" if parent_path else name)
             builder = NodeBuilder(self, file, path, subtrees, expanding, depth)
             try:
-                node = cls.parse(builder, name, body, kmark)  # type: ignore[attr-defined]
+                node = spec.parse(builder, name, body, kmark)
             except Exception as exc:  # noqa: BLE001
                 self.error(file, kmark, f"{kind} could not be read: {type(exc).__name__}: {exc}", path)
                 return None
             if node is not None:
                 node.path = path
             return node
-        options, children_raw, child_marks = self._split_body(cls, kind, body, kmark, vmark, file, where)
+        options, children_raw, child_marks = self._split_body(spec, kind, body, kmark, vmark, file, where)
         if options is None:
             return None
         name = self._name(options, kind, index, file, where, default_name)
         path = exact_path or (f"{parent_path}/{name}" if parent_path else name)
-        values, ok = self._fields(cls, kind, options, file, path, kmark)
+        values, ok = self._fields(spec, kind, options, file, path, kmark)
         if ok:  # combinations of fields, checked even when a child is broken
             try:
-                problems = cls.check(values, len(children_raw))
+                problems = problems_of(spec.check(values, len(children_raw)))
             except Exception as exc:  # noqa: BLE001 - a plugin's check must not crash loading
-                problems = [f"{kind} could not check its fields: {type(exc).__name__}: {exc}"]
+                problems = [Problem(f"{kind} could not check its fields: {type(exc).__name__}: {exc}")]
             for problem in problems:
-                if isinstance(problem, tuple):  # (field, path inside its value, message)
-                    field, inner, message = problem
-                    where_ = _mark_inside(options, field, inner) if field in options else kmark
-                    self.error(file, where_, f"{field!r}: {message}", path)
+                if problem.field is not None:
+                    where_ = _mark_inside(options, problem.field, problem.inner) if problem.field in options else kmark
+                    self.error(file, where_, f"{problem.field!r}: {problem.message}", path)
                 else:
-                    self.error(file, kmark, problem, path)
+                    self.error(file, kmark, problem.message, path)
                 ok = False
+        control = spec.category is Category.CONTROL
+        auto = _sibling_names(children_raw, subtrees) if control else {}
         children: list[Node] = []
         names: dict[str, Mark] = {}
         for i, child_raw in enumerate(children_raw):
             cmark = child_marks[i]
-            child = self.build(child_raw, cmark, file, path, i if cls.CATEGORY == "control" else None,
-                               subtrees, expanding, depth + 1)
+            child = self.build(child_raw, cmark, file, path, i if control else None,
+                               subtrees, expanding, depth + 1, default_name=auto.get(i))
             if child is None:
                 ok = False
                 continue
@@ -277,12 +280,17 @@ class _Loader:
         if not ok:
             return None
         try:
-            node = cls.create(name, values, children)
+            node = spec.create(name, values, children)
+            writes = spec.writes(values)
+            if not isinstance(node, Node):
+                raise TypeError(f"create returned {type(node).__name__}, not a bt_ros Node")
         except Exception as exc:  # noqa: BLE001 - plugin constructors must not crash loading
             self.error(file, kmark, f"{kind} could not be created: {type(exc).__name__}: {exc}", path)
             return None
+        if spec.needs_ros and not node.NEEDS_ROS:  # Tree.needs_ros() asks the nodes
+            setattr(node, "NEEDS_ROS", True)
         node.path = path
-        self.writes |= cls.writes(values)
+        self.writes |= writes
         return node
 
     def _bad_node_shape(self, raw: Any, mark: Mark, file: str, where: str) -> None:
@@ -297,11 +305,11 @@ class _Loader:
         else:
             self.error(file, getattr(raw, "mark", mark), f"expected a node (a mapping with one key, its kind, e.g. {{sequence: [...]}}), got {_kind_of(raw)}", where)
 
-    def _split_body(self, cls: type[Node], kind: str, body: Any, kmark: Mark, vmark: Mark,
+    def _split_body(self, spec: NodeKind, kind: str, body: Any, kmark: Mark, vmark: Mark,
                     file: str, where: str) -> tuple[MarkedDict | None, list[Any], list[Mark]]:
         """Split a node's body into its options and its children's YAML."""
-        category = cls.CATEGORY
-        if category == "control":
+        category = spec.category
+        if category is Category.CONTROL:
             if isinstance(body, MarkedList) and not body:
                 self.error(file, vmark, f"{kind} needs a non-empty list of children", where)
                 return None, [], []
@@ -327,7 +335,7 @@ class _Loader:
         if isinstance(body, MarkedList) and not body:
             self.error(file, vmark, f"{kind} needs a non-empty list of children", where)
             return None, [], []
-        if category == "decorator":
+        if category is Category.DECORATOR:
             if not isinstance(body, MarkedDict):
                 self.error(file, vmark, f"{kind} is a decorator: it takes a mapping with its options and 'child:' (exactly one node)", where)
                 return None, [], []
@@ -351,7 +359,7 @@ class _Loader:
                     self.error(file, body.key_mark(key), f"{kind} is a leaf and takes no children", where)
                     return None, [], []
             return body, [], []
-        shorthand = _shorthand(cls)
+        shorthand = _shorthand(spec)
         if shorthand is not None and not isinstance(body, MarkedList):
             opts = MarkedDict()
             opts.mark = vmark
@@ -379,11 +387,11 @@ class _Loader:
             return fallback
         return name
 
-    def _fields(self, cls: type[Node], kind: str, options: MarkedDict, file: str, path: str,
+    def _fields(self, kind_spec: NodeKind, kind: str, options: MarkedDict, file: str, path: str,
                 kmark: Mark) -> tuple[dict[str, Any], bool]:
         values: dict[str, Any] = {}
         ok = True
-        by_name = {f.name: f for f in cls.FIELDS}
+        by_name = {f.name: f for f in kind_spec.fields}
         for key in options:
             if key == "name":
                 continue
@@ -402,8 +410,8 @@ class _Loader:
             values[spec.argument or spec.name] = value
             names = _names_of(value)
             if names:
-                self.reads.append((names, file, options.value_mark(key), path))
-        for spec in cls.FIELDS:
+                self.reads.append((names, kind_spec.locals, file, options.value_mark(key), path))
+        for spec in kind_spec.fields:
             if spec.required and spec.name not in options:
                 self.error(file, kmark, f"{kind} needs {spec.name!r}" + (f" ({spec.doc})" if spec.doc else ""), path)
                 ok = False
@@ -448,16 +456,21 @@ class _Loader:
         return self.build(st.body, st.mark, st.file, parent_path, index, subtrees,
                           (*expanding, target), depth + 1, default_name=display, exact_path=exact_path)
 
-    def read_warnings(self, blackboard: dict[str, Any], locals_: frozenset[str]) -> None:
-        known = set(blackboard) | self.writes | locals_
-        for names, file, mark, path in self.reads:
-            for name in sorted(names - known):
-                hint = _did_you_mean(name, sorted(known - locals_))
+    def read_warnings(self, blackboard: dict[str, Any]) -> None:
+        """Warn about names no blackboard value and no local of the reading kind provides.
+
+        Each expression is checked against its own kind's locals (``msg`` exists in a
+        ``condition``, not in a ``check``), not against the union of every kind's.
+        """
+        known = set(blackboard) | self.writes
+        for names, locals_, file, mark, path in self.reads:
+            for name in sorted(names - known - locals_):
+                hint = _did_you_mean(name, known | locals_)
                 self.error(file, mark, f"reads {name!r}, which is not on the initial blackboard and no node writes it{hint}", path, "warning")
 
 
 class NodeBuilder:
-    """What a STRUCTURED node kind's ``parse`` may use: build child nodes from YAML,
+    """What a structured node kind's ``parse`` hook may use: build child nodes from YAML,
     convert fields, and report problems at positions in the file."""
 
     def __init__(self, loader: _Loader, file: str, path: str, subtrees: dict[str, _Subtree],
@@ -536,8 +549,7 @@ def _finish(loader: _Loader, data: Any, file: str, stack: tuple[str, ...]) -> Tr
     if isinstance(root_holder, MarkedDict):
         root = loader.build(root_holder["root"], root_holder.value_mark("root"), file, "", None,
                             collected.subtrees, (), 0)
-    locals_ = frozenset().union(*(getattr(c, "LOCALS", frozenset()) for c in loader.registry.classes()))
-    loader.read_warnings(collected.blackboard, locals_)
+    loader.read_warnings(collected.blackboard)
     errors = loader.errors
     warnings = [d for d in loader.problems if d.severity == "warning"]
     if root is None and not errors and loader.library and root_holder is None:
@@ -550,9 +562,8 @@ def _finish(loader: _Loader, data: Any, file: str, stack: tuple[str, ...]) -> Tr
 
 
 # -- helpers -----------------------------------------------------------------------
-def _did_you_mean(word: Any, options: Any) -> str:
-    close = difflib.get_close_matches(str(word), [str(o) for o in options], n=1, cutoff=0.6)
-    return f" (did you mean {close[0]!r}?)" if close else ""
+#: The one did-you-mean rule (bt_ros.suggest), under the name this module has used.
+_did_you_mean = did_you_mean
 
 
 def _name_problem(name: Any) -> str | None:
@@ -593,10 +604,56 @@ def _mark_inside(options: MarkedDict, field: str, inner: tuple) -> Mark:
     return mark
 
 
-def _shorthand(cls: type[Node]) -> str | None:
+def _shorthand(spec: NodeKind) -> str | None:
     """A leaf with exactly one required field may be written ``kind: value``."""
-    required = [f.name for f in cls.FIELDS if f.required]
+    required = [f.name for f in spec.fields if f.required]
     return required[0] if len(required) == 1 else None
+
+
+def _explicit_name(raw: Any) -> str | None:
+    """The ``name:`` a node's YAML gives it, if any (``{kind: {name: ...}}``)."""
+    if isinstance(raw, MarkedDict) and len(raw) == 1:
+        body = next(iter(raw.values()))
+        if isinstance(body, MarkedDict) and isinstance(body.get("name"), str):
+            return body["name"]
+    return None
+
+
+def _sibling_names(children_raw: list[Any], subtrees: dict[str, _Subtree]) -> dict[int, str]:
+    """Names for repeated unnamed uses of one subtree among siblings: pick, pick_2, pick_3.
+
+    The first use keeps the subtree's name; each later one gets the next ``_N`` that
+    no sibling's explicit ``name:`` takes. Uses whose subtree root names itself keep
+    that name (and two of them are refused, like any two children named alike).
+    """
+    targets: list[tuple[int, str]] = []
+    taken: set[str] = set()
+    for i, raw in enumerate(children_raw):
+        explicit = _explicit_name(raw)
+        if explicit is not None:
+            taken.add(explicit)
+            continue
+        if not (isinstance(raw, MarkedDict) and len(raw) == 1 and "subtree" in raw):
+            continue
+        body = raw["subtree"]
+        target = body.get("tree") if isinstance(body, MarkedDict) else body
+        st = subtrees.get(target) if isinstance(target, str) else None
+        if st is not None and _explicit_name(st.body) is None:
+            targets.append((i, target))  # type: ignore[arg-type]
+    counts: dict[str, int] = {}
+    for _, target in targets:
+        counts[target] = counts.get(target, 0) + 1
+    out: dict[int, str] = {}
+    for i, target in targets:
+        if counts[target] < 2 and target not in taken:
+            continue
+        name, n = target, 1
+        while name in taken:
+            n += 1
+            name = f"{target}_{n}"
+        taken.add(name)
+        out[i] = name
+    return out
 
 
 def _column(mark: Mark, offset: int | None) -> Mark:

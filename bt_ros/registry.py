@@ -1,19 +1,22 @@
 """Which node kinds a tree file may use.
 
-The loader looks every kind up here. Built-in kinds are always present; other
-modules (the ROS leaves) and teams' own leaf classes add theirs, the latter through
-the ``bt_ros.leaves`` entry-point group. A tree file can only name registered
-kinds: it can never import Python by itself.
+The loader looks every kind up here, as a :class:`~bt_ros.spec.NodeKind`. Built-in
+kinds are always present; everything else arrives through the ``bt_ros.leaves``
+entry-point group: the ROS kinds (bt_ros's own ``ros`` entry point) exactly like
+teams' own leaves. A tree file can only name registered kinds: it can never import
+Python by itself. This module imports nothing from :mod:`bt_ros.ros`.
 """
 from __future__ import annotations
 
-import difflib
 import logging
+from dataclasses import replace as replace_field
 from importlib.metadata import entry_points
-from typing import Iterable
+from typing import Any, Iterable, Union
 
 from bt_ros.fields import Field
 from bt_ros.node import Node
+from bt_ros.spec import Category, CreateFn, NodeKind, guard, spec_of
+from bt_ros.suggest import closest
 
 ENTRY_POINT_GROUP = "bt_ros.leaves"
 _log = logging.getLogger("bt_ros")
@@ -21,46 +24,72 @@ _log = logging.getLogger("bt_ros")
 #: Keys with a structural meaning; no kind may take them.
 RESERVED = frozenset({"subtree", "children", "child", "name"})
 
+#: What may be registered: a spec, or a Node subclass declared with class attributes.
+KindSource = Union[NodeKind, "type[Node]"]
+
 
 class RegistryError(ValueError):
-    """A node class that cannot be registered (bad KIND, FIELDS or category)."""
+    """A kind that cannot be registered (bad kind name, fields or category)."""
+
+
+def as_spec(obj: Any, trusted: bool = False) -> NodeKind:
+    """A NodeKind as is, or the spec of a Node subclass (see :func:`bt_ros.spec.spec_of`)."""
+    if isinstance(obj, NodeKind):
+        return obj
+    if not (isinstance(obj, type) and issubclass(obj, Node)):
+        raise RegistryError(f"{obj!r} is not a bt_ros NodeKind or Node class")
+    try:
+        return spec_of(obj, trusted=trusted)
+    except TypeError as exc:
+        raise RegistryError(str(exc)) from None
 
 
 class Registry:
-    """A mapping of kind names (and aliases) to node classes."""
+    """A mapping of kind names (and aliases) to node-kind specs."""
 
-    def __init__(self, classes: Iterable[type[Node]] = ()) -> None:
-        self._kinds: dict[str, type[Node]] = {}
+    def __init__(self, kinds: Iterable[KindSource] = ()) -> None:
+        self._kinds: dict[str, NodeKind] = {}
         self._aliases: dict[str, str] = {}
-        for cls in classes:
-            self.register(cls)
+        #: What each kind was registered from, so offering the same one twice is no clash.
+        self._sources: dict[str, object] = {}
+        for item in kinds:
+            self.register(item, trusted=True)
 
-    def register(self, cls: type[Node], replace: bool = False) -> type[Node]:
-        """Add ``cls`` under ``cls.KIND`` (and its ALIASES); usable as a decorator."""
-        if not (isinstance(cls, type) and issubclass(cls, Node)):
-            raise RegistryError(f"{cls!r} is not a bt_ros Node class")
-        kind = cls.KIND
-        if not isinstance(kind, str) or not kind.isidentifier() or kind in RESERVED or cls.KIND == Node.KIND:
-            raise RegistryError(f"{cls.__qualname__}.KIND must be a new identifier, got {kind!r}")
-        if cls.CATEGORY not in ("control", "decorator", "leaf"):
-            raise RegistryError(f"{cls.__qualname__}.CATEGORY must be control, decorator or leaf")
-        if not isinstance(cls.FIELDS, tuple) or not all(isinstance(f, Field) for f in cls.FIELDS):
-            raise RegistryError(f"{cls.__qualname__}.FIELDS must be a tuple of bt_ros.fields.Field")
-        names = [f.name for f in cls.FIELDS]
+    def register(self, item: KindSource, replace: bool = False, trusted: bool = False) -> NodeKind:
+        """Add a kind under its name (and aliases); returns its spec.
+
+        ``trusted`` is for bt_ros's own kinds; any other kind's nodes are built
+        through :func:`bt_ros.spec.guard`, so a plugin node that raises or returns
+        a non-status in ``tick`` fails instead of breaking ``Tree.tick()``.
+        """
+        spec = as_spec(item, trusted)
+        if not trusted and isinstance(item, NodeKind):
+            spec = replace_field(spec, create=_guarded_create(spec.create))
+        what = spec.node_class.__qualname__ if spec.node_class is not None else f"kind {spec.kind!r}"
+        kind = spec.kind
+        if not isinstance(kind, str) or not kind.isidentifier() or kind in RESERVED or kind == Node.KIND:
+            raise RegistryError(f"{what}: KIND must be a new identifier, got {kind!r}")
+        if not isinstance(spec.category, Category):
+            raise RegistryError(f"{what}: CATEGORY must be control, decorator or leaf")
+        if not isinstance(spec.fields, tuple) or not all(isinstance(f, Field) for f in spec.fields):
+            raise RegistryError(f"{what}: FIELDS must be a tuple of bt_ros.fields.Field")
+        names = [f.name for f in spec.fields]
         if len(set(names)) != len(names):
-            raise RegistryError(f"{cls.__qualname__}.FIELDS has a name twice")
+            raise RegistryError(f"{what}: FIELDS has a name twice")
         if RESERVED & set(names):
-            raise RegistryError(f"{cls.__qualname__}.FIELDS may not use {sorted(RESERVED & set(names))}")
-        for name in (kind, *cls.ALIASES):
+            raise RegistryError(f"{what}: FIELDS may not use {sorted(RESERVED & set(names))}")
+        for name in (kind, *spec.aliases):
             taken = self._kinds.get(self._aliases.get(name, name))
-            if taken is not None and taken is not cls and not replace:
-                raise RegistryError(f"kind {name!r} is already registered by {taken.__qualname__}")
-        self._kinds[kind] = cls
-        for alias in cls.ALIASES:
+            if taken is not None and self._sources.get(taken.kind) is not item and not replace:
+                owner = taken.node_class.__qualname__ if taken.node_class is not None else "another spec"
+                raise RegistryError(f"kind {name!r} is already registered by {owner}")
+        self._kinds[kind] = spec
+        self._sources[kind] = item
+        for alias in spec.aliases:
             self._aliases[alias] = kind
-        return cls
+        return spec
 
-    def get(self, kind: str) -> type[Node] | None:
+    def get(self, kind: str) -> NodeKind | None:
         return self._kinds.get(self._aliases.get(kind, kind))
 
     def kinds(self) -> list[str]:
@@ -70,60 +99,80 @@ class Registry:
         """Kinds and aliases: everything a file may write."""
         return sorted([*self._kinds, *self._aliases])
 
-    def classes(self) -> list[type[Node]]:
+    def specs(self) -> list[NodeKind]:
         return [self._kinds[k] for k in self.kinds()]
 
     def suggest(self, kind: str) -> str | None:
-        close = difflib.get_close_matches(str(kind), [*self.names(), "subtree"], n=1, cutoff=0.6)
-        return close[0] if close else None
+        return closest(kind, [*self.names(), "subtree"])
 
     def copy(self) -> "Registry":
         other = Registry()
         other._kinds = dict(self._kinds)
         other._aliases = dict(self._aliases)
+        other._sources = dict(self._sources)
         return other
 
     def load_entry_points(self) -> list[str]:
-        """Register the leaf classes that installed packages offer; returns problems.
+        """Register the kinds that installed packages offer; returns problems.
 
-        An entry point names a Node subclass or an iterable of them. A plugin that
-        fails to import or register is reported and skipped, never fatal.
+        An entry point names a NodeKind, a Node subclass, or an iterable of them
+        (only leaves). A plugin that fails to import or register is reported and
+        skipped, never fatal; the other kinds of the same entry point still count.
         """
         problems: list[str] = []
         for ep in entry_points(group=ENTRY_POINT_GROUP):
             try:
                 obj = ep.load()
-                for cls in obj if isinstance(obj, (list, tuple)) else [obj]:
-                    if cls.CATEGORY != "leaf":
-                        raise RegistryError(f"{cls.__qualname__} is not a leaf")
-                    if self.get(cls.KIND) is not cls:
-                        self.register(cls)
+                items = list(obj) if isinstance(obj, (list, tuple, set, frozenset)) else [obj]
             except Exception as exc:  # noqa: BLE001 - a broken plugin must not break loading
-                msg = f"entry point {ep.name!r} ({ep.value}) of {ENTRY_POINT_GROUP}: {exc}"
-                _log.warning(msg)
-                problems.append(msg)
+                problems.append(self._plugin_problem(ep, exc))
+                continue
+            own = getattr(getattr(ep, "dist", None), "name", None) == "bt_ros"  # the ROS kinds
+            for item in items:
+                try:
+                    spec = as_spec(item, trusted=own)
+                    if spec.category is not Category.LEAF:
+                        raise RegistryError(f"{spec.kind!r} is not a leaf")
+                    self.register(item, trusted=own)
+                except Exception as exc:  # noqa: BLE001
+                    problems.append(self._plugin_problem(ep, exc))
         return problems
 
+    @staticmethod
+    def _plugin_problem(ep: Any, exc: Exception) -> str:
+        msg = f"entry point {ep.name!r} ({ep.value}) of {ENTRY_POINT_GROUP}: {exc}"
+        _log.warning(msg)
+        return msg
 
-def builtin_classes() -> list[type[Node]]:
-    from bt_ros.composites import CONTROLS
-    from bt_ros.decorators import DECORATORS
-    from bt_ros.leaves import LEAVES
-    from bt_ros.state_machine import StateMachine
 
-    return [*CONTROLS, StateMachine, *DECORATORS, *LEAVES]
+def _guarded_create(create: CreateFn) -> CreateFn:
+    def guarded(name: str, values: dict[str, Any], children: list[Node]) -> Node:
+        return guard(create(name, values, children))
 
+    return guarded
+
+
+def builtin_kinds() -> list[NodeKind]:
+    """The kinds that need nothing installed: controls, the state machine, decorators, leaves."""
+    from bt_ros.composites import KINDS as CONTROLS
+    from bt_ros.decorators import KINDS as DECORATORS
+    from bt_ros.leaves import KINDS as LEAVES
+    from bt_ros.state_machine import KINDS as MACHINES
+
+    return [*CONTROLS, *MACHINES, *DECORATORS, *LEAVES]
+
+
+#: Older name of :func:`builtin_kinds` (a Registry takes specs and classes alike).
+builtin_classes = builtin_kinds
 
 _default: Registry | None = None
 
 
 def default_registry() -> Registry:
-    """Built-in kinds, the ROS kinds, and installed plugins."""
+    """Built-in kinds and every installed entry point (the ROS kinds among them)."""
     global _default
     if _default is None:
-        from bt_ros.ros.kinds import ros_classes  # imports no rclpy: types load lazily
-
-        registry = Registry([*builtin_classes(), *ros_classes()])
+        registry = Registry(builtin_kinds())
         registry.load_entry_points()
         _default = registry
     return _default

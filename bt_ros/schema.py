@@ -10,21 +10,22 @@ import json
 from typing import Any
 
 from bt_ros.registry import Registry, default_registry
+from bt_ros.spec import Category, NodeKind
 
 SCHEMA_ID = "https://github.com/bt-ros/bt_ros/tree.schema.json"
 
 
-def _kind_schema(cls: Any, name: str) -> dict[str, Any]:
+def _kind_schema(spec: NodeKind, name: str) -> dict[str, Any]:
     props: dict[str, Any] = {"name": {"type": "string", "description": "Node name in status paths."}}
     required: list[str] = []
-    for f in cls.FIELDS:
+    for f in spec.fields:
         props[f.name] = f.json_schema()
         if f.required:
             required.append(f.name)
     body: dict[str, Any]
-    if hasattr(cls, "json_schema_body"):
-        body = cls.json_schema_body()
-    elif cls.CATEGORY == "control":
+    if spec.schema_body is not None:
+        body = spec.schema_body()
+    elif spec.category is Category.CONTROL:
         props["children"] = {"$ref": "#/$defs/children"}
         body = {
             "oneOf": [
@@ -32,7 +33,7 @@ def _kind_schema(cls: Any, name: str) -> dict[str, Any]:
                 {"type": "object", "properties": props, "required": ["children", *required], "additionalProperties": False},
             ]
         }
-    elif cls.CATEGORY == "decorator":
+    elif spec.category is Category.DECORATOR:
         props["child"] = {"$ref": "#/$defs/node"}
         body = {"type": "object", "properties": props, "required": ["child", *required], "additionalProperties": False}
     else:
@@ -45,10 +46,9 @@ def _kind_schema(cls: Any, name: str) -> dict[str, Any]:
         if len(required) == 1:
             options.append(props[required[0]] or {})
         body = {"anyOf": options} if len(options) > 1 else obj
-    doc = (cls.__doc__ or "").strip().split("\n")[0]
     return {
         "type": "object",
-        "description": doc,
+        "description": spec.doc,
         "properties": {name: body},
         "required": [name],
         "additionalProperties": False,
@@ -59,8 +59,9 @@ def tree_schema(registry: Registry | None = None) -> dict[str, Any]:
     registry = registry or default_registry()
     kinds = []
     for name in registry.names():
-        cls = registry.get(name)
-        kinds.append(_kind_schema(cls, name))
+        spec = registry.get(name)
+        assert spec is not None  # names() lists registered kinds only
+        kinds.append(_kind_schema(spec, name))
     kinds.append(
         {
             "type": "object",

@@ -23,11 +23,16 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bt_ros.node import Control, Node
+from bt_ros.spec import Category, NodeKind, first_paragraph
 from bt_ros.status import FAILURE, RUNNING, SUCCESS, Status, parse_status
-from bt_ros.yaml_source import MarkedDict, MarkedList
+from bt_ros.suggest import did_you_mean
+from bt_ros.yaml_source import Mark, MarkedDict, MarkedList
+
+if TYPE_CHECKING:
+    from bt_ros.loader import NodeBuilder
 
 ANY = "*"
 #: How many transitions the machine remembers for status reports.
@@ -78,7 +83,6 @@ class StateMachine(Control):
     """
 
     KIND = "state_machine"
-    STRUCTURED = True
 
     def __init__(self, name: str, states: dict[str, Node], initial: str,
                  transitions: list[Transition], final: dict[str, Status]) -> None:
@@ -93,6 +97,12 @@ class StateMachine(Control):
         self.transition_count = 0
         self._body_index = {name: i for i, name in enumerate(states)}
         self._checked: set[int] = set()
+        # Transitions by source, so a tick looks at the current state's only (plus "*").
+        self._from: dict[str, list[tuple[int, Transition]]] = {}
+        self._from_any: list[tuple[int, Transition]] = []
+        for i, t in enumerate(transitions):
+            (self._from_any if t.source == ANY else self._from.setdefault(t.source, [])).append((i, t))
+        self._applicable: dict[str, list[Transition]] = {}
         #: Transitions that may chain in one tick before the machine yields (bounds a tick).
         self._max_chain = len(states) + 1
 
@@ -114,7 +124,7 @@ class StateMachine(Control):
             if status is RUNNING:
                 self.status = RUNNING
                 return RUNNING
-            on = next((t for t in self.transitions if t.on is status and t.applies(self.current)), None)
+            on = next((t for t in self._applicable_to(self.current) if t.on is status), None)
             if on is None:
                 self.reason = f"state {self.current!r} ended with {status.name} and no transition handles it" if status is FAILURE else None
                 self.status = status
@@ -127,9 +137,17 @@ class StateMachine(Control):
                 self.status = RUNNING
                 return RUNNING
 
+    def _applicable_to(self, state: str) -> list[Transition]:
+        """The transitions that apply to ``state``, in priority (file) order; cached."""
+        found = self._applicable.get(state)
+        if found is None:
+            merged = sorted([*self._from.get(state, ()), *self._from_any], key=lambda it: it[0])
+            found = self._applicable[state] = [t for _, t in merged if t.applies(state)]
+        return found
+
     def _check_when(self) -> Transition | None:
-        for i, t in enumerate(self.transitions):
-            if t.when is None or not t.applies(self.current):
+        for t in self._applicable_to(self.current):
+            if t.when is None:
                 continue
             self._checked.add(id(t.when))
             status = t.when.tick()
@@ -199,8 +217,8 @@ class StateMachine(Control):
         }
 
     @classmethod
-    def parse(cls, b: Any, name: str, body: MarkedDict, kmark: Any) -> "StateMachine | None":
-        """Read the body of a ``state_machine:`` node (the loader passes a NodeBuilder)."""
+    def parse(cls, b: "NodeBuilder", name: str, body: MarkedDict, kmark: Mark) -> "StateMachine | None":
+        """Read the body of a ``state_machine:`` node (its spec's ``parse`` hook)."""
         ok = b.unknown_keys(body, ("name", "initial", "states", "transitions", "final"), "state_machine")
         states_raw = body.get("states")
         if not isinstance(states_raw, MarkedDict) or not states_raw:
@@ -239,7 +257,7 @@ class StateMachine(Control):
         initial = body.get("initial", next(iter(states_raw)))
         if initial not in states_raw:
             where = body.value_mark("initial") if "initial" in body else kmark
-            b.error(where, f"unknown initial state {initial!r}{_hint(initial, states_raw)} (states: {', '.join(map(str, states_raw))})")
+            b.error(where, f"unknown initial state {initial!r}{did_you_mean(initial, states_raw)} (states: {', '.join(map(str, states_raw))})")
             ok = False
         transitions, good = cls._parse_transitions(b, body, known, final, kmark)
         ok = ok and good
@@ -253,7 +271,8 @@ class StateMachine(Control):
         return cls(name, states, initial, transitions, final)
 
     @classmethod
-    def _parse_transitions(cls, b: Any, body: MarkedDict, known: set, final: dict, kmark: Any) -> tuple[list[Transition], bool]:
+    def _parse_transitions(cls, b: "NodeBuilder", body: MarkedDict, known: set, final: dict,
+                           kmark: Mark) -> tuple[list[Transition], bool]:
         raw = body.get("transitions")
         if raw is None:
             return [], True
@@ -279,7 +298,7 @@ class StateMachine(Control):
                     b.error(mark, f"transition {i} needs '{key}:'")
                     ok = False
                 elif value not in known and not (key == "from" and value == ANY):
-                    b.error(item.value_mark(key), f"transition {i}: unknown state {value!r}{_hint(value, known)} (states: {', '.join(map(str, sorted(known)))})")
+                    b.error(item.value_mark(key), f"transition {i}: unknown state {value!r}{did_you_mean(value, known)} (states: {', '.join(map(str, sorted(known)))})")
                     ok = False
             if ("when" in item) == ("on" in item):
                 b.error(mark, f"transition {i} needs exactly one of 'when:' (a condition node) or 'on:' (SUCCESS or FAILURE)")
@@ -297,12 +316,14 @@ class StateMachine(Control):
                     b.error(item.value_mark("on"), f"transition {i}: 'on': {exc}")
                     ok = False
                     continue
-                shadow = [k for (s, st), k in seen_on.items() if st is on and (s == source or s == ANY)]
+                # The first earlier 'on' transition for the same status from this state or "*"
+                # (two dict look-ups: a scan of every earlier one made big machines quadratic).
+                shadow = [k for k in (seen_on.get((source, on)), seen_on.get((ANY, on))) if k is not None]
                 if shadow:
-                    b.error(mark, f"transition {i} can never fire: transition {shadow[0]} already handles {on.name} of {source!r}")
+                    b.error(mark, f"transition {i} can never fire: transition {min(shadow)} already handles {on.name} of {source!r}")
                     ok = False
                     continue
-                seen_on[(source, on)] = i
+                seen_on.setdefault((source, on), i)
                 out.append(Transition(source, target, on=on))
             else:
                 if source == target:
@@ -329,9 +350,13 @@ def _state_name_problem(name: Any) -> str | None:
     return None
 
 
-def _hint(word: Any, options: Any) -> str:
-    import difflib
-
-    close = difflib.get_close_matches(str(word), [str(o) for o in options], n=1, cutoff=0.6)
-    return f" (did you mean {close[0]!r}?)" if close else ""
-
+KINDS: tuple[NodeKind, ...] = (
+    NodeKind(
+        kind=StateMachine.KIND,
+        category=Category.CONTROL,
+        doc=first_paragraph(StateMachine.__doc__),
+        parse=StateMachine.parse,
+        schema_body=StateMachine.json_schema_body,
+        node_class=StateMachine,
+    ),
+)

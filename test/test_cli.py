@@ -40,10 +40,10 @@ def test_validate_reports_every_error_of_every_file_and_exits_one(tree_file):
     result = run("validate", MISSION, bad)
     assert result.returncode == 1
     lines = result.stdout.splitlines()
-    assert any(l.startswith(f"{bad}:1:20: error: [sequence] unknown node kind 'chek'") for l in lines), lines
-    assert any(f"{bad}:1:48: error: [sequence/wait_1] 'seconds': expected a number" in l for l in lines), lines
+    assert any(line.startswith(f"{bad}:1:20: error: [sequence] unknown node kind 'chek'") for line in lines), lines
+    assert any(f"{bad}:1:48: error: [sequence/wait_1] 'seconds': expected a number" in line for line in lines), lines
     assert lines[-1] == f"{bad}: INVALID (2 errors)"
-    assert any(l.endswith("OK, 10 nodes") for l in lines)
+    assert any(line.endswith("OK, 10 nodes") for line in lines)
 
 
 def test_show_draws_the_tree_with_the_seed_symbols(tree_file):
@@ -101,7 +101,7 @@ def test_tick_json_prints_one_stable_object_per_tick(tree_file):
     """)
     result = run("tick", path, "--json", "--ticks", "5")
     assert result.returncode == 1
-    records = [json.loads(l) for l in result.stdout.splitlines()]
+    records = [json.loads(line) for line in result.stdout.splitlines()]
     assert [r["tick"] for r in records] == [1, 2, 3]
     assert records[0] == {
         "tick": 1,
@@ -153,3 +153,38 @@ def test_usage_errors_exit_two():
     assert run("tick").returncode == 2
     assert run("frobnicate").returncode == 2
     assert run("tick", MISSION, "--ticks", "0").returncode == 2
+
+
+def test_cli_library_file_is_called_a_library_by_show_dot_tick_and_render(tmp_path):
+    library = os.path.join(TREES, "lib", "pick_place.yaml")
+    assert run("validate", library).stdout.strip() == f"{library}: OK (a library of subtrees, for include:)"
+    for args in (["show"], ["dot"], ["tick"], ["render", "-o", str(tmp_path / "x.svg")]):
+        result = run(*args[:1], library, *args[1:])
+        assert result.returncode == 1, (args, result.stderr)
+        assert result.stdout == ""
+        assert result.stderr.strip() == (f"{library}: a library of subtrees (for include:), with no 'root:' for "
+                                         f"'bt_ros {args[0]}' to use; include it from a tree file"), result.stderr
+    assert not (tmp_path / "x.svg").exists()
+
+
+def test_cli_library_file_without_subtrees_is_still_missing_its_root(tree_file):
+    path = tree_file("blackboard: {a: 1}\n")
+    result = run("show", path)
+    assert result.returncode == 1
+    assert "missing 'root:'" in result.stderr and "library" not in result.stderr
+
+
+def test_cli_validate_says_1_node_not_1_nodes(tree_file):
+    one, two = tree_file("root: {always_success: {}}\n", "one.yaml"), tree_file("root: {inverter: {always_success: {}}}\n", "two.yaml")
+    assert run("validate", one, two).stdout.splitlines() == [f"{one}: OK, 1 node", f"{two}: OK, 2 nodes"]
+
+
+def test_cli_schema_unwritable_output_is_one_line_and_exit_2(tmp_path):
+    target = str(tmp_path / "missing_dir" / "x.json")
+    result = run("schema", "-o", target)
+    assert result.returncode == 2
+    assert result.stderr.strip() == f"bt_ros schema: cannot write {target}: No such file or directory"
+    assert "Traceback" not in result.stderr
+    written = tmp_path / "ok.json"
+    assert run("schema", "-o", str(written)).returncode == 0
+    assert json.loads(written.read_text())["title"] == "bt_ros behavior tree file"

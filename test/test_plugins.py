@@ -117,4 +117,4 @@ def test_a_class_that_clashes_or_is_malformed_cannot_be_registered():
         registry.register(type("BadFields", (Leaf,), {"KIND": "bad", "FIELDS": ("x",)}))
     with pytest.raises(RegistryError, match="not a bt_ros Node"):
         registry.register(object)  # type: ignore[arg-type]
-    assert registry.get("check") is Check
+    assert registry.get("check").node_class is Check  # type: ignore[union-attr]

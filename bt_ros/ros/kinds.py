@@ -1,12 +1,15 @@
 """The ROS node kinds of tree files: ``action``, ``condition`` and ``wait_for``.
 
-These classes are the *load* phase: they declare and check fields, import the
+These specs are the *load* phase: they declare and check fields, import the
 message types named in the file and check every message field against them, all
 before any ROS object exists. ``create`` then returns the runtime leaf from
 :mod:`bt_ros.ros.leaves`, which creates its publishers and clients only when bound.
 
-This module imports nothing from rclpy, so ``bt_ros validate`` checks ROS trees on a
-machine where only the message packages are installed.
+The registry finds :data:`KINDS` through bt_ros's own ``ros`` entry point of the
+``bt_ros.leaves`` group, exactly as it finds teams' plugins: the engine imports
+nothing from :mod:`bt_ros.ros`. This module imports nothing from rclpy, so
+``bt_ros validate`` checks ROS trees on a machine where only the message packages
+are installed.
 """
 from __future__ import annotations
 
@@ -15,8 +18,9 @@ from typing import Any
 
 from bt_ros.expressions import ExpressionError, compile_expression
 from bt_ros.fields import EXPRESSION, MAPPING, NUMBER, STRING, Field, FieldError, FieldType, check_key
-from bt_ros.node import Leaf, Node
+from bt_ros.node import Node
 from bt_ros.ros.qos import QOS_SCHEMA, parse_qos
+from bt_ros.spec import Category, NodeKind, Problem
 from bt_ros.templates import compile_template, compile_value
 
 _NAME_TOKEN = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -68,7 +72,7 @@ TOPIC = Field("topic", STRING, "Topic to subscribe to.", required=True)
 QOS_FIELD = Field("qos", QOS, "QoS: a preset (default, sensor_data, latched) or {depth, reliability, durability, history}.")
 
 
-def _placeholders(value: Any, path: tuple, problems: list) -> Any:
+def _placeholders(value: Any, path: tuple, problems: list[tuple[tuple, str]]) -> Any:
     """Raw field values with run-time templates replaced by the compiled (non-constant)
     Template, which the interface checker skips; constant templates are rendered."""
     if isinstance(value, dict):
@@ -85,56 +89,111 @@ def _placeholders(value: Any, path: tuple, problems: list) -> Any:
     return value
 
 
-def _check_message(field: str, raw: Any, msg_type: type, problems: list) -> None:
+def _check_message(field: str, raw: Any, msg_type: type, problems: list[Problem]) -> None:
     from bt_ros.ros.interfaces import InterfaceError, check_values
 
     if raw is None:
         return
-    template_problems: list = []
+    template_problems: list[tuple[tuple, str]] = []
     shaped = _placeholders(raw, (), template_problems)
     for path, message in template_problems:
-        problems.append((field, path, message))
+        problems.append(Problem(message, field, path))
     try:
         check_values(msg_type, shaped)
     except InterfaceError as exc:
-        problems.append((field, tuple(exc.path), exc.message))
+        problems.append(Problem(exc.message, field, tuple(exc.path)))
 
 
-def _import(name: str, kind: str, problems: list) -> type | None:
+def _import(name: str, kind: str, problems: list[Problem]) -> type | None:
     from bt_ros.ros.interfaces import InterfaceError, import_interface
 
     try:
         return import_interface(name, kind)
     except InterfaceError as exc:
-        problems.append(("type", (), exc.message))
+        problems.append(Problem(exc.message, "type"))
         return None
     except ImportError as exc:  # the ROS message packages are not installed at all
-        problems.append(("type", (), f"cannot import ROS interfaces ({exc}); install ROS 2 or bt_ros[ros]"))
+        problems.append(Problem(f"cannot import ROS interfaces ({exc}); install ROS 2 or bt_ros[ros]", "type"))
         return None
 
 
-class RosKind(Leaf):
-    """Load-time description of a ROS node kind; never instantiated itself."""
-
-    NEEDS_ROS = True
-    LOCALS: frozenset[str] = frozenset()
-
-    @classmethod
-    def _check_name(cls, values: dict, field: str, what: str, problems: list) -> None:
-        name = values.get(field)
-        if name is not None:
-            problem = name_problem(name, what)
-            if problem:
-                problems.append((field, (), problem))
+def _check_name(values: dict[str, Any], field: str, what: str, problems: list[Problem]) -> None:
+    name = values.get(field)
+    if name is not None:
+        problem = name_problem(name, what)
+        if problem:
+            problems.append(Problem(problem, field))
 
 
-class Action(RosKind):
-    """Does something through ROS: publishes on a ``topic``, calls a ``service`` or
-    sends a goal to a ``ros_action`` server."""
+# -- action ---------------------------------------------------------------------------
+_MODE_FIELDS = {
+    "topic": {"topic", "type", "msg", "qos"},
+    "service": {"service", "type", "request", "success", "store", "timeout", "wait_timeout"},
+    "ros_action": {"ros_action", "type", "goal", "success", "store", "feedback", "timeout", "ack_timeout", "wait_timeout"},
+}
+_KIND_OF = {"topic": "msg", "service": "srv", "ros_action": "action"}
 
-    KIND = "action"
-    LOCALS = frozenset({"response", "result", "feedback", "status"})
-    FIELDS = (
+
+def _modes(values: dict[str, Any]) -> list[str]:
+    return [m for m in ("topic", "service", "ros_action") if m in values]
+
+
+def _check_action(values: dict[str, Any], n_children: int) -> list[Problem]:
+    problems: list[Problem] = []
+    modes = _modes(values)
+    if len(modes) != 1:
+        given = " and ".join(repr(m) for m in modes) if modes else "none"
+        return [Problem(f"an action needs exactly one of 'topic', 'service' or 'ros_action' (got {given})")]
+    mode = modes[0]
+    for key in values:
+        if key not in _MODE_FIELDS[mode]:
+            problems.append(Problem(f"{key!r} does not apply to an action with {mode!r} "
+                                    f"(fields: {', '.join(sorted(_MODE_FIELDS[mode]))})", key))
+    _check_name(values, mode, {"topic": "topic", "service": "service", "ros_action": "action"}[mode], problems)
+    found = _import(values["type"], _KIND_OF[mode], problems)
+    if found is not None:
+        if mode == "topic":
+            _check_message("msg", values.get("msg"), found, problems)
+        elif mode == "service":
+            _check_message("request", values.get("request"), found.Request, problems)
+        else:
+            _check_message("goal", values.get("goal"), found.Goal, problems)
+    return problems
+
+
+def _create_action(name: str, values: dict[str, Any], children: list[Node]) -> Node:
+    from bt_ros.ros import leaves
+    from bt_ros.ros.interfaces import import_interface
+
+    mode = _modes(values)[0]
+    found = import_interface(values["type"], _KIND_OF[mode])
+    payload = {"topic": "msg", "service": "request", "ros_action": "goal"}[mode]
+    compiled = compile_value(values[payload]) if values.get(payload) is not None else None
+    if mode == "topic":
+        return leaves.TopicPublish(name, values["topic"], found, compiled, values.get("qos") or parse_qos(None))
+    if mode == "service":
+        return leaves.ServiceCall(name, values["service"], found, compiled, values.get("success"),
+                                  values.get("store", {}), values.get("timeout", 30.0),
+                                  values.get("wait_timeout", 5.0))
+    return leaves.ActionGoal(name, values["ros_action"], found, compiled, values.get("success"),
+                             values.get("store", {}), values.get("feedback", {}),
+                             values.get("timeout", 600.0), values.get("ack_timeout", 5.0),
+                             values.get("wait_timeout", 5.0))
+
+
+def _stored(values: dict[str, Any]) -> set[str]:
+    return set(values.get("store", {})) | set(values.get("feedback", {}))
+
+
+# The defaults of timeout/ack_timeout/wait_timeout depend on the mode (and the fields
+# do not apply to every mode), so they stay in the docs rather than in Field.default.
+ACTION = NodeKind(
+    kind="action",
+    category=Category.LEAF,
+    doc="Does something through ROS: publishes on a ``topic``, calls a ``service`` or sends a goal to a ``ros_action`` server.",
+    needs_ros=True,
+    locals=frozenset({"response", "result", "feedback", "status"}),
+    fields=(
         Field("topic", STRING, "Publish one message on this topic."),
         Field("service", STRING, "Call this service."),
         Field("ros_action", STRING, "Send a goal to this action server."),
@@ -149,128 +208,85 @@ class Action(RosKind):
         Field("timeout", NUMBER, "Seconds for the response (service, default 30) or the result (ros_action, default 600).", minimum=0),
         Field("ack_timeout", NUMBER, "Seconds for the server to accept or reject the goal (ros_action, default 5).", minimum=0),
         Field("wait_timeout", NUMBER, "Seconds to wait for the server to appear (default 5).", minimum=0),
-    )
-    _MODE_FIELDS = {
-        "topic": {"topic", "type", "msg", "qos"},
-        "service": {"service", "type", "request", "success", "store", "timeout", "wait_timeout"},
-        "ros_action": {"ros_action", "type", "goal", "success", "store", "feedback", "timeout", "ack_timeout", "wait_timeout"},
-    }
-    _KIND_OF = {"topic": "msg", "service": "srv", "ros_action": "action"}
-
-    @classmethod
-    def _mode(cls, values: dict) -> list[str]:
-        return [m for m in ("topic", "service", "ros_action") if m in values]
-
-    @classmethod
-    def check(cls, values: dict, n_children: int) -> list:
-        problems: list = []
-        modes = cls._mode(values)
-        if len(modes) != 1:
-            given = " and ".join(repr(m) for m in modes) if modes else "none"
-            return [f"an action needs exactly one of 'topic', 'service' or 'ros_action' (got {given})"]
-        mode = modes[0]
-        for key in values:
-            if key not in cls._MODE_FIELDS[mode]:
-                problems.append((key, (), f"{key!r} does not apply to an action with {mode!r} "
-                                 f"(fields: {', '.join(sorted(cls._MODE_FIELDS[mode]))})"))
-        cls._check_name(values, mode, {"topic": "topic", "service": "service", "ros_action": "action"}[mode], problems)
-        found = _import(values["type"], cls._KIND_OF[mode], problems)
-        if found is not None:
-            if mode == "topic":
-                _check_message("msg", values.get("msg"), found, problems)
-            elif mode == "service":
-                _check_message("request", values.get("request"), found.Request, problems)
-            else:
-                _check_message("goal", values.get("goal"), found.Goal, problems)
-        return problems
-
-    @classmethod
-    def create(cls, name: str, values: dict, children: list[Node]) -> Node:
-        from bt_ros.ros import leaves
-        from bt_ros.ros.interfaces import import_interface
-
-        mode = cls._mode(values)[0]
-        found = import_interface(values["type"], cls._KIND_OF[mode])
-        payload = {"topic": "msg", "service": "request", "ros_action": "goal"}[mode]
-        compiled = compile_value(values[payload]) if values.get(payload) is not None else None
-        if mode == "topic":
-            return leaves.TopicPublish(name, values["topic"], found, compiled, values.get("qos") or parse_qos(None))
-        if mode == "service":
-            return leaves.ServiceCall(name, values["service"], found, compiled, values.get("success"),
-                                      values.get("store", {}), values.get("timeout", 30.0),
-                                      values.get("wait_timeout", 5.0))
-        return leaves.ActionGoal(name, values["ros_action"], found, compiled, values.get("success"),
-                                 values.get("store", {}), values.get("feedback", {}),
-                                 values.get("timeout", 600.0), values.get("ack_timeout", 5.0),
-                                 values.get("wait_timeout", 5.0))
-
-    @classmethod
-    def writes(cls, values: dict) -> set[str]:
-        return set(values.get("store", {})) | set(values.get("feedback", {}))
+    ),
+    check=_check_action,
+    create=_create_action,
+    writes=_stored,
+)
 
 
-class _TopicKind(RosKind):
-    """A kind that subscribes to ``topic`` with a message ``type``."""
-
-    @classmethod
-    def check(cls, values: dict, n_children: int) -> list:
-        problems: list = []
-        cls._check_name(values, "topic", "topic", problems)
-        _import(values["type"], "msg", problems)
-        return problems
+# -- condition, wait_for ------------------------------------------------------------
+def _check_topic_kind(values: dict[str, Any], n_children: int) -> list[Problem]:
+    problems: list[Problem] = []
+    _check_name(values, "topic", "topic", problems)
+    _import(values["type"], "msg", problems)
+    return problems
 
 
-class Condition(_TopicKind):
-    """SUCCESS when ``expr`` holds over the latest message on ``topic`` (``msg``) and the
-    blackboard; FAILURE before the first message, and when it is older than ``max_age``."""
+def _create_condition(name: str, values: dict[str, Any], children: list[Node]) -> Node:
+    from bt_ros.ros import leaves
+    from bt_ros.ros.interfaces import import_interface
 
-    KIND = "condition"
-    LOCALS = frozenset({"msg"})
-    FIELDS = (
+    return leaves.TopicCondition(name, values["topic"], import_interface(values["type"], "msg"),
+                                 values["expr"], values.get("qos") or parse_qos(None), values.get("max_age"))
+
+
+CONDITION = NodeKind(
+    kind="condition",
+    category=Category.LEAF,
+    doc=("SUCCESS when ``expr`` holds over the latest message on ``topic`` (``msg``) and the "
+         "blackboard; FAILURE before the first message, and when it is older than ``max_age``."),
+    needs_ros=True,
+    locals=frozenset({"msg"}),
+    fields=(
         TOPIC,
         TYPE,
         Field("expr", EXPRESSION, "Condition over msg (the latest message) and the blackboard.", required=True),
         QOS_FIELD,
         Field("max_age", NUMBER, "FAILURE when the latest message arrived longer ago than this (seconds).", minimum=0),
-    )
-
-    @classmethod
-    def create(cls, name: str, values: dict, children: list[Node]) -> Node:
-        from bt_ros.ros import leaves
-        from bt_ros.ros.interfaces import import_interface
-
-        return leaves.TopicCondition(name, values["topic"], import_interface(values["type"], "msg"),
-                                     values["expr"], values.get("qos") or parse_qos(None), values.get("max_age"))
+    ),
+    check=_check_topic_kind,
+    create=_create_condition,
+)
 
 
-class WaitFor(_TopicKind):
-    """RUNNING until a message arriving on ``topic`` after activation satisfies ``expr``;
-    FAILURE after ``timeout``."""
+def _create_wait_for(name: str, values: dict[str, Any], children: list[Node]) -> Node:
+    from bt_ros.ros import leaves
+    from bt_ros.ros.interfaces import import_interface
 
-    KIND = "wait_for"
-    LOCALS = frozenset({"msg"})
-    FIELDS = (
+    return leaves.WaitForTopic(name, values["topic"], import_interface(values["type"], "msg"),
+                               values["expr"], values.get("qos") or parse_qos(None),
+                               values["timeout"], values.get("store", {}))
+
+
+def _wait_for_writes(values: dict[str, Any]) -> set[str]:
+    return set(values.get("store", {}))
+
+
+WAIT_FOR = NodeKind(
+    kind="wait_for",
+    category=Category.LEAF,
+    doc=("RUNNING until a message arriving on ``topic`` after activation satisfies ``expr``; "
+         "FAILURE after ``timeout``."),
+    needs_ros=True,
+    locals=frozenset({"msg"}),
+    fields=(
         TOPIC,
         TYPE,
         Field("expr", EXPRESSION, "Condition over msg (each new message) and the blackboard.", required=True),
         QOS_FIELD,
-        Field("timeout", NUMBER, "FAILURE after this many seconds (default 60).", minimum=0),
+        Field("timeout", NUMBER, "FAILURE after this many seconds.", minimum=0, default=60.0),
         Field("store", EXPRESSION_MAP, "blackboard key: expression over msg, written when it matches."),
-    )
+    ),
+    check=_check_topic_kind,
+    create=_create_wait_for,
+    writes=_wait_for_writes,
+)
 
-    @classmethod
-    def create(cls, name: str, values: dict, children: list[Node]) -> Node:
-        from bt_ros.ros import leaves
-        from bt_ros.ros.interfaces import import_interface
-
-        return leaves.WaitForTopic(name, values["topic"], import_interface(values["type"], "msg"),
-                                   values["expr"], values.get("qos") or parse_qos(None),
-                                   values.get("timeout", 60.0), values.get("store", {}))
-
-    @classmethod
-    def writes(cls, values: dict) -> set[str]:
-        return set(values.get("store", {}))
+#: What bt_ros's ``ros`` entry point of ``bt_ros.leaves`` offers (see setup.py).
+KINDS: tuple[NodeKind, ...] = (ACTION, CONDITION, WAIT_FOR)
 
 
-def ros_classes() -> list[type[Node]]:
-    return [Action, Condition, WaitFor]
+def ros_classes() -> list[NodeKind]:
+    """The ROS kinds (older name; they are specs now): for a registry without plugins."""
+    return list(KINDS)
