@@ -1,8 +1,10 @@
 """parallel: success_threshold M (default N), failure_threshold F (default N - M + 1).
 
-Each tick every child that has not finished in this activation is ticked; then
-SUCCESS if >= M succeeded, else FAILURE if >= F failed, else RUNNING; on a decision
-the children still RUNNING are halted.
+Each tick the children that have not finished in this activation are ticked in
+order, and the parallel decides right after the child that makes the outcome certain
+(like BehaviorTree.CPP): SUCCESS once M succeeded, FAILURE once F failed; on a
+decision the children still RUNNING are halted and the later ones are not ticked.
+Otherwise RUNNING.
 
 Tables: per tick, every node's status as tree.statuses() shows it (S/F/R, "-" for
 IDLE) in tree order; then the ticked and halted nodes in order.
@@ -11,9 +13,9 @@ from __future__ import annotations
 
 import pytest
 
-from engine_helpers import Harness, control, load_errors, queue
-
 from bt_ros import FAILURE, RUNNING, SUCCESS
+
+from engine_helpers import Harness, control, load_errors, queue
 
 
 def par(*children: str, **thresholds) -> Harness:
@@ -35,12 +37,26 @@ def test_parallel_by_default_succeeds_when_all_children_succeed_and_does_not_re_
     assert h.halted == []
 
 
-def test_parallel_ticks_every_child_in_the_same_tick_even_after_one_fails():
+def test_parallel_keeps_ticking_after_a_failure_that_does_not_decide():
     h = par(queue("a", "F"), queue("b", "S"), queue("c", "S"), success_threshold=1)
-    #  tick | p | a | b | c     M = 1: b's success decides
-    #    1  | S | F | S | S
-    assert h.tick() == "S F S S"
-    assert h.ticked == ["p", "a", "b", "c"]
+    #  tick | p | a | b | c     M = 1, F = 3: a's failure decides nothing, b's success does
+    #    1  | S | F | S | -     c is not ticked
+    assert h.tick() == "S F S -"
+    assert h.ticked == ["p", "a", "b"]
+    assert h.halted == []
+
+
+def test_semantics_parallel_decides_early_the_third_child_is_never_started():
+    h = par(queue("a", "S"), queue("b", "S"), queue("c", "R"), success_threshold=2)
+    #  tick | p | a | b | c     M = 2 of 3: decided by b, in child order
+    #    1  | S | S | S | -     c never ticked, so never halted (no goal sent and cancelled)
+    assert h.tick() == "S S S -"
+    assert h.ticked == ["p", "a", "b"]
+    assert h.halted == []
+    c = h.tree.by_path["p/c"]
+    assert c.position == 0  # its scripted queue was never consumed
+    assert h.tick() == "S S S -"  # a fresh activation decides the same way
+    assert c.position == 0
 
 
 def test_parallel_by_default_fails_as_soon_as_one_child_fails_and_halts_the_running_ones():
@@ -50,7 +66,7 @@ def test_parallel_by_default_fails_as_soon_as_one_child_fails_and_halts_the_runn
     #    2  | F | - | F | -     a and c halted, in order
     assert h.tick() == "R R R R"
     assert h.tick() == "F - F -"
-    assert h.ticked == ["p", "a", "b", "c"]
+    assert h.ticked == ["p", "a", "b"]  # b decides: c is halted without a last tick
     assert h.halted == ["a", "c"]
     path, reason = h.tree.failure()
     assert path == "p"
@@ -61,10 +77,10 @@ def test_parallel_with_m_of_n_succeeds_once_m_children_succeed_and_halts_the_res
     h = par(queue("a", "S"), queue("b", "R S"), queue("c", "R"), success_threshold=2)
     #  tick | p | a | b | c     M = 2 of 3
     #    1  | R | S | R | R
-    #    2  | S | S | S | -     c halted
+    #    2  | S | S | S | -     b decides: c halted, not ticked
     assert h.tick() == "R S R R"
     assert h.tick() == "S S S -"
-    assert h.ticked == ["p", "b", "c"]
+    assert h.ticked == ["p", "b"]
     assert h.halted == ["c"]
 
 
@@ -75,7 +91,7 @@ def test_parallel_with_m_of_n_by_default_fails_once_success_becomes_impossible()
     #    2  | F | F | F | -     two failures: c halted
     assert h.tick() == "R F R R"
     assert h.tick() == "F F F -"
-    assert h.ticked == ["p", "b", "c"]
+    assert h.ticked == ["p", "b"]
     assert h.halted == ["c"]
 
 
@@ -89,15 +105,19 @@ def test_parallel_fails_when_the_explicit_failure_threshold_is_reached():
     #    2  | F | F | F | - | -     c, d halted
     assert h.tick() == "R F R R R"
     assert h.tick() == "F F F - -"
-    assert h.ticked == ["p", "b", "c", "d"]
+    assert h.ticked == ["p", "b"]
     assert h.halted == ["c", "d"]
 
 
-def test_parallel_prefers_success_when_both_thresholds_are_met_in_the_same_tick():
+def test_parallel_decides_by_the_threshold_reached_first_in_child_order():
     h = par(queue("a", "F"), queue("b", "S"), success_threshold=1, failure_threshold=1)
     #  tick | p | a | b
-    #    1  | S | F | S
-    assert h.tick() == "S F S"
+    #    1  | F | F | -     a's failure decides before b is ticked
+    assert h.tick() == "F F -"
+    assert h.ticked == ["p", "a"]
+    h = par(queue("a", "S"), queue("b", "F"), success_threshold=1, failure_threshold=1)
+    assert h.tick() == "S S -"
+    assert h.ticked == ["p", "a"]
 
 
 def test_parallel_success_threshold_minus_one_means_all_children():
@@ -155,12 +175,13 @@ def test_parallel_starts_a_fresh_activation_after_succeeding():
 
 
 def test_parallel_starts_a_fresh_activation_after_failing():
-    h = par(queue("a", "F S"), queue("b", "R S"))
+    h = par(queue("a", "F S"), queue("b", "S"))
     #  tick | p | a | b
-    #    1  | F | F | -     b halted
+    #    1  | F | F | -     a decides: b never ticked
     #    2  | S | S | S     fresh: both ticked, earlier failure forgotten
     assert h.tick() == "F F -"
-    assert h.halted == ["b"]
+    assert h.ticked == ["p", "a"]
+    assert h.halted == []
     assert h.tick() == "S S S"
     assert h.ticked == ["p", "a", "b"]
     assert h.tree.root.reason is None
@@ -242,7 +263,9 @@ def test_parallel_thresholds_that_some_run_could_meet_neither_of_are_load_errors
 @pytest.mark.parametrize("m, f", [(1, 1), (1, 3), (2, 2), (3, 1), (-1, 1), (1, -1), (-2, -2)])
 def test_parallel_accepts_every_pair_of_thresholds_with_m_plus_f_at_most_n_plus_one(m, f):
     h = par(*THREE, success_threshold=m, failure_threshold=f)
-    assert h.tick() == "S S S S"
+    needed = m if m > 0 else 3 + 1 + m
+    # the first M children succeed, which decides; the others are not ticked
+    assert h.tick() == "S " + " ".join(["S"] * needed + ["-"] * (3 - needed))
 
 
 def test_parallel_threshold_must_be_a_whole_number():
