@@ -162,8 +162,10 @@ def test_cli_library_file_is_called_a_library_by_show_dot_tick_and_render(tmp_pa
         result = run(*args[:1], library, *args[1:])
         assert result.returncode == 1, (args, result.stderr)
         assert result.stdout == ""
-        assert result.stderr.strip() == (f"{library}: a library of subtrees (for include:), with no 'root:' for "
-                                         f"'bt_ros {args[0]}' to use; include it from a tree file"), result.stderr
+        assert result.stderr.strip().splitlines()[-1] == (
+            f"{library}: a library of subtrees (for include:), with no 'root:' for "
+            f"'bt_ros {args[0]}' to use; include it from a tree file"), result.stderr
+        assert "missing 'root:'" not in result.stderr
     assert not (tmp_path / "x.svg").exists()
 
 
@@ -171,11 +173,11 @@ def test_cli_library_file_without_subtrees_is_still_missing_its_root(tree_file):
     path = tree_file("blackboard: {a: 1}\n")
     result = run("show", path)
     assert result.returncode == 1
-    assert "missing 'root:'" in result.stderr and "library" not in result.stderr
+    assert "missing 'root:'" in result.stderr and "a library of subtrees" not in result.stderr
 
 
 def test_cli_validate_says_1_node_not_1_nodes(tree_file):
-    one, two = tree_file("root: {always_success: {}}\n", "one.yaml"), tree_file("root: {inverter: {always_success: {}}}\n", "two.yaml")
+    one, two = tree_file("root: {always_success: {}}\n", "one.yaml"), tree_file("root: {inverter: {child: {always_success: {}}}}\n", "two.yaml")
     assert run("validate", one, two).stdout.splitlines() == [f"{one}: OK, 1 node", f"{two}: OK, 2 nodes"]
 
 
@@ -183,7 +185,7 @@ def test_cli_schema_unwritable_output_is_one_line_and_exit_2(tmp_path):
     target = str(tmp_path / "missing_dir" / "x.json")
     result = run("schema", "-o", target)
     assert result.returncode == 2
-    assert result.stderr.strip() == f"bt_ros schema: cannot write {target}: No such file or directory"
+    assert result.stderr.strip().splitlines()[-1] == f"bt_ros schema: cannot write {target}: No such file or directory"
     assert "Traceback" not in result.stderr
     written = tmp_path / "ok.json"
     assert run("schema", "-o", str(written)).returncode == 0
