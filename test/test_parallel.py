@@ -288,3 +288,76 @@ def test_parallel_is_running_until_a_threshold_is_met_with_children_still_runnin
     assert h.status is RUNNING
     assert {n.name for n in h.tree.running_leaves()} == {"a", "b"}
     assert h.tree.root.status not in (SUCCESS, FAILURE)
+
+
+# ---------------------------------------------------------------------------------
+# Differential test against BehaviorTree.CPP 4 (behaviortreepy): the same scripted
+# children under both parallels; per tick the root status, the children ticked and
+# the children halted, in order, must be the same.
+# ---------------------------------------------------------------------------------
+
+def _btcpp_run(scripts: list[str], m: int, f: int, ticks: int) -> list[tuple[str, list[str], list[str]]]:
+    btcpp = pytest.importorskip("behaviortreepy")
+    status_of = {"S": btcpp.NodeStatus.SUCCESS, "F": btcpp.NodeStatus.FAILURE, "R": btcpp.NodeStatus.RUNNING}
+    letter = {btcpp.NodeStatus.SUCCESS: "S", btcpp.NodeStatus.FAILURE: "F", btcpp.NodeStatus.RUNNING: "R"}
+    factory = btcpp.BehaviorTreeFactory()
+    names = [f"c{i}" for i in range(len(scripts))]
+    position = dict.fromkeys(names, 0)
+    ticked: list[str] = []
+    halted: list[str] = []
+
+    def register(name: str, script: list[str]) -> None:
+        def step(node: object) -> object:  # like status_queue: the position carries over
+            ticked.append(name)
+            index = position[name]
+            position[name] += 1
+            return status_of[script[min(index, len(script) - 1)]]
+
+        factory.register_simple_stateful_action(f"Q_{name}", step, step, lambda node: halted.append(name))
+
+    for name, script in zip(names, scripts):
+        register(name, script.split())
+    leaves = "".join(f"<Q_{name}/>" for name in names)
+    tree = factory.create_tree_from_text(
+        '<root BTCPP_format="4"><BehaviorTree ID="Main">'
+        f'<Parallel success_count="{m}" failure_count="{f}">{leaves}</Parallel>'
+        "</BehaviorTree></root>"
+    )
+    rows = []
+    for _ in range(ticks):
+        ticked.clear()
+        halted.clear()
+        status = tree.tick_exactly_once()
+        rows.append((letter[status], list(ticked), list(halted)))
+    return rows
+
+
+def _bt_ros_run(scripts: list[str], m: int, f: int, ticks: int) -> list[tuple[str, list[str], list[str]]]:
+    h = par(*(queue(f"c{i}", script) for i, script in enumerate(scripts)),
+            success_threshold=m, failure_threshold=f)
+    rows = []
+    for _ in range(ticks):
+        row = h.tick()
+        rows.append((row[0], [name for name in h.ticked if name != "p"], list(h.halted)))
+    return rows
+
+
+def _parallel_cases(count: int) -> list[tuple[list[str], int, int]]:
+    import random
+
+    rng = random.Random(20261214)
+    cases = []
+    while len(cases) < count:
+        n = rng.randint(1, 4)
+        m = rng.randint(1, n)
+        f = rng.randint(1, n - m + 1)  # the load-time rule M + F <= N + 1
+        m = m - n - 1 if rng.random() < 0.2 else m  # negative: counted from the end
+        f = f - n - 1 if rng.random() < 0.2 else f
+        scripts = [" ".join(rng.choice("SFRRR") for _ in range(rng.randint(1, 4))) for _ in range(n)]
+        cases.append((scripts, m, f))
+    return cases
+
+
+@pytest.mark.parametrize("scripts, m, f", _parallel_cases(150))
+def test_semantics_parallel_matches_behaviortree_cpp_tick_by_tick(scripts, m, f):
+    assert _bt_ros_run(scripts, m, f, 6) == _btcpp_run(scripts, m, f, 6)
