@@ -9,6 +9,14 @@ import sys
 
 import numpy
 import pytest
+from geometry_msgs.msg import Point, Pose, PoseStamped
+from nav_msgs.msg import Path
+from sensor_msgs.msg import BatteryState, CameraInfo
+from std_msgs.msg import String, UInt8MultiArray
+from std_srvs.srv import Trigger
+from test_msgs import message_fixtures
+from test_msgs.action import Fibonacci
+from test_msgs.msg import Arrays, BasicTypes, BoundedPlainSequences, BoundedSequences, Strings, UnboundedSequences
 
 from bt_ros.ros.interfaces import (
     FieldInfo,
@@ -20,15 +28,6 @@ from bt_ros.ros.interfaces import (
     format_path,
     import_interface,
 )
-
-from geometry_msgs.msg import Point, Pose, PoseStamped
-from nav_msgs.msg import Path
-from sensor_msgs.msg import BatteryState, CameraInfo
-from std_msgs.msg import String, UInt8MultiArray
-from std_srvs.srv import Trigger
-from test_msgs import message_fixtures
-from test_msgs.action import Fibonacci
-from test_msgs.msg import Arrays, BasicTypes, BoundedPlainSequences, BoundedSequences, Strings, UnboundedSequences
 
 
 class Placeholder:

@@ -29,12 +29,10 @@ from std_msgs.msg import Bool, Int32, String
 from std_srvs.srv import SetBool, Trigger
 from test_msgs.action import Fibonacci
 
-from ros_helpers import RosHarness
-
 from bt_ros.ros.leaves import GoalPhase
 from bt_ros.status import FAILURE, IDLE, RUNNING, SUCCESS
 
-
+from ros_helpers import RosHarness
 
 # ---------------------------------------------------------------------------------
 # helpers
@@ -80,7 +78,7 @@ class ServerThread:
         self.errors: list[BaseException] = []
         self._thread = threading.Thread(target=self._spin, daemon=True)
 
-    def start(self) -> "ServerThread":
+    def start(self) -> ServerThread:
         self._thread.start()
         return self
 
@@ -887,7 +885,7 @@ def test_goals_halted_before_acknowledgement_leave_no_feedback_callbacks_behind(
         node = leaf(h, "fib")
         for _ in range(3):
             before = len(server.goal_requests)
-            h.spin_until(lambda: node.state is GoalPhase.SENT and len(server.goal_requests) > before, 3.0)
+            h.spin_until(lambda before=before: node.state is GoalPhase.SENT and len(server.goal_requests) > before, 3.0)
             h.tree.halt()  # ticking goes on: the root starts a new goal
         h.bt.halt("test")
         h.spin_until(lambda: len(server.endings) == 3, 3.0)
