@@ -86,10 +86,38 @@ class Unknown(ActionLeaf):
         return None
 '''
 
+#: The README's example plugin, word for word.
+README_EXAMPLE = '''
+from bt_ros import SUCCESS, Field
+from bt_ros.fields import NUMBER
+from bt_ros.ros.plugin_leaves import ActionLeaf
+
+
+class Fibonacci(ActionLeaf):
+    """Asks the fibonacci server for `order` numbers and stores the last one."""
+
+    KIND = "fibonacci"
+    ACTION_TYPE = "test_msgs/action/Fibonacci"
+    ACTION_NAME = "fibonacci"  # a tree file may give ros_action: instead
+    FIELDS = ActionLeaf.FIELDS + (Field("order", NUMBER, "How many numbers.", required=True, minimum=1),)
+    WRITES = frozenset({"progress", "last_number"})
+
+    def make_goal(self, blackboard):
+        return self.action_type.Goal(order=int(self.fields["order"]))
+
+    def on_feedback(self, feedback):  # optional; returning SUCCESS or FAILURE ends (and cancels) the goal
+        self.blackboard.set("progress", len(feedback.sequence))
+
+    def on_result(self, result):
+        self.blackboard.set("last_number", result.sequence[-1])
+        return SUCCESS
+'''
+
 
 @pytest.fixture()
 def plugin(tmp_path, monkeypatch):
     (tmp_path / "my_ros_leaves.py").write_text(PLUGIN)
+    (tmp_path / "readme_example.py").write_text(README_EXAMPLE)
     info = tmp_path / "my_ros_leaves-1.0.dist-info"
     info.mkdir()
     (info / "METADATA").write_text("Metadata-Version: 2.1\nName: my-ros-leaves\nVersion: 1.0\n")
@@ -98,11 +126,13 @@ def plugin(tmp_path, monkeypatch):
         fib = my_ros_leaves:Fib
         switch = my_ros_leaves:Switch
         unknown_action = my_ros_leaves:Unknown
+        fibonacci = readme_example:Fibonacci
     """))
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.setattr(bt_ros.registry, "_default", None)  # rebuilt with this distribution
     yield sys.modules.setdefault("my_ros_leaves", __import__("my_ros_leaves"))
     sys.modules.pop("my_ros_leaves", None)
+    sys.modules.pop("readme_example", None)
 
 
 def _finished(h: RosHarness, timeout: float = 5.0):
@@ -214,3 +244,11 @@ def test_plugins_ros_leaf_fields_and_interface_are_checked_at_load_time(plugin):
     assert any("Unknown.ACTION_TYPE" in m and "Fibonacci" in m for m in messages), messages
     tree = load_string("root: {switch: {on: 1}}")
     assert tree.root.service == "switch" and tree.root.timeout == 30.0
+
+
+def test_plugins_the_readme_example_runs_against_a_real_server(plugin):
+    with FibServer("fibonacci", run_time=0.2), \
+            RosHarness("root: {fibonacci: {name: f, order: 10, timeout: 30}}", tick_rate_hz=20.0) as h:
+        assert _finished(h) is SUCCESS
+        assert h.tree.blackboard["last_number"] == fib(10)[-1]
+        assert h.tree.blackboard["progress"] == 2  # the test server's feedback is [order, index]
