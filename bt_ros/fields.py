@@ -46,14 +46,26 @@ def _string(value: Any) -> str:
 
 
 def _number(value: Any) -> float:
-    if not _is_number(value) or not math.isfinite(value):
+    if not _is_number(value):
         raise FieldError(f"expected a number, got {_describe(value)}")
-    return float(value)
+    try:  # an int with 400 digits does not fit a float
+        number = float(value)
+    except OverflowError:
+        raise FieldError("number too large") from None
+    if not math.isfinite(number):
+        raise FieldError(f"expected a number, got {_describe(value)}")
+    return number
+
+
+#: Whole-number fields (counts, retries, sizes) are bounded like a signed 64-bit integer.
+_INT_LIMIT = 2**63
 
 
 def _integer(value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
         raise FieldError(f"expected a whole number, got {_describe(value)}")
+    if not -_INT_LIMIT <= value < _INT_LIMIT:
+        raise FieldError("number too large")
     return value
 
 

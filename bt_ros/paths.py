@@ -39,6 +39,19 @@ def _share_dirs(package: str) -> list[str]:
     return list(dict.fromkeys(found))
 
 
+def _inside(path: str, directory: str) -> bool:
+    try:
+        return os.path.commonpath([path, directory]) == directory
+    except ValueError:
+        return False
+
+
+def package_share_dirs(package: str = "bt_ros") -> tuple[str, ...]:
+    """The share directories a ``package://PACKAGE/`` URL is looked up in (realpath'd),
+    e.g. as the default directories the executor may read trees from."""
+    return tuple(dict.fromkeys(os.path.realpath(d) for d in _share_dirs(package)))
+
+
 def resolve_package_url(url: str) -> str:
     """``package://bt_ros/trees/demo.yaml`` -> an existing file path, or PackagePathError."""
     rest = url[len(PREFIX):]
@@ -50,16 +63,19 @@ def resolve_package_url(url: str) -> str:
         raise PackagePathError(f"{url!r}: no installed ROS package {package!r} (looked in the ament index and {sys.prefix}/share)")
     for share in shares:
         candidate = os.path.join(share, relative)
+        if not _inside(os.path.realpath(candidate), os.path.realpath(share)):
+            raise PackagePathError(f"{url!r}: the path leaves the package's share directory")
         if os.path.exists(candidate):
             return candidate
     raise PackagePathError(f"{url!r}: package {package!r} has no file {relative!r} (looked in {', '.join(shares)})")
 
 
 def resolve(path: str, base_dir: str) -> str:
-    """The loader's resolver: package URLs, else paths relative to the naming file."""
+    """The loader's resolver: package URLs, else paths relative to the naming file.
+
+    Raises :class:`PackagePathError` for a package URL that names no file (or leaves
+    its package); the loader reports it where the URL is written.
+    """
     if path.startswith(PREFIX):
-        try:
-            return resolve_package_url(path)
-        except PackagePathError:
-            return path  # reported by the loader as "file not found: package://..."
+        return resolve_package_url(path)
     return path if os.path.isabs(path) else os.path.normpath(os.path.join(base_dir, path))

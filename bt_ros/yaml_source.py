@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import re
 import time
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import yaml
@@ -43,7 +44,7 @@ MAX_BYTES = 8 * 1024 * 1024
 #: YAML nodes in one file (scalars, lists and mappings, each alias counted once).
 MAX_YAML_NODES = 100_000
 #: Nodes the file's data has with every alias expanded: what later traversals visit.
-MAX_EXPANDED_NODES = 1_000_000
+MAX_EXPANDED_NODES = 400_000
 #: Nesting of lists and mappings (constructing recurses; this stays far from Python's limit).
 MAX_YAML_DEPTH = 300
 #: How often (in YAML nodes) composing looks at the clock.
@@ -108,14 +109,22 @@ class LoadTimeout(YamlProblem):
     """The deadline of the load passed while this file was read."""
 
 
+@dataclass
+class Budget:
+    """What one load may still spend, shared by all its files (one per load: no globals)."""
+
+    nodes: int = MAX_YAML_NODES
+    deadline: float | None = None  # a time.monotonic() value
+    timeout_s: float = 0.0
+
+
 def timeout_message(seconds: float) -> str:
     return f"loading took longer than {seconds:g} s (the file is too large or too complex)"
 
 
 def _mark(node: yaml.Node) -> Mark:
     start = node.start_mark
-    style = getattr(node, "style", None) if isinstance(node, yaml.ScalarNode) else None
-    return Mark(start.line + 1, start.column + 1, style or None)
+    return Mark(start.line + 1, start.column + 1, (node.style or None) if type(node) is ScalarNode else None)
 
 
 def _event_mark(event: Any) -> Mark:
@@ -124,13 +133,12 @@ def _event_mark(event: Any) -> Mark:
 
 
 class _Loader(_Parser, SafeConstructor, yaml.resolver.Resolver):  # type: ignore[misc, valid-type]
-    def __init__(self, stream: str, deadline: float | None = None, timeout_s: float = 0.0) -> None:
+    def __init__(self, stream: str, budget: Budget) -> None:
         _Parser.__init__(self, stream)
         SafeConstructor.__init__(self)
         yaml.resolver.Resolver.__init__(self)
         self.duplicates: list[tuple[str, Mark]] = []
-        self.deadline = deadline
-        self.timeout_s = timeout_s
+        self.budget = budget
 
     # -- composing: C parser events -> nodes, bounded ---------------------------
     def compose_single(self) -> Node | None:
@@ -149,20 +157,22 @@ class _Loader(_Parser, SafeConstructor, yaml.resolver.Resolver):  # type: ignore
     def _compose_document(self) -> Node:
         anchors: dict[str, Node] = {}
         sizes: dict[int, int] = {}  # id(anchored node) -> its expanded size, once complete
-        expanded = 0
-        count = 0
-        # each open collection: [node, anchor, expanded-before, pending mapping key or None]
+        expanded = 0  # nodes so far with every alias expanded
+        budget = self.budget
+        deadline = budget.deadline
+        get_event, resolve = self.get_event, self.resolve
+        # each open collection: [node, anchor, expanded before it, pending mapping key or None]
         stack: list[list[Any]] = []
-        result: Node | None = None
-        while result is None:
-            event = self.get_event()
-            if isinstance(event, (SequenceEndEvent, MappingEndEvent)):
+        while True:
+            event = get_event()
+            kind = type(event)
+            if kind is SequenceEndEvent or kind is MappingEndEvent:
                 entry = stack.pop()
                 node = entry[0]
                 node.end_mark = event.end_mark
                 if entry[1] is not None:
                     sizes[id(node)] = expanded - entry[2]
-            elif isinstance(event, AliasEvent):
+            elif kind is AliasEvent:
                 target = anchors.get(event.anchor)
                 if target is None:
                     raise YamlProblem("an alias (*name) names no anchor (&name) defined before it", _event_mark(event))
@@ -171,56 +181,60 @@ class _Loader(_Parser, SafeConstructor, yaml.resolver.Resolver):  # type: ignore
                     raise YamlProblem("an alias may not refer to the list or mapping that contains it", _event_mark(event))
                 expanded += size
                 if expanded > MAX_EXPANDED_NODES:
-                    raise YamlProblem(f"aliases here expand the file to more than {MAX_EXPANDED_NODES} nodes", _event_mark(event))
+                    raise YamlProblem(f"aliases here expand the file to more than {MAX_EXPANDED_NODES} nodes",
+                                      _event_mark(event))
                 node = target
-            elif isinstance(event, (ScalarEvent, SequenceStartEvent, MappingStartEvent)):
-                count += 1
+            else:
+                budget.nodes -= 1
                 expanded += 1
-                if count > MAX_YAML_NODES:
-                    raise YamlProblem(f"the file has more than {MAX_YAML_NODES} YAML values", _event_mark(event))
+                if budget.nodes < 0:
+                    raise YamlProblem(f"the tree has more than {MAX_YAML_NODES} YAML values (its files together)",
+                                      _event_mark(event))
                 if expanded > MAX_EXPANDED_NODES:
-                    raise YamlProblem(f"aliases expand the file to more than {MAX_EXPANDED_NODES} nodes", _event_mark(event))
-                if count % _CLOCK_EVERY == 0 and self.deadline is not None and time.monotonic() > self.deadline:
-                    raise LoadTimeout(timeout_message(self.timeout_s), _event_mark(event))
-                if event.anchor is not None and event.anchor in anchors:
+                    raise YamlProblem(f"aliases expand the file to more than {MAX_EXPANDED_NODES} nodes",
+                                      _event_mark(event))
+                if budget.nodes % _CLOCK_EVERY == 0 and deadline is not None and time.monotonic() > deadline:
+                    raise LoadTimeout(timeout_message(budget.timeout_s), _event_mark(event))
+                anchor = event.anchor
+                if anchor is not None and anchor in anchors:
                     raise YamlProblem("an anchor (&name) is defined twice", _event_mark(event))
-                if isinstance(event, ScalarEvent):
-                    tag = event.tag
+                tag = event.tag
+                if kind is ScalarEvent:
                     if tag is None or tag == "!":
-                        tag = self.resolve(ScalarNode, event.value, event.implicit)
+                        tag = resolve(ScalarNode, event.value, event.implicit)
                     node = ScalarNode(tag, event.value, event.start_mark, event.end_mark, style=event.style)
-                    if event.anchor is not None:
+                    if anchor is not None:
+                        anchors[anchor] = node
                         sizes[id(node)] = 1
-                else:
-                    cls = SequenceNode if isinstance(event, SequenceStartEvent) else MappingNode
-                    tag = event.tag
+                elif kind is SequenceStartEvent or kind is MappingStartEvent:
+                    cls = SequenceNode if kind is SequenceStartEvent else MappingNode
                     if tag is None or tag == "!":
-                        tag = self.resolve(cls, None, event.implicit)
+                        tag = resolve(cls, None, event.implicit)
                     node = cls(tag, [], event.start_mark, None, flow_style=event.flow_style)
-                if event.anchor is not None:
-                    anchors[event.anchor] = node
-                if not isinstance(event, ScalarEvent):
+                    if anchor is not None:
+                        anchors[anchor] = node
                     if len(stack) >= MAX_YAML_DEPTH:
                         raise YamlProblem(f"YAML nested deeper than {MAX_YAML_DEPTH} levels", _event_mark(event))
-                    stack.append([node, event.anchor, expanded - 1, None])
+                    stack.append([node, anchor, expanded - 1, None])
                     continue
-            else:  # pragma: no cover - the parser emits no other events inside a document
-                raise YamlProblem(f"unexpected YAML event {type(event).__name__}", _event_mark(event))
+                else:  # pragma: no cover - the parser emits no other events inside a document
+                    raise YamlProblem(f"unexpected YAML event {kind.__name__}", _event_mark(event))
             # a complete node: attach it to the open collection, or it is the document
             if not stack:
-                result = node
+                return node
+            parent = stack[-1]
+            if type(parent[0]) is SequenceNode:
+                parent[0].value.append(node)
+            elif parent[3] is None:
+                parent[3] = node  # the key; its value comes next
             else:
-                parent = stack[-1]
-                if isinstance(parent[0], SequenceNode):
-                    parent[0].value.append(node)
-                elif parent[3] is None:
-                    parent[3] = (node,)
-                else:
-                    parent[0].value.append((parent[3][0], node))
-                    parent[3] = None
-        return result
+                parent[0].value.append((parent[3], node))
+                parent[3] = None
 
     def construct_object(self, node: Node, deep: bool = False) -> Any:
+        deadline = self.budget.deadline
+        if deadline is not None and time.monotonic() > deadline:
+            raise LoadTimeout(timeout_message(self.budget.timeout_s), _mark(node))
         try:
             return super().construct_object(node, deep)
         except (YamlProblem, yaml.YAMLError, RecursionError):
@@ -311,18 +325,18 @@ def _is_tree_top(node: Node | None, tree_keys: tuple[str, ...]) -> bool:
     )
 
 
-def parse(text: str, tree_keys: tuple[str, ...] | None = None, deadline: float | None = None,
-          timeout_s: float = 0.0) -> tuple[Any, list[tuple[str, Mark]]]:
+def parse(text: str, tree_keys: tuple[str, ...] | None = None,
+          budget: Budget | None = None) -> tuple[Any, list[tuple[str, Mark]]]:
     """Parse one YAML document; returns the data and the duplicate-key problems.
 
     With ``tree_keys``, a document whose top level is not a mapping with one of them
-    raises :class:`NotATreeFile` (an empty document is returned as None). ``deadline``
-    is a ``time.monotonic()`` value. Raises :class:`YamlProblem` for anything that is
+    raises :class:`NotATreeFile` (an empty document is returned as None). ``budget``
+    (nodes left, deadline) may be shared by the files of one load. Raises :class:`YamlProblem` for anything that is
     not plain, acceptable YAML, positioned, without quoting the text it could not read.
     """
     if len(text) > MAX_BYTES:
         raise YamlProblem(f"file is larger than {MAX_BYTES // (1024 * 1024)} MiB", Mark(1, 1))
-    loader = _Loader(text, deadline, timeout_s)
+    loader = _Loader(text, budget or Budget())
     try:
         node = loader.compose_single()
         if node is None:
