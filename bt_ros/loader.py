@@ -11,6 +11,7 @@ and a required ``root:``. A node is a mapping with exactly one key, its kind.
 from __future__ import annotations
 
 import os
+import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -21,13 +22,19 @@ from bt_ros.registry import Registry, default_registry
 from bt_ros.spec import Category, NodeKind, Problem, problems_of
 from bt_ros.suggest import did_you_mean
 from bt_ros.tree import Tree
-from bt_ros.yaml_source import NOWHERE, Mark, MarkedDict, MarkedList, YamlProblem, parse
+from bt_ros.tree_files import ReadProblem, is_inside, path_problem, read_text
+from bt_ros.yaml_source import (NOWHERE, Budget, LoadTimeout, Mark, MarkedDict, MarkedList, NotATreeFile, YamlProblem,
+                                parse, timeout_message)
 
 TOP_LEVEL = ("blackboard", "subtrees", "include", "root")
 #: Hard limits that keep loading bounded on hostile input.
 MAX_NODES = 100_000
 MAX_DEPTH = 200
 MAX_INCLUDE_DEPTH = 32
+#: Files one load may read (each file is read once however often it is included).
+MAX_FILES = 1000
+#: Where a problem about a whole file is reported (line 1: every diagnostic has a place).
+_FILE_START = Mark(1, 1)
 _BAD_NAME_CHARS = set("/[]\n\r\t")
 
 Resolver = Callable[[str, str], str]
@@ -39,6 +46,22 @@ def resolve_relative(path: str, base_dir: str) -> str:
     from bt_ros.paths import resolve
 
     return resolve(path, base_dir)
+
+
+@dataclass(frozen=True)
+class LoadLimits:
+    """Where a load may read files from, and how long it may take.
+
+    ``allowed_dirs``: None reads anywhere; else every file (the tree and each include,
+    after ``os.path.realpath``) must be inside one of these directories.
+    """
+
+    allowed_dirs: tuple[str, ...] | None = None
+    timeout_s: float = 5.0
+
+
+class _OutOfTime(Exception):
+    """The load's deadline passed; unwinds the loader to report what it found so far."""
 
 
 @dataclass
@@ -69,6 +92,12 @@ class _Loader:
         #: Names each expression reads: (names, the reading kind's locals, file, mark, path).
         self.reads: list[tuple[frozenset[str], frozenset[str], str, Mark, str]] = []
         self.writes: set[str] = set()
+        self.limits = LoadLimits()
+        self.budget = Budget()
+        self._allowed: tuple[str, ...] | None = None
+        #: Each file's sections by realpath, collected once however often it is included.
+        self._files: dict[str, _Collected] = {}
+        self._files_read = 0
 
     # -- reporting ---------------------------------------------------------------
     def error(self, file: str, mark: Mark, message: str, path: str = "", severity: str = "error") -> None:
@@ -83,24 +112,61 @@ class _Loader:
         return [d for d in self.problems if d.severity == "error"]
 
     # -- files ---------------------------------------------------------------------
-    def read_file(self, path: str, mark_in_parent: tuple[str, Mark] | None) -> Any:
-        where = mark_in_parent or (path, NOWHERE)
-        try:
-            with open(path, encoding="utf-8") as f:
-                text = f.read()
-        except FileNotFoundError:
-            self.error(where[0], where[1], f"file not found: {path}")
+    def set_limits(self, limits: LoadLimits) -> None:
+        self.limits = limits
+        self.budget = Budget(deadline=time.monotonic() + limits.timeout_s, timeout_s=limits.timeout_s)
+        if limits.allowed_dirs is not None:
+            self._allowed = tuple(os.path.realpath(d) for d in limits.allowed_dirs)
+
+    def check_deadline(self, file: str, mark: Mark) -> None:
+        """Called between files and for every node built: a load never runs unbounded."""
+        if self.budget.deadline is not None and time.monotonic() > self.budget.deadline:
+            self.error(file, mark if mark.line else _FILE_START, timeout_message(self.limits.timeout_s))
+            raise _OutOfTime
+
+    def refusal(self, path: str) -> str | None:
+        """Why ``path`` may not be read at all (outside the allowed directories)."""
+        if self._allowed is None:
             return None
-        except (OSError, UnicodeDecodeError) as exc:
-            self.error(where[0], where[1], f"cannot read {path}: {exc}")
+        real = os.path.realpath(path)
+        if any(is_inside(real, d) for d in self._allowed):
+            return None
+        return f"{path} is outside the directories trees may be read from (allowed_tree_dirs: {', '.join(self._allowed)})"
+
+    def read_file(self, path: str, mark_in_parent: tuple[str, Mark] | None) -> Any:
+        """Parse one file; problems with reading it are reported where it is named."""
+        where = mark_in_parent or (path, _FILE_START)
+        self.check_deadline(*where)
+        refused = path_problem(path) or self.refusal(path)
+        if refused:
+            self.error(where[0], where[1], refused)
+            return None
+        self._files_read += 1
+        if self._files_read > MAX_FILES:
+            self.error(where[0], where[1], f"the tree reads more than {MAX_FILES} files (includes)")
+            return None
+        try:
+            text = read_text(path)
+        except ReadProblem as exc:
+            if exc.mark is not None:
+                self.error(path, exc.mark, exc.message)
+            else:
+                self.error(where[0], where[1], exc.message)
             return None
         return self.parse_text(text, path)
 
     def parse_text(self, text: str, file: str) -> Any:
         try:
-            data, duplicates = parse(text)
-        except YamlProblem as exc:
+            data, duplicates = parse(text, TOP_LEVEL, self.budget)
+        except NotATreeFile:
+            self.error(file, _FILE_START, f"{file} is not a bt_ros tree file: a tree file is a mapping with 'root:' "
+                                          "(and optionally blackboard, subtrees, include)")
+            return None
+        except LoadTimeout as exc:
             self.error(file, exc.mark, exc.message)
+            raise _OutOfTime from None
+        except YamlProblem as exc:
+            self.error(file, exc.mark if exc.mark.line else _FILE_START, exc.message)
             return None
         for message, mark in duplicates:
             self.error(file, mark, message)
@@ -113,7 +179,7 @@ class _Loader:
         root_mark = NOWHERE
         if data is None:
             if top:
-                self.error(file, NOWHERE, "the file is empty; it needs at least 'root:'")
+                self.error(file, _FILE_START, "the file is empty; it needs at least 'root:'")
             return out, None, NOWHERE
         if not isinstance(data, MarkedDict):
             self.error(file, getattr(data, "mark", Mark(1, 1)), "a tree file is a mapping with 'root:' (and optionally blackboard, subtrees, include)")
@@ -122,19 +188,9 @@ class _Loader:
             if key not in TOP_LEVEL:
                 self.error(file, data.key_mark(key), f"unknown top-level key {key!r}{_did_you_mean(key, TOP_LEVEL)}; expected one of {', '.join(TOP_LEVEL)}")
         for inc_path, inc_mark in self._include_list(data, file):
-            target = self.resolve(inc_path, os.path.dirname(os.path.abspath(file)))
-            real = os.path.realpath(target)
-            if real in stack:
-                chain = " -> ".join([*(os.path.basename(s) for s in stack), os.path.basename(real)])
-                self.error(file, inc_mark, f"include cycle: {chain}")
+            sub = self._include(inc_path, inc_mark, file, stack)
+            if sub is None:
                 continue
-            if len(stack) >= MAX_INCLUDE_DEPTH:
-                self.error(file, inc_mark, f"includes nested deeper than {MAX_INCLUDE_DEPTH}")
-                continue
-            included = self.read_file(target, (file, inc_mark))
-            if included is None:
-                continue
-            sub, _, _ = self.collect(included, target, (*stack, real), top=False)
             for key, value in sub.blackboard.items():
                 out.blackboard.setdefault(key, value)
             for name, st in sub.subtrees.items():
@@ -174,6 +230,36 @@ class _Loader:
             self.error(file, data.mark, "missing 'root:' (the node the tree starts from)")
         return out, root_body, root_mark
 
+    def _include(self, inc_path: str, inc_mark: Mark, file: str, stack: tuple[str, ...]) -> _Collected | None:
+        """The sections of one included file: read and collected once per load."""
+        problem = path_problem(inc_path)
+        if problem:
+            self.error(file, inc_mark, f"include: {problem}")
+            return None
+        try:
+            target = self.resolve(inc_path, os.path.dirname(os.path.abspath(file)))
+            real = os.path.realpath(target)
+        except Exception as exc:  # noqa: BLE001 - PackagePathError, or a custom resolver failing
+            self.error(file, inc_mark, f"include: {exc}")
+            return None
+        if real in stack:
+            chain = " -> ".join([*(os.path.basename(s) for s in stack), os.path.basename(real)])
+            self.error(file, inc_mark, f"include cycle: {chain}")
+            return None
+        cached = self._files.get(real)
+        if cached is not None:  # a diamond: b and c both include d
+            return cached
+        if len(stack) >= MAX_INCLUDE_DEPTH:
+            self.error(file, inc_mark, f"includes nested deeper than {MAX_INCLUDE_DEPTH}")
+            return None
+        included = self.read_file(target, (file, inc_mark))
+        if included is None:
+            sub = _Collected()
+        else:
+            sub, _, _ = self.collect(included, target, (*stack, real), top=False)
+        self._files[real] = sub
+        return sub
+
     def _include_list(self, data: MarkedDict, file: str) -> list[tuple[str, Mark]]:
         if "include" not in data or data["include"] is None:
             return []
@@ -206,6 +292,7 @@ class _Loader:
 
         ``exact_path`` replaces the usual parent/name path (state bodies: ``m[state]``).
         """
+        self.check_deadline(file, mark)
         where = parent_path or "root"
         if depth > MAX_DEPTH:
             self.error(file, mark, f"tree nested deeper than {MAX_DEPTH} levels", where)
@@ -507,32 +594,76 @@ class NodeBuilder:
 
 
 def load_file(path: str, registry: Registry | None = None, resolve: Resolver | None = None,
-              library: bool = False) -> Tree | None:
+              library: bool = False, limits: LoadLimits | None = None) -> Tree | None:
     """Load and validate a tree file; raises :class:`TreeLoadError` with every error.
 
     With ``library=True`` a file without ``root:`` (one meant to be included) is
-    accepted: its subtrees are validated and None is returned.
+    accepted: its subtrees are validated and None is returned. ``limits`` bounds
+    where files may be read from and how long loading may take (5 s by default).
+    Nothing but TreeLoadError escapes, whatever the file holds.
     """
     loader = _Loader(registry or default_registry(), resolve or resolve_relative)
     loader.library = library
-    if path.startswith("package://"):
-        from bt_ros.paths import PackagePathError, resolve_package_url
+    loader.set_limits(limits or LoadLimits())
+    shown = _printable(path)
+    try:
+        problem = path_problem(path)
+        if problem:
+            raise TreeLoadError([Diagnostic(shown, 1, 1, f"tree file path: {problem}")])
+        if path.startswith("package://"):
+            from bt_ros.paths import PackagePathError, resolve_package_url
 
-        try:
-            path = resolve_package_url(path)
-        except PackagePathError as exc:
-            raise TreeLoadError([Diagnostic(path, 0, 0, str(exc))]) from None
-    real = os.path.realpath(path)
-    data = loader.read_file(path, None)
-    return _finish(loader, data, path, (real,))
+            try:
+                path = resolve_package_url(path)
+            except PackagePathError as exc:
+                raise TreeLoadError([Diagnostic(path, 1, 1, str(exc))]) from None
+        real = os.path.realpath(path)
+        data = loader.read_file(path, None)
+        return _finish(loader, data, path, (real,))
+    except TreeLoadError:
+        raise
+    except _OutOfTime:
+        raise TreeLoadError(loader.errors, _warnings(loader)) from None
+    except Exception as exc:  # noqa: BLE001 - hostile input must never become a traceback
+        raise _unexpected(loader, shown, exc) from None
 
 
 def load_string(text: str, filename: str = "<string>", registry: Registry | None = None,
-                resolve: Resolver | None = None) -> Tree:
+                resolve: Resolver | None = None, limits: LoadLimits | None = None) -> Tree:
     """Like :func:`load_file` for text; includes are relative to the working directory."""
     loader = _Loader(registry or default_registry(), resolve or resolve_relative)
-    data = loader.parse_text(text, filename)
-    return _finish(loader, data, filename, (os.path.realpath(filename),))
+    loader.set_limits(limits or LoadLimits())
+    try:
+        data = loader.parse_text(text, filename)
+        tree = _finish(loader, data, filename, (os.path.realpath(filename),))
+    except TreeLoadError:
+        raise
+    except _OutOfTime:
+        raise TreeLoadError(loader.errors, _warnings(loader)) from None
+    except Exception as exc:  # noqa: BLE001 - hostile input must never become a traceback
+        raise _unexpected(loader, _printable(filename), exc) from None
+    assert tree is not None  # library=False: _finish raises instead of returning None
+    return tree
+
+
+def _warnings(loader: _Loader) -> list[Diagnostic]:
+    return [d for d in loader.problems if d.severity == "warning"]
+
+
+def _unexpected(loader: _Loader, file: str, exc: BaseException) -> TreeLoadError:
+    """A bug or an unforeseen input, reported as a diagnostic instead of a traceback."""
+    if isinstance(exc, RecursionError):
+        message = "the tree is nested too deeply to load"
+    elif isinstance(exc, MemoryError):
+        message = "the tree is too large to load (out of memory)"
+    else:
+        message = f"could not load the tree: {type(exc).__name__}: {str(exc)[:200]} (please report this)"
+    return TreeLoadError([*loader.errors, Diagnostic(file, 1, 1, message)], _warnings(loader))
+
+
+def _printable(path: str) -> str:
+    """A path for messages, with control characters escaped (a NUL cannot be printed)."""
+    return "".join(ch if ord(ch) >= 32 and ord(ch) != 127 else f"\\x{ord(ch):02x}" for ch in path)
 
 
 def _finish(loader: _Loader, data: Any, file: str, stack: tuple[str, ...]) -> Tree | None:
