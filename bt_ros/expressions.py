@@ -196,12 +196,16 @@ def _bounded(op: Callable[[Any, Any], Any], what: str) -> Callable[[Any, Any], A
 
 
 def _check_membership(a: Any, b: Any) -> None:
-    """``a in b`` hashes ``a`` (dicts, sets) or compares it with each item of ``b``."""
+    """``a in b`` hashes ``a`` (dicts, sets) or compares it with each item of ``b``,
+    each comparison costing at most the smaller side: at most size(a) * len(b), and
+    at most size(b)."""
     if b.__class__ in _HASHED:
-        if a.__class__ in _DEEP and expanded_items(a) is None:
+        if expanded_items(a) is None:
             raise _too_costly("'in'")
-    elif b.__class__ in _DEEP and a.__class__ in _DEEP and expanded_items(b) is None:
-        raise _too_costly("'in'")
+    elif b.__class__ in _DEEP:
+        size = expanded_items(a)
+        if (size is None or (size + 1) * len(b) > MAX_ITEMS) and expanded_items(b) is None:
+            raise _too_costly("'in'")
 
 
 def _mul(a: Any, b: Any) -> Any:

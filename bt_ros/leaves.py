@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any, Mapping, Sequence
 
-from bt_ros.blackboard import refused
+from bt_ros.blackboard import BlackboardValueError, refused
 from bt_ros.bounds import text_problem
 from bt_ros.clock import EPSILON
 from bt_ros.expressions import EvaluationError, Expression
@@ -124,6 +124,7 @@ class SetValues(Node):
     def tick(self) -> Status:
         bb = self._bb
         data = bb.data
+        key = ""
         try:
             if self._one is not None:  # the common case, without building a dict
                 key, value = self._one
@@ -134,9 +135,16 @@ class SetValues(Node):
                 data[key] = result
                 bb.revision += 1
             else:
-                bb.update({k: v.evaluate(data) if isinstance(v, Expression) else v for k, v in self.values.items()})
+                results = {}
+                for key, value in self.values.items():
+                    results[key] = value.evaluate(data) if isinstance(value, Expression) else value
+                bb.update(results)
+        except BlackboardValueError as exc:
+            self.reason = f"cannot set {exc.key!r}: its value {exc.problem}"
+            self.status = FAILURE
+            return FAILURE
         except EvaluationError as exc:
-            self.reason = f"cannot set: {exc}"
+            self.reason = f"cannot set {key!r}: {exc}"
             self.status = FAILURE
             return FAILURE
         self.status = SUCCESS

@@ -297,6 +297,15 @@ def test_compiling_and_rendering_arbitrary_text_raises_only_the_documented_error
         pass
 
 
-@given(st.text(alphabet=st.characters(exclude_characters="$")))
+@given(st.text(alphabet=st.characters(exclude_characters="$", exclude_categories=("Cs",))))
 def test_text_without_dollar_signs_renders_to_itself(text: str) -> None:
     assert compile_template(text).render({}) == text
+
+
+@given(st.text(), st.characters(categories=("Cs",)), st.text())
+def test_surrogate_text_with_a_lone_surrogate_is_refused_at_its_column(before: str, bad: str, after: str) -> None:
+    text = before + bad + after
+    with pytest.raises(ExpressionError, match="surrogate") as caught:
+        compile_template(text)
+    first = next(i for i, char in enumerate(text) if "\ud800" <= char <= "\udfff")
+    assert caught.value.column == first
