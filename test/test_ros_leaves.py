@@ -615,10 +615,24 @@ def test_a_reactivated_goal_ignores_the_late_result_and_feedback_of_the_halted_o
 # ---------------------------------------------------------------------------------
 
 def test_condition_fails_before_the_first_message_saying_no_message_yet():
+    # The executor holds the first tick for a condition's topic (state=True) up to
+    # startup_timeout; past it the tree starts and the condition says why it fails.
     with RosHarness("root: {condition: {name: ok, topic: ok, type: std_msgs/msg/Bool, expr: msg.data}}",
-                    tick_rate_hz=20.0) as h:
+                    tick_rate_hz=20.0, startup_timeout=0.3) as h:
         assert finished(h) is FAILURE
         assert reason(h) == "no message on /ok yet"
+
+
+def test_startup_race_a_condition_topic_holds_the_first_tick_until_its_first_message():
+    """Issue 8 item 4 (leaf side): conditions subscribe with state=True."""
+    with RosHarness("root: {condition: {name: ok, topic: ok, type: std_msgs/msg/Bool, expr: msg.data}}",
+                    tick_rate_hz=20.0, startup_timeout=10.0) as h:
+        assert [k for k in h.bt.binding._state_keys if k[1] == "ok"]
+        h.spin(0.5)
+        assert h.bt.state.stats.count == 0 and h.tree.root.status is IDLE
+        pub = h.peer.create_publisher(Bool, "ok", 10)
+        _publish_until(h, pub, Bool(data=True), _cache(h, "ok"))
+        assert finished(h) is SUCCESS
 
 
 def _publish_until(h: RosHarness, pub, msg, cache, timeout: float = 3.0) -> None:
