@@ -296,3 +296,31 @@ def test_growth_ordinary_trees_are_unaffected():
         blackboard={"path": [], "n": 0},
     )
     assert run_until_done(h, 200) and h.status is SUCCESS
+
+
+# --- the ROS store path: values from messages go through the same blackboard bound ---
+
+def test_growth_ros_store_of_an_oversized_message_field_fails_the_leaf():
+    pytest.importorskip("rclpy")
+    from std_msgs.msg import String
+
+    from ros_helpers import RosHarness
+    tree = """
+root:
+  wait_for: {name: take, topic: text, type: std_msgs/msg/String, expr: "len(msg.data) > 0", store: {big: msg.data}, timeout: 10}
+"""
+    with RosHarness(tree, tick_rate_hz=20.0) as h:
+        node = h.tree.by_path["take"]
+        h.spin_until(lambda: node.status.name == "RUNNING", 5.0)
+        pub = h.peer.create_publisher(String, "text", 10)
+        text = "z" * (MAX_TEXT_LENGTH + 5)
+
+        def ended() -> bool:
+            pub.publish(String(data=text))
+            h.spin(0.05)
+            return h.bt.state.runs >= 1
+
+        h.spin_until(ended, 10.0)
+        assert h.tree.root.status is FAILURE
+        assert f"value of 'big' would be {MAX_TEXT_LENGTH + 5:,} characters; the limit is {MAX_TEXT_LENGTH:,}" in node.reason
+        assert "big" not in h.tree.blackboard
