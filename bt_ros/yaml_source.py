@@ -251,17 +251,23 @@ def _short_tag(tag: str) -> str:
 
 
 def _construct_mapping(loader: _Loader, node: yaml.MappingNode) -> MarkedDict:
-    loader.flatten_mapping(node)  # YAML merge keys (<<)
+    own = sum(1 for key_node, _ in node.value if key_node.tag != "tag:yaml.org,2002:merge")
+    loader.flatten_mapping(node)  # YAML merge keys (<<): merged pairs first, then the mapping's own
+    own_from = len(node.value) - own
     out = MarkedDict()
     out.mark = _mark(node)
-    for key_node, value_node in node.value:
+    own_keys: set[Any] = set()
+    for index, (key_node, value_node) in enumerate(node.value):
         key = loader.construct_object(key_node, deep=True)
         try:
             hash(key)
         except TypeError:
             raise YamlProblem("a mapping key must be a plain value", _mark(key_node)) from None
-        if key in out:
-            loader.duplicates.append((f"duplicate key {key!r} (the later value would silently win)", _mark(key_node)))
+        if index >= own_from:  # a key of its own may override a merged one, not another own one
+            if key in own_keys:
+                loader.duplicates.append((f"duplicate key {key!r} (the later value would silently win)",
+                                          _mark(key_node)))
+            own_keys.add(key)
         out[key] = loader.construct_object(value_node, deep=True)
         out.key_marks[key] = _mark(key_node)
         out.value_marks[key] = _mark(value_node)
