@@ -69,6 +69,8 @@ class RosLeaf(Leaf):
 
     NEEDS_ROS = True
     KIND = "action"
+    #: When ``_server_gone`` next asks the graph (set in __init__ and when work is sent).
+    next_presence_check: float
 
     def bind(self, ctx: Context) -> None:
         super().bind(ctx)
@@ -80,7 +82,7 @@ class RosLeaf(Leaf):
 
     def _server_gone(self, is_ready: Any) -> bool:
         """Whether ``is_ready()`` (a graph query) says the server left, asked at most
-        every PRESENCE_PERIOD s. ``next_presence_check`` is set when the work is sent."""
+        every PRESENCE_PERIOD s."""
         now = self.ctx.clock()
         if now < self.next_presence_check:
             return False
@@ -217,7 +219,7 @@ class ServiceCall(ServiceClientLeaf):
 
     LOCALS = frozenset({"response"})
 
-    def __init__(self, name: str, service: str, srv_type: type, request: CompiledValue | None,
+    def __init__(self, name: str, service: str, srv_type: Any, request: CompiledValue | None,
                  success: Expression | None, store: Mapping[str, Expression], timeout: float,
                  wait_timeout: float) -> None:
         super().__init__(name, service, srv_type, timeout, wait_timeout)
@@ -503,7 +505,7 @@ class ActionGoal(ActionClientLeaf):
 
     LOCALS = frozenset({"result", "feedback", "status"})
 
-    def __init__(self, name: str, action: str, action_type: type, goal: CompiledValue | None,
+    def __init__(self, name: str, action: str, action_type: Any, goal: CompiledValue | None,
                  success: Expression | None, store: Mapping[str, Expression],
                  feedback: Mapping[str, Expression], timeout: float, ack_timeout: float,
                  wait_timeout: float) -> None:
@@ -639,6 +641,7 @@ class WaitForTopic(RosLeaf):
         self.topic, self.msg_type, self.expr, self.qos = topic, msg_type, expr, qos
         self.timeout, self.store = timeout, dict(store)
         self.armed = False
+        self.started = 0.0
         self.matched: Any = None
 
     def bind(self, ctx: Context) -> None:
