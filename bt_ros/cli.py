@@ -77,12 +77,11 @@ def cmd_dot(args: argparse.Namespace) -> int:
 
 
 def cmd_schema(args: argparse.Namespace) -> int:
-    from bt_ros.registry import Registry, builtin_classes
-    from bt_ros.ros.kinds import ros_classes
+    from bt_ros.registry import shipped_registry
     from bt_ros.schema import schema_text
 
     # The built-in and ROS kinds only: the shipped schema must not depend on installed plugins.
-    text = schema_text(Registry([*builtin_classes(), *ros_classes()]) if args.builtin else None)
+    text = schema_text(shipped_registry() if args.builtin else None)
     if args.output:
         try:
             with open(args.output, "w", encoding="utf-8") as f:

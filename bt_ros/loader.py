@@ -375,7 +375,7 @@ class _Loader:
             self.error(file, kmark, f"{kind} could not be created: {type(exc).__name__}: {exc}", path)
             return None
         if spec.needs_ros and not node.NEEDS_ROS:  # Tree.needs_ros() asks the nodes
-            setattr(node, "NEEDS_ROS", True)
+            node.NEEDS_ROS = True  # type: ignore[misc]  # this node only
         node.path = path
         self.writes |= writes
         return node

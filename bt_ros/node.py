@@ -17,12 +17,15 @@ Design rules, which every node kind in bt_ros follows:
 from __future__ import annotations
 
 import logging
-from typing import Any, Callable, ClassVar, Iterator, Sequence
+from typing import TYPE_CHECKING, Any, Callable, ClassVar, Iterator, Sequence
 
 from bt_ros.blackboard import Blackboard
 from bt_ros.clock import Clock, ManualClock
 from bt_ros.fields import Field
 from bt_ros.status import FAILURE, IDLE, RESULTS, RUNNING, SUCCESS, Status
+
+if TYPE_CHECKING:
+    from bt_ros.spec import Problem
 
 
 class Context:
@@ -60,11 +63,18 @@ def _nothing_at(when: float) -> None:
     return None
 
 
-_NO_CHILDREN: tuple["Node", ...] = ()
+_NO_CHILDREN: tuple[Node, ...] = ()
 
 
 class Node:
-    """Base of every node. Subclasses implement :meth:`tick`."""
+    """Base of every node. Subclasses implement :meth:`tick`.
+
+    The class attributes and the ``check``/``create``/``writes`` class methods below
+    declare a node kind the older way; :func:`bt_ros.spec.spec_of` turns them into the
+    :class:`~bt_ros.spec.NodeKind` the registry stores (a kind may also be declared as
+    a NodeKind directly). At run time ``KIND``, ``CATEGORY`` and ``NEEDS_ROS`` still
+    tell displays and ``Tree.needs_ros()`` what a node is.
+    """
 
     #: The tree-file key of the kind ("sequence", "retry", "check", ...).
     KIND: ClassVar[str] = "node"
@@ -76,8 +86,10 @@ class Node:
     FIELDS: ClassVar[tuple[Field, ...]] = ()
     #: Other spellings of the kind accepted in tree files.
     ALIASES: ClassVar[tuple[str, ...]] = ()
+    #: Names the kind's expressions may read besides the blackboard (``msg``, ``response``).
+    LOCALS: ClassVar[frozenset[str]] = frozenset()
 
-    children: Sequence["Node"]
+    children: Sequence[Node]
     ctx: Context
 
     def __init__(self, name: str) -> None:
@@ -91,18 +103,21 @@ class Node:
 
     # -- loading ---------------------------------------------------------------
     @classmethod
-    def check(cls, values: dict[str, Any], n_children: int) -> list[str]:
-        """Problems with a combination of field values (each field is checked alone first)."""
+    def check(cls, values: dict[str, Any], n_children: int) -> list[Problem]:
+        """Problems with a combination of field values (each field is checked alone first).
+
+        Older plugins may return messages (str) or (field, inner path, message) tuples.
+        """
         return []
 
     @classmethod
-    def create(cls, name: str, values: dict[str, Any], children: list["Node"]) -> "Node":
+    def create(cls, name: str, values: dict[str, Any], children: list[Node]) -> Node:
         """Build an instance from checked field values (keyed by argument name)."""
         if cls.CATEGORY == "control":
             return cls(name, children, **values)  # type: ignore[call-arg]
         if cls.CATEGORY == "decorator":
             return cls(name, children[0], **values)  # type: ignore[call-arg]
-        return cls(name, **values)  # type: ignore[call-arg]
+        return cls(name, **values)
 
     @classmethod
     def writes(cls, values: dict[str, Any]) -> set[str]:
@@ -149,7 +164,7 @@ class Node:
         """Named facts for status reports beyond the status (a state machine's state)."""
         return {}
 
-    def iterate(self) -> Iterator["Node"]:
+    def iterate(self) -> Iterator[Node]:
         """This node and all its descendants, parents before children."""
         stack: list[Node] = [self]
         while stack:

@@ -80,7 +80,7 @@ class Registry:
             raise RegistryError(f"{what}: FIELDS may not use {sorted(RESERVED & set(names))}")
         for name in (kind, *spec.aliases):
             taken = self._kinds.get(self._aliases.get(name, name))
-            if taken is not None and self._sources.get(taken.kind) is not item and not replace:
+            if taken is not None and not self._offered_again(taken, item) and not replace:
                 owner = taken.node_class.__qualname__ if taken.node_class is not None else "another spec"
                 raise RegistryError(f"kind {name!r} is already registered by {owner}")
         self._kinds[kind] = spec
@@ -88,6 +88,10 @@ class Registry:
         for alias in spec.aliases:
             self._aliases[alias] = kind
         return spec
+
+    def _offered_again(self, taken: NodeKind, item: KindSource) -> bool:
+        """The same kind offered twice (one class listed by two entry points) is no clash."""
+        return self._sources.get(taken.kind) is item or (taken.node_class is not None and taken.node_class is item)
 
     def get(self, kind: str) -> NodeKind | None:
         return self._kinds.get(self._aliases.get(kind, kind))
@@ -105,22 +109,25 @@ class Registry:
     def suggest(self, kind: str) -> str | None:
         return closest(kind, [*self.names(), "subtree"])
 
-    def copy(self) -> "Registry":
+    def copy(self) -> Registry:
         other = Registry()
         other._kinds = dict(self._kinds)
         other._aliases = dict(self._aliases)
         other._sources = dict(self._sources)
         return other
 
-    def load_entry_points(self) -> list[str]:
+    def load_entry_points(self, only: str | None = None) -> list[str]:
         """Register the kinds that installed packages offer; returns problems.
 
         An entry point names a NodeKind, a Node subclass, or an iterable of them
         (only leaves). A plugin that fails to import or register is reported and
         skipped, never fatal; the other kinds of the same entry point still count.
+        ``only`` keeps the entry points of one distribution (``"bt_ros"``).
         """
         problems: list[str] = []
         for ep in entry_points(group=ENTRY_POINT_GROUP):
+            if only is not None and getattr(getattr(ep, "dist", None), "name", None) != only:
+                continue
             try:
                 obj = ep.load()
                 items = list(obj) if isinstance(obj, (list, tuple, set, frozenset)) else [obj]
@@ -164,6 +171,14 @@ def builtin_kinds() -> list[NodeKind]:
 
 #: Older name of :func:`builtin_kinds` (a Registry takes specs and classes alike).
 builtin_classes = builtin_kinds
+
+def shipped_registry() -> Registry:
+    """bt_ros's own kinds (built-ins and its ``ros`` entry point), no third-party
+    plugins: what the shipped tree.schema.json describes."""
+    registry = Registry(builtin_kinds())
+    registry.load_entry_points(only="bt_ros")
+    return registry
+
 
 _default: Registry | None = None
 

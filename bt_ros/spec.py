@@ -14,7 +14,6 @@ attributes on a :class:`~bt_ros.node.Node` subclass) become a spec through
 """
 from __future__ import annotations
 
-import functools
 import logging
 from dataclasses import dataclass, field
 from enum import Enum
@@ -149,7 +148,7 @@ def spec_of(cls: type[Node], trusted: bool = False) -> NodeKind:
         fields=cls.FIELDS,
         aliases=tuple(cls.ALIASES),
         needs_ros=bool(cls.NEEDS_ROS),
-        locals=frozenset(getattr(cls, "LOCALS", frozenset())),
+        locals=frozenset(cls.LOCALS),
         doc=doc,
         check=check,
         writes=writes,
@@ -175,11 +174,18 @@ def guard(node: Node) -> Node:
         raise TypeError(f"create returned {type(node).__name__}, not a bt_ros Node")
     if isinstance(node, Leaf) or getattr(type(node), "_bt_guarded", False):
         return node
-    node.__class__ = _guarded_class(type(node))
+    cls = type(node)
+    guarded = _GUARDED.get(cls)
+    if guarded is None:  # a race only makes a second, equal subclass
+        guarded = _GUARDED.setdefault(cls, _guarded_class(cls))
+    node.__class__ = guarded
     return node
 
 
-@functools.lru_cache(maxsize=None)
+#: Each plugin class's guarded subclass, made once.
+_GUARDED: dict[type[Node], type[Node]] = {}
+
+
 def _guarded_class(cls: type[Node]) -> type[Node]:
     inner = cls.tick
 

@@ -217,7 +217,7 @@ class StateMachine(Control):
         }
 
     @classmethod
-    def parse(cls, b: "NodeBuilder", name: str, body: MarkedDict, kmark: Mark) -> "StateMachine | None":
+    def parse(cls, b: NodeBuilder, name: str, body: MarkedDict, kmark: Mark) -> StateMachine | None:
         """Read the body of a ``state_machine:`` node (its spec's ``parse`` hook)."""
         ok = b.unknown_keys(body, ("name", "initial", "states", "transitions", "final"), "state_machine")
         states_raw = body.get("states")
@@ -271,7 +271,7 @@ class StateMachine(Control):
         return cls(name, states, initial, transitions, final)
 
     @classmethod
-    def _parse_transitions(cls, b: "NodeBuilder", body: MarkedDict, known: set, final: dict,
+    def _parse_transitions(cls, b: NodeBuilder, body: MarkedDict, known: set, final: dict,
                            kmark: Mark) -> tuple[list[Transition], bool]:
         raw = body.get("transitions")
         if raw is None:

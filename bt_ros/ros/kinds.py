@@ -104,7 +104,8 @@ def _check_message(field: str, raw: Any, msg_type: type, problems: list[Problem]
         problems.append(Problem(exc.message, field, tuple(exc.path)))
 
 
-def _import(name: str, kind: str, problems: list[Problem]) -> type | None:
+def _import(name: str, kind: str, problems: list[Problem]) -> Any:
+    """The interface class (None when it cannot be imported, with the problem recorded)."""
     from bt_ros.ros.interfaces import InterfaceError, import_interface
 
     try:
