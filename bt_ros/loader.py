@@ -15,6 +15,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+from bt_ros.blackboard import refused as refused_value
 from bt_ros.diagnostics import Diagnostic, TreeLoadError
 from bt_ros.fields import NAME, FieldError, check_key
 from bt_ros.node import Node
@@ -23,8 +24,18 @@ from bt_ros.spec import Category, NodeKind, Problem, problems_of
 from bt_ros.suggest import did_you_mean
 from bt_ros.tree import Tree
 from bt_ros.tree_files import ReadProblem, is_inside, path_problem, read_text
-from bt_ros.yaml_source import (NOWHERE, Budget, LoadTimeout, Mark, MarkedDict, MarkedList, NotATreeFile, YamlProblem,
-                                parse, timeout_message)
+from bt_ros.yaml_source import (
+    NOWHERE,
+    Budget,
+    LoadTimeout,
+    Mark,
+    MarkedDict,
+    MarkedList,
+    NotATreeFile,
+    YamlProblem,
+    parse,
+    timeout_message,
+)
 
 TOP_LEVEL = ("blackboard", "subtrees", "include", "root")
 #: Hard limits that keep loading bounded on hostile input.
@@ -193,7 +204,7 @@ class _Loader:
                 continue
             for key, value in sub.blackboard.items():
                 out.blackboard.setdefault(key, value)
-            for name, st in sub.subtrees.items():
+            for st in sub.subtrees.values():
                 self._add_subtree(out, st, file, inc_mark)
         if "blackboard" in data:
             board = data["blackboard"]
@@ -208,7 +219,12 @@ class _Loader:
                     except FieldError as exc:
                         self.error(file, board.key_mark(key), exc.message)
                         continue
-                    out.blackboard[key] = _plain(value)
+                    plain = _plain(value)
+                    refusal = refused_value(key, plain)
+                    if refusal is not None:  # over a bound the blackboard enforces (bt_ros.bounds)
+                        self.error(file, board.value_mark(key), f"initial blackboard {refusal}")
+                        continue
+                    out.blackboard[key] = plain
         if "subtrees" in data:
             subs = data["subtrees"]
             if subs is None:

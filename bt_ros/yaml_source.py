@@ -20,8 +20,15 @@ from typing import Any, NamedTuple
 
 import yaml
 from yaml.constructor import SafeConstructor
-from yaml.events import (AliasEvent, DocumentEndEvent, DocumentStartEvent, MappingEndEvent, MappingStartEvent,
-                         ScalarEvent, SequenceEndEvent, SequenceStartEvent, StreamEndEvent, StreamStartEvent)
+from yaml.events import (
+    AliasEvent,
+    MappingEndEvent,
+    MappingStartEvent,
+    ScalarEvent,
+    SequenceEndEvent,
+    SequenceStartEvent,
+    StreamEndEvent,
+)
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
 try:  # the C parser is much faster; composing and constructing stay the safe Python code
@@ -62,7 +69,7 @@ class Mark(NamedTuple):
 NOWHERE = Mark(0, 0)
 
 
-class MarkedDict(dict):  # type: ignore[type-arg]
+class MarkedDict(dict):
     """A mapping from YAML with the position of itself, its keys and its values."""
 
     mark: Mark = NOWHERE
@@ -79,7 +86,7 @@ class MarkedDict(dict):  # type: ignore[type-arg]
         return self.value_marks.get(key, self.key_mark(key))
 
 
-class MarkedList(list):  # type: ignore[type-arg]
+class MarkedList(list):
     """A sequence from YAML with the position of itself and of each item."""
 
     mark: Mark = NOWHERE
@@ -132,7 +139,7 @@ def _event_mark(event: Any) -> Mark:
     return Mark(start.line + 1, start.column + 1) if start is not None else Mark(1, 1)
 
 
-class _Loader(_Parser, SafeConstructor, yaml.resolver.Resolver):  # type: ignore[misc, valid-type]
+class _Loader(_Parser, SafeConstructor, yaml.resolver.Resolver):
     def __init__(self, stream: str, budget: Budget) -> None:
         _Parser.__init__(self, stream)
         SafeConstructor.__init__(self)
@@ -342,6 +349,12 @@ def parse(text: str, tree_keys: tuple[str, ...] | None = None,
     """
     if len(text) > MAX_BYTES:
         raise YamlProblem(f"file is larger than {MAX_BYTES // (1024 * 1024)} MiB", Mark(1, 1))
+    try:  # a lone surrogate (possible in a str, never in a UTF-8 file) would break the C parser
+        text.encode("utf-8")
+    except UnicodeEncodeError as exc:
+        before = text[:exc.start]
+        raise YamlProblem("invalid YAML: a character that is not valid Unicode (a lone surrogate)",
+                          Mark(before.count("\n") + 1, exc.start - (before.rfind("\n") + 1) + 1)) from None
     loader = _Loader(text, budget or Budget())
     try:
         node = loader.compose_single()

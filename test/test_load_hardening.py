@@ -16,9 +16,10 @@ import pytest
 
 from bt_ros import SUCCESS, TreeLoadError, load_file, load_string
 from bt_ros.loader import MAX_FILES, LoadLimits
-from bt_ros.paths import package_share_dirs, resolve_package_url, PackagePathError
+from bt_ros.paths import PackagePathError, package_share_dirs, resolve_package_url
 from bt_ros.registry import default_registry
 from bt_ros.yaml_source import MAX_BYTES
+
 from conftest import TREES
 
 BT_ROS = shutil.which("bt_ros") or os.path.join(os.path.dirname(sys.executable), "bt_ros")
@@ -254,6 +255,20 @@ def test_hardening_unexpected_exceptions_become_a_diagnostic():
     assert err.file == "t.yaml" and err.line == 1 and "RuntimeError" in err.message
 
 
+def test_hardening_initial_blackboard_over_a_value_bound_is_positioned():
+    with pytest.raises(TreeLoadError) as info:
+        load_string("blackboard:\n  x: " + "[" * 150 + "]" * 150 + "\n" + ROOT, "t.yaml")
+    (err,) = info.value.errors
+    assert (err.line, err.column) == (2, 6) and "nested deeper than 100 levels" in err.message
+
+
+def test_hardening_lone_surrogate_in_text_is_positioned():
+    with pytest.raises(TreeLoadError) as info:
+        load_string("root: {always_success: {}}\n# x\ud800\n", "t.yaml")
+    (err,) = info.value.errors
+    assert (err.line, err.column) == (2, 4) and "not valid Unicode" in err.message
+
+
 def test_hardening_a_resolver_that_fails_is_reported_at_the_include(tmp_path):
     def resolver(path, base):
         raise OSError("resolver down")
@@ -399,3 +414,64 @@ def test_hardening_cli_validate_refuses_every_hostile_file_within_the_bounds(tmp
         rss_kib = int(proc.stderr.split("MAXRSS")[-1])
         assert rss_kib < 200 * 1024, (name, rss_kib)
         assert elapsed < BOUND_S + 3, (name, elapsed)  # + interpreter start-up on a loaded machine
+
+
+# -- item 13: fuzzing the project's own trees ---------------------------------------------------------
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+TREE_FILES = sorted(os.path.join(folder, name) for folder, _, names in os.walk(TREES)
+                    for name in names if name.endswith(".yaml"))
+HOSTILE_SCALARS = ["1" * 4301, "1" + "0" * 400, "1e400", "-1e400", ".nan", "-.inf", "\x00", "'\\x00'", '"\\0"',
+                   "*nowhere", "&a x", "*a", "!!python/object/apply:os.system ['true']", "!!int x", "!!float y",
+                   "!!binary x", "!!set {a, b}", "!!omap [a: 1]", "!!timestamp z", "~", "[]", "{}", "''", "'",
+                   '"', "[", "{", "|", ">", "? x", "<<: *a", "2**64", str(2**63), "-" + str(2**63 + 1), "0x" + "f" * 40,
+                   "package://bt_ros/../../etc/passwd", "/dev/zero", "/proc/self/status", "a\x07b", "\x1b[31m",
+                   "\ud800", "\ufeff", "\u2028", "1e3", "5e-1", ".5", "1.", "${x}", "{{x}}", "$(x)", "__class__"]
+PUNCTUATION = list(":-[]{}&*!|>'\"#%@`,? \t\n\\") + ["\x00", "\x07", "\x85", "\ufeff", ": ", "- ", "<<: "]
+
+
+@st.composite
+def mutants(draw) -> tuple[str, str]:
+    path = draw(st.sampled_from(TREE_FILES))
+    with open(path, encoding="utf-8") as f:
+        lines = f.read().split("\n")
+    for _ in range(draw(st.integers(1, 4))):
+        if not lines:
+            lines = [""]
+        i = draw(st.integers(0, len(lines) - 1))
+        op = draw(st.sampled_from(["delete", "duplicate", "swap", "indent", "insert", "scalar"]))
+        if op == "delete":
+            del lines[i]
+        elif op == "duplicate":
+            lines.insert(i, lines[i])
+        elif op == "swap":
+            j = draw(st.integers(0, len(lines) - 1))
+            lines[i], lines[j] = lines[j], lines[i]
+        elif op == "indent":
+            change = draw(st.sampled_from([" ", "  ", "    ", "\t", "-1", "-2"]))
+            lines[i] = lines[i][int(change[1:]):] if change.startswith("-") else change + lines[i]
+        elif op == "insert":
+            at = draw(st.integers(0, len(lines[i])))
+            text = draw(st.one_of(st.sampled_from(PUNCTUATION), st.text(max_size=3)))
+            lines[i] = lines[i][:at] + text + lines[i][at:]
+        else:
+            hostile = draw(st.sampled_from(HOSTILE_SCALARS))
+            head, sep, _ = lines[i].partition(": ")
+            lines[i] = head + ": " + hostile if sep else lines[i] + hostile
+    return path, "\n".join(lines)
+
+
+@settings(derandomize=True, max_examples=200, deadline=6000, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(mutants())
+def test_hardening_fuzzed_project_trees_load_or_fail_with_positioned_errors(case):
+    path, text = case
+    try:
+        tree = load_string(text, path)  # named as the original: its includes still resolve
+    except TreeLoadError as exc:
+        for d in exc.errors + exc.warnings:
+            assert d.file and d.line >= 1, f"unpositioned diagnostic {d!r} for\n{text}"
+    else:
+        for d in tree.warnings:
+            assert d.file and d.line >= 1, f"unpositioned warning {d!r} for\n{text}"
