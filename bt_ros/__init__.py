@@ -9,6 +9,7 @@ from bt_ros.diagnostics import Diagnostic, TreeLoadError
 from bt_ros.fields import Field
 from bt_ros.loader import load_file, load_string
 from bt_ros.node import Context, Control, Decorator, Leaf, Node
+from bt_ros.spec import Category, NodeKind, Problem
 from bt_ros.status import FAILURE, IDLE, RUNNING, SUCCESS, Status
 from bt_ros.tree import Tree
 
@@ -16,6 +17,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Blackboard",
+    "Category",
     "Context",
     "Control",
     "Decorator",
@@ -26,6 +28,8 @@ __all__ = [
     "Leaf",
     "ManualClock",
     "Node",
+    "NodeKind",
+    "Problem",
     "RUNNING",
     "SUCCESS",
     "Status",
