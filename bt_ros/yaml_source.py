@@ -366,8 +366,9 @@ def parse(text: str, tree_keys: tuple[str, ...] | None = None,
     except YamlProblem:
         raise
     except yaml.reader.ReaderError as exc:
-        char = f"U+{exc.character:04X}" if isinstance(exc.character, int) else "a byte"
-        raise YamlProblem(f"invalid YAML: character {char} is not allowed ({exc.reason})",
+        # the character is not named: the file may not be a tree file (libyaml checks the
+        # whole text before the first key is read), and its position finds it
+        raise YamlProblem(f"invalid YAML: a character that is not allowed here ({exc.reason})",
                           _reader_mark(text, exc.position)) from None
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark

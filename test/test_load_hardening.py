@@ -209,7 +209,7 @@ def test_hardening_control_characters_in_the_text_are_positioned(char):
     with pytest.raises(TreeLoadError) as info:
         load_string("root: {always_success: {}}\n# caf\u00e9 x" + char + "y\n", "t.yaml")
     (err,) = info.value.errors
-    assert (err.line, err.column) == (2, 9) and f"U+{ord(char):04X}" in err.message
+    assert (err.line, err.column) == (2, 9) and "control characters are not allowed" in err.message
 
 
 # -- item 8: YAML 1.2 core-schema floats ------------------------------------------------------
@@ -284,7 +284,7 @@ SHADOW = ("root:$6$rootsalt$roothash:19000:0:99999:7:::\n"
           "bob:$6$salt2$hash2:19000:0:99999:7:::\n")
 
 
-@pytest.mark.parametrize("content", [SHADOW, "alice: secret-token-1\nbob: [secret-token-2]\n", "- secret-token-3\n",
+@pytest.mark.parametrize("content", [SHADOW, "alice\x07bob\n", b"alice\xff\xfebob".decode("latin-1"), "alice: secret-token-1\nbob: [secret-token-2]\n", "- secret-token-3\n",
                                      "secret-token-4\n", "a: *secret_token_5\n", "a: !secret_token_6 x\n",
                                      "a: b: secret_token_7\n", "[secret_token_8, {\n"])
 def test_hardening_non_tree_files_are_never_quoted(tmp_path, content):
