@@ -340,10 +340,14 @@ class _Loader:
             builder = NodeBuilder(self, file, path, subtrees, expanding, depth)
             try:
                 node = spec.parse(builder, name, body, kmark)
+                if node is not None and not isinstance(node, Node):
+                    raise TypeError(f"parse returned {type(node).__name__}, not a bt_ros Node")
             except Exception as exc:  # noqa: BLE001
                 self.error(file, kmark, f"{kind} could not be read: {type(exc).__name__}: {exc}", path)
                 return None
             if node is not None:
+                if spec.needs_ros and not node.NEEDS_ROS:
+                    node.NEEDS_ROS = True  # type: ignore[misc]  # this node only
                 node.path = path
             return node
         options, children_raw, child_marks = self._split_body(spec, kind, body, kmark, vmark, file, where)

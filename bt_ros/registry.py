@@ -15,7 +15,7 @@ from typing import Any, Iterable, Union
 
 from bt_ros.fields import Field
 from bt_ros.node import Node
-from bt_ros.spec import Category, CreateFn, NodeKind, guard, spec_of
+from bt_ros.spec import Category, CreateFn, NodeKind, ParseFn, cannot_create, guard, spec_of
 from bt_ros.suggest import closest
 
 ENTRY_POINT_GROUP = "bt_ros.leaves"
@@ -63,8 +63,6 @@ class Registry:
         a non-status in ``tick`` fails instead of breaking ``Tree.tick()``.
         """
         spec = as_spec(item, trusted)
-        if not trusted and isinstance(item, NodeKind):
-            spec = replace_field(spec, create=_guarded_create(spec.create))
         what = spec.node_class.__qualname__ if spec.node_class is not None else f"kind {spec.kind!r}"
         kind = spec.kind
         if not isinstance(kind, str) or not kind.isidentifier() or kind in RESERVED or kind == Node.KIND:
@@ -78,11 +76,16 @@ class Registry:
             raise RegistryError(f"{what}: FIELDS has a name twice")
         if RESERVED & set(names):
             raise RegistryError(f"{what}: FIELDS may not use {sorted(RESERVED & set(names))}")
+        if spec.parse is None and spec.create is cannot_create:
+            raise RegistryError(f"{what} needs a create hook (or parse, for a kind that reads its own body)")
         for name in (kind, *spec.aliases):
             taken = self._kinds.get(self._aliases.get(name, name))
             if taken is not None and not self._offered_again(taken, item) and not replace:
                 owner = taken.node_class.__qualname__ if taken.node_class is not None else "another spec"
                 raise RegistryError(f"kind {name!r} is already registered by {owner}")
+        if not trusted and isinstance(item, NodeKind):
+            spec = replace_field(spec, create=_guarded_create(spec.create),
+                                 parse=_guarded_parse(spec.parse) if spec.parse is not None else None)
         self._kinds[kind] = spec
         self._sources[kind] = item
         for alias in spec.aliases:
@@ -150,6 +153,14 @@ class Registry:
         msg = f"entry point {ep.name!r} ({ep.value}) of {ENTRY_POINT_GROUP}: {exc}"
         _log.warning(msg)
         return msg
+
+
+def _guarded_parse(parse: ParseFn) -> ParseFn:
+    def guarded(builder: Any, name: str, body: Any, mark: Any) -> Node | None:
+        node = parse(builder, name, body, mark)
+        return guard(node) if node is not None else None
+
+    return guarded
 
 
 def _guarded_create(create: CreateFn) -> CreateFn:

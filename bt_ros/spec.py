@@ -63,8 +63,9 @@ def writes_nothing(values: dict[str, Any]) -> set[str]:
     return set()
 
 
-def _cannot_create(name: str, values: dict[str, Any], children: list[Node]) -> Node:
-    raise TypeError("a structured kind is built by its parse hook")
+def cannot_create(name: str, values: dict[str, Any], children: list[Node]) -> Node:
+    """The default ``create``: structured kinds build their node in ``parse`` instead."""
+    raise TypeError("this kind is built by its parse hook")
 
 
 @dataclass(frozen=True)
@@ -73,7 +74,7 @@ class NodeKind:
 
     kind: str
     category: Category
-    create: CreateFn = _cannot_create
+    create: CreateFn = cannot_create
     fields: tuple[Field, ...] = ()
     aliases: tuple[str, ...] = ()
     #: True for kinds that need a ROS node to run (``bt_ros tick`` refuses them).

@@ -172,7 +172,9 @@ def test_spec_of_a_class_carries_fields_aliases_locals_and_typed_problems():
 def test_spec_registry_refuses_clashes_and_malformed_specs():
     registry = _builtins()
     with pytest.raises(RegistryError, match="already registered"):
-        registry.register(NodeKind("sequence", Category.CONTROL))
+        registry.register(NodeKind("sequence", Category.CONTROL, create=lambda name, values, children: Explodes(name)))
+    with pytest.raises(RegistryError, match="needs a create hook"):
+        registry.register(NodeKind("nothing", Category.LEAF))
     with pytest.raises(RegistryError, match="KIND must be a new identifier"):
         registry.register(NodeKind("child", Category.LEAF))
     with pytest.raises(RegistryError, match="FIELDS"):
