@@ -71,8 +71,12 @@ class LoadLimits:
     timeout_s: float = 5.0
 
 
-class _OutOfTime(Exception):
-    """The load's deadline passed; unwinds the loader to report what it found so far."""
+class _OutOfTime(BaseException):
+    """The load's deadline passed; unwinds the loader to report what it found so far.
+
+    A BaseException, like KeyboardInterrupt, so that the ``except Exception`` guards
+    around plugin code (a kind's parse/check/create) do not swallow it.
+    """
 
 
 @dataclass

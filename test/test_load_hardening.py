@@ -243,6 +243,24 @@ def test_hardening_a_load_past_its_deadline_is_refused(tmp_path):
     assert elapsed < 1.0
 
 
+def test_hardening_the_deadline_is_not_swallowed_inside_a_state_machine():
+    class Slow(type(default_registry())):  # the deadline passes while the state machine parses its states
+        def get(self, kind):
+            if kind == "always_success":
+                time.sleep(0.3)
+            return super().get(kind)
+
+    registry = Slow(default_registry().specs())
+    text = ("root:\n  state_machine:\n    initial: a\n    states:\n      a: {always_success: {}}\n"
+            "      b: {always_success: {}}\n    transitions:\n      - {from: a, to: b, on: SUCCESS}\n"
+            "      - {from: b, to: done, on: SUCCESS}\n    final: {done: SUCCESS}\n")
+    load_string(text, "t.yaml", registry=registry)  # fine with the default 5 s
+    with pytest.raises(TreeLoadError) as info:
+        load_string(text, "t.yaml", registry=registry, limits=LoadLimits(timeout_s=0.2))
+    (err,) = info.value.errors  # not also "state_machine could not be read"
+    assert "loading took longer than 0.2 s" in err.message and err.line >= 1
+
+
 def test_hardening_unexpected_exceptions_become_a_diagnostic():
     class Exploding(type(default_registry())):  # a broken registry: anything deep inside may fail
         def get(self, kind):
