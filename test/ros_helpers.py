@@ -20,6 +20,16 @@ from rclpy.parameter import Parameter
 from bt_ros.ros.executor import BtExecutor
 
 
+def destroy_waitables(node) -> None:
+    """Destroy a node's action servers and clients: destroy_node() leaves them (and so
+    the node and its DDS participant) alive, and a ghost server from an earlier test
+    would then still be discovered by the next one."""
+    for waitable in list(node.waitables):
+        destroy = getattr(waitable, "destroy", None)
+        if destroy is not None:
+            destroy()
+
+
 class RosHarness:
     """A BtExecutor running ``tree`` plus a ``peer`` node, spun by the test itself."""
 
@@ -78,6 +88,7 @@ class RosHarness:
             self.bt.shutdown_tree(self.executor, grace=0.2)
         finally:
             self.executor.shutdown(timeout_sec=1.0)
+            destroy_waitables(self.peer)
             self.bt.destroy_node()
             self.peer.destroy_node()
             rclpy.shutdown(context=self.context)
@@ -88,6 +99,38 @@ class RosHarness:
 
     def __exit__(self, *exc: Any) -> None:
         self.close()
+
+
+class PatientServer:
+    """A test_msgs Fibonacci action server (``name``) that runs each goal until it is
+    cancelled; never blocks its executor, so a single-threaded spin serves it."""
+
+    def __init__(self, node, name: str = "work") -> None:
+        from rclpy.action import ActionServer, CancelResponse
+        from test_msgs.action import Fibonacci
+
+        self._accept, self._result = CancelResponse.ACCEPT, Fibonacci.Result
+        self.goals: list = []
+        self.cancels: list = []
+        self._waiting: dict = {}
+        self.server = ActionServer(node, Fibonacci, name, self._execute, cancel_callback=self._cancel)
+
+    async def _execute(self, handle):
+        from rclpy.task import Future
+
+        done = Future()
+        self._waiting[bytes(handle.goal_id.uuid)] = done
+        self.goals.append(handle)
+        await done
+        handle.canceled()
+        return self._result()
+
+    def _cancel(self, handle):
+        self.cancels.append(bytes(handle.goal_id.uuid))
+        waiting = self._waiting.pop(bytes(handle.goal_id.uuid), None)
+        if waiting is not None:
+            waiting.set_result(True)
+        return self._accept
 
 
 class Peer:
@@ -129,6 +172,7 @@ class Peer:
 
     def close(self) -> None:
         self.executor.shutdown(timeout_sec=1.0)
+        destroy_waitables(self.node)
         self.node.destroy_node()
         rclpy.shutdown(context=self.context)
 

@@ -4,14 +4,11 @@ from __future__ import annotations
 
 import textwrap
 
-from rclpy.action import ActionServer, CancelResponse
 from rclpy.parameter import Parameter
-from rclpy.task import Future
 from std_srvs.srv import Trigger
-from test_msgs.action import Fibonacci
 
 from bt_ros import RUNNING
-from ros_helpers import RosHarness
+from ros_helpers import PatientServer, RosHarness
 
 GOAL_TREE = """
 root:
@@ -20,31 +17,6 @@ root:
     children:
       - action: {name: work, ros_action: work, type: test_msgs/action/Fibonacci, goal: {order: 2}, timeout: 60}
 """
-
-
-class PatientServer:
-    """An action server that runs each goal until it is cancelled (never blocks the executor)."""
-
-    def __init__(self, node) -> None:
-        self.goals: list = []
-        self.cancels: list = []
-        self._waiting: dict = {}
-        ActionServer(node, Fibonacci, "work", self._execute, cancel_callback=self._cancel)
-
-    async def _execute(self, handle):
-        done = Future()
-        self._waiting[bytes(handle.goal_id.uuid)] = done
-        self.goals.append(handle)
-        await done
-        handle.canceled()
-        return Fibonacci.Result()
-
-    def _cancel(self, handle):
-        self.cancels.append(bytes(handle.goal_id.uuid))
-        waiting = self._waiting.pop(bytes(handle.goal_id.uuid), None)
-        if waiting is not None:
-            waiting.set_result(True)
-        return CancelResponse.ACCEPT
 
 
 def test_a_valid_new_tree_file_cancels_the_old_goal_and_starts_at_a_tick_boundary(tmp_path):

@@ -43,7 +43,7 @@ from bt_ros.ros.binding import RosBinding
 from bt_ros.ros.process import StopOnSignal, close, spin_until_stopped, wants_help
 from bt_ros.ros.qos import latched_profile
 from bt_ros.ros.status_report import ExecutorState, TickStats, diagnostic_values, headline, snapshot
-from bt_ros.ros.tree_slot import DEFAULT_TIMEOUT, Outcome, TreeSlot, default_allowed_dirs
+from bt_ros.ros.tree_slot import DEFAULT_TIMEOUT, Outcome, TreeSlot, default_allowed_dirs, shorten
 from bt_ros.scheduler import TickScheduler
 from bt_ros.status import FAILURE, RUNNING, SUCCESS
 from bt_ros.tree import Tree
@@ -55,6 +55,8 @@ EXECUTORS = ("single", "events")
 CLEANUP_DELAY = 2.0
 #: How often the executor thread looks for the outcome of a load in flight (seconds).
 LOAD_POLL_PERIOD = 0.02
+#: Errors of a refused tree written to the log (the rest are counted).
+MAX_LOGGED_ERRORS = 50
 
 
 class ParameterError(ValueError):
@@ -364,8 +366,10 @@ class BtExecutor(RosNode):
             self.request_tick()
 
     def _refused(self, errors: list[str], reason: str) -> None:
-        for error in errors:
-            self._logger.error(error)
+        for error in errors[:MAX_LOGGED_ERRORS]:
+            self._logger.error(shorten(error, 2000))
+        if len(errors) > MAX_LOGGED_ERRORS:
+            self._logger.error(f"... and {len(errors) - MAX_LOGGED_ERRORS} more error(s)")
         self.state.refused = reason
         if self.tree is not None:
             self._logger.error(f"refused the new tree; still running {self.state.tree_file}")
@@ -485,7 +489,7 @@ class BtExecutor(RosNode):
             try:
                 status = tree.tick()
                 if status not in (RUNNING, SUCCESS, FAILURE):
-                    raise TypeError(f"the root returned {status!r}, not RUNNING, SUCCESS or FAILURE")
+                    raise TypeError(f"the root returned {status!r} instead of a status")
             except Exception as exc:  # noqa: BLE001 - a tick must never take the node down
                 self._tick_failed(tree, exc)
             else:
@@ -668,6 +672,7 @@ class BtExecutor(RosNode):
     def shutdown_tree(self, executor: Any, grace: float = 1.0) -> None:
         """Halt the tree, then keep spinning briefly so cancel requests go out and answers come in."""
         running = self.tree is not None and self.tree.root.status is RUNNING
+        self.slot.abandon_all()  # a big load must not compete with the cancels for the GIL
         try:
             self.halt("shutting down")
             if running:

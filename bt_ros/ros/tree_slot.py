@@ -11,13 +11,15 @@ No ROS imports: the node wires the slot to its timers and parameters.
 """
 from __future__ import annotations
 
+import ctypes
 import inspect
 import os
 import stat
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -52,10 +54,15 @@ class Outcome:
     @property
     def reason(self) -> str:
         """One line for a set_parameters/service reply and /diagnostics."""
-        shown = self.errors[:5]
+        shown = [shorten(e, 300) for e in self.errors[:5]]
         more = len(self.errors) - len(shown)
         tail = f" | ... and {more} more" if more > 0 else ""
         return f"tree_file {self.path!r}: {len(self.errors)} error(s): " + " | ".join(shown) + tail
+
+
+def shorten(text: str, limit: int) -> str:
+    """``text`` cut to ``limit`` characters (an error that lists 10,000 state names)."""
+    return text if len(text) <= limit else text[: limit - 20] + f"... ({len(text)} chars)"
 
 
 def share_roots() -> list[str]:
@@ -162,7 +169,50 @@ class _Job:
                                        name=f"bt_ros-load-{generation}", daemon=True)
 
     def _run(self, allowed: list[str] | None, timeout_s: float) -> None:
-        self.outcome = load(self.path, allowed, timeout_s)  # one reference assignment: atomic
+        try:
+            with _responsive_gil():
+                self.outcome = load(self.path, allowed, timeout_s)  # one reference assignment: atomic
+        except Abandoned:
+            pass
+
+    def abandon(self) -> None:
+        """Stop this load at its next Python instruction (a thread blocked in a system
+        call, such as opening a FIFO, stops only when the call returns)."""
+        ident = self.thread.ident
+        if ident is not None and self.thread.is_alive():
+            ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(ident), ctypes.py_object(Abandoned))
+
+
+class Abandoned(BaseException):
+    """Raised inside a load nobody waits for any more (superseded, given up, shutting
+    down), so it stops taking CPU and the GIL from the executor thread. A
+    BaseException, so the loader's own ``except Exception`` does not swallow it."""
+
+
+#: GIL switch interval while a load runs: the executor thread waits at most this long
+#: for the GIL after each call into rcl (CPython's default, 5 ms, made ticks and
+#: shutdown crawl behind a big load).
+LOADING_SWITCH_INTERVAL = 0.0005
+_gil_lock = threading.Lock()
+_gil_users = 0
+_gil_saved = 0.005
+
+
+@contextmanager
+def _responsive_gil() -> Iterator[None]:
+    global _gil_users, _gil_saved
+    with _gil_lock:
+        if _gil_users == 0:
+            _gil_saved = sys.getswitchinterval()
+            sys.setswitchinterval(min(_gil_saved, LOADING_SWITCH_INTERVAL))
+        _gil_users += 1
+    try:
+        yield
+    finally:
+        with _gil_lock:
+            _gil_users -= 1
+            if _gil_users == 0:
+                sys.setswitchinterval(_gil_saved)
 
 
 class TreeSlot:
@@ -214,6 +264,7 @@ class TreeSlot:
             waited = time.monotonic() - job.started
             if waited <= self.timeout_s + STUCK_GRACE:
                 return None
+            job.abandon()
             outcome = Outcome(job.path, errors=[f"{job.path}: still loading after {waited:.1f} s (a file that never ends?); gave up"])
         self._job = None
         return outcome
@@ -233,6 +284,12 @@ class TreeSlot:
         outcome = self.poll()
         assert outcome is not None
         return outcome
+
+    def abandon_all(self) -> None:
+        """Stop every load still running (the node is shutting down)."""
+        for job in self._jobs:
+            job.abandon()
+        self._job = None
 
     # -- swapping ------------------------------------------------------------------
     def install(self, tree: Tree, path: str, bind: Callable[[Tree], Any]) -> Tree | None:
