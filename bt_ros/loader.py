@@ -129,7 +129,10 @@ class _Loader:
     # -- files ---------------------------------------------------------------------
     def set_limits(self, limits: LoadLimits) -> None:
         self.limits = limits
-        self.budget = Budget(deadline=time.monotonic() + limits.timeout_s, timeout_s=limits.timeout_s)
+        # stop a little early: freeing what a big file built takes time too (0.2 s for 100k
+        # YAML values here), and the whole load, refused or not, must end within the limit
+        reserve = min(0.5, 0.1 * limits.timeout_s)
+        self.budget = Budget(deadline=time.monotonic() + limits.timeout_s - reserve, timeout_s=limits.timeout_s)
         if limits.allowed_dirs is not None:
             self._allowed = tuple(os.path.realpath(d) for d in limits.allowed_dirs)
 
