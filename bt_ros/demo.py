@@ -94,11 +94,12 @@ def _watch(sim: Child, executor: Child, headless: bool, timeout: float, out: Any
            log_dir: str) -> int:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import BatteryState
     from std_msgs.msg import String
 
+    from bt_ros.ros.process import close
+    from bt_ros.ros.qos import latched_profile
     from bt_ros.watch import Screen
 
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -108,7 +109,7 @@ def _watch(sim: Child, executor: Child, headless: bool, timeout: float, out: Any
     docs: list[dict[str, Any]] = []
     events: list[str] = []
     battery: list[float] = []
-    latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
+    latched = latched_profile()
     node.create_subscription(String, "/bt_executor/tree", lambda m: docs.append(json.loads(m.data)), latched)
     node.create_subscription(String, "/sim/events", lambda m: events.append(m.data), 50)
     node.create_subscription(BatteryState, "/battery", lambda m: battery.append(m.percentage), 10)
@@ -155,10 +156,7 @@ def _watch(sim: Child, executor: Child, headless: bool, timeout: float, out: Any
     finally:
         if screen is not None:
             screen.close()
-        spinner.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        close(spinner, node)
     if result is None:
         print(f"the mission did not finish within {timeout:g} s; executor log:\n{executor.tail()}", file=out)
         return 1

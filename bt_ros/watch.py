@@ -118,9 +118,11 @@ def watch(target: str | None, once: bool = False, discovery_timeout: float = 3.0
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rclpy.signals import SignalHandlerOptions
     from std_msgs.msg import String
+
+    from bt_ros.ros.process import close
+    from bt_ros.ros.qos import latched_profile
 
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node(f"bt_ros_watch_{os.getpid()}")
@@ -161,7 +163,7 @@ def watch(target: str | None, once: bool = False, discovery_timeout: float = 3.0
             except ValueError:
                 pass
 
-        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE)
+        latched = latched_profile()
         node.create_subscription(String, topic, on_msg, latched)
         screen = Screen(out, live)
         end = None if timeout is None else time.monotonic() + timeout
@@ -179,7 +181,4 @@ def watch(target: str | None, once: bool = False, discovery_timeout: float = 3.0
     finally:
         if screen is not None:
             screen.close()
-        executor.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        close(executor, node)

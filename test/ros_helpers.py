@@ -94,7 +94,7 @@ class RosHarness:
             rclpy.shutdown(context=self.context)
             os.unlink(self.tree_path)
 
-    def __enter__(self) -> "RosHarness":
+    def __enter__(self) -> RosHarness:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -176,7 +176,7 @@ class Peer:
         self.node.destroy_node()
         rclpy.shutdown(context=self.context)
 
-    def __enter__(self) -> "Peer":
+    def __enter__(self) -> Peer:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -220,7 +220,7 @@ class SimInThread:
         self.node.destroy_node()
         rclpy.shutdown(context=self.context)
 
-    def __enter__(self) -> "SimInThread":
+    def __enter__(self) -> SimInThread:
         return self
 
     def __exit__(self, *exc: Any) -> None:

@@ -25,6 +25,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from bt_ros import RUNNING
+
 from ros_helpers import PatientServer, Peer, RosHarness
 
 BT_EXECUTOR = shutil.which("bt_executor") or os.path.join(os.path.dirname(sys.executable), "bt_executor")

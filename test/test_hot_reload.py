@@ -8,6 +8,7 @@ from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
 from bt_ros import RUNNING
+
 from ros_helpers import PatientServer, RosHarness
 
 GOAL_TREE = """

@@ -99,30 +99,30 @@ class SafeLogger:
     surrogate, which would end the tick of a ``log`` node with an exception)."""
 
     def __init__(self, logger: Any) -> None:
-        self._logger = logger
+        self._log = logger
 
     # One rclpy call per level, each on its own line: rclpy keys a call site to one severity.
     def debug(self, message: Any, **kwargs: Any) -> Any:
-        return self._logger.debug(safe_text(message), **kwargs)
+        return self._log.debug(safe_text(message), **kwargs)
 
     def info(self, message: Any, **kwargs: Any) -> Any:
-        return self._logger.info(safe_text(message), **kwargs)
+        return self._log.info(safe_text(message), **kwargs)
 
     def warning(self, message: Any, **kwargs: Any) -> Any:
-        return self._logger.warning(safe_text(message), **kwargs)
+        return self._log.warning(safe_text(message), **kwargs)
 
     warn = warning
 
     def error(self, message: Any, **kwargs: Any) -> Any:
-        return self._logger.error(safe_text(message), **kwargs)
+        return self._log.error(safe_text(message), **kwargs)
 
     def fatal(self, message: Any, **kwargs: Any) -> Any:
-        return self._logger.fatal(safe_text(message), **kwargs)
+        return self._log.fatal(safe_text(message), **kwargs)
 
     critical = fatal
 
     def __getattr__(self, name: str) -> Any:
-        return getattr(self._logger, name)
+        return getattr(self._log, name)
 
 
 #: (name, default, description, (lo, hi) for numbers or choices for strings, read_only)
@@ -213,7 +213,7 @@ class BtExecutor(RosNode):
         self.state = ExecutorState(
             name=self.get_fully_qualified_name(), tree_file="", running=False,
             tick_rate_hz=float(self._param("tick_rate_hz")), stats=TickStats(window_start=self.now_s()))
-        self._logger = SafeLogger(self.get_logger())
+        self._log = SafeLogger(self.get_logger())
         self._last_headline: tuple[Any, ...] = ()
         self._tree_period = float(self._param("tree_topic_period"))
         self._ticking = False
@@ -245,7 +245,7 @@ class BtExecutor(RosNode):
         if start_file:
             self._take(self.slot.load_now(start_file))
         else:
-            self._logger.error("no tree to run: set the tree_file parameter (--ros-args -p tree_file:=/path/tree.yaml)")
+            self._log.error("no tree to run: set the tree_file parameter (--ros-args -p tree_file:=/path/tree.yaml)")
         self.publish_status(force=True)
 
     # -- parameters ---------------------------------------------------------------------
@@ -358,7 +358,7 @@ class BtExecutor(RosNode):
             self._refused(outcome.errors, outcome.reason)
             return
         for warning in outcome.warnings:
-            self._logger.warning(warning)
+            self._log.warning(warning)
         if self.tree is None or not self.state.running:
             self._install(outcome.tree, outcome.path)
         else:
@@ -367,12 +367,12 @@ class BtExecutor(RosNode):
 
     def _refused(self, errors: list[str], reason: str) -> None:
         for error in errors[:MAX_LOGGED_ERRORS]:
-            self._logger.error(shorten(error, 2000))
+            self._log.error(shorten(error, 2000))
         if len(errors) > MAX_LOGGED_ERRORS:
-            self._logger.error(f"... and {len(errors) - MAX_LOGGED_ERRORS} more error(s)")
+            self._log.error(f"... and {len(errors) - MAX_LOGGED_ERRORS} more error(s)")
         self.state.refused = reason
         if self.tree is not None:
-            self._logger.error(f"refused the new tree; still running {self.state.tree_file}")
+            self._log.error(f"refused the new tree; still running {self.state.tree_file}")
             if self._param("tree_file") != self.slot.path:
                 self._reverting = self.slot.path  # so that ros2 param get tells the truth
                 try:
@@ -385,7 +385,7 @@ class BtExecutor(RosNode):
         """Bind ``tree``: each node gets its own view of the context, whose
         ``request_tick_at`` names it, so its deadlines are its own (see scheduler)."""
         self.binding.begin()
-        shared = Context(clock=self.now_s, blackboard=tree.blackboard, logger=self._logger,
+        shared = Context(clock=self.now_s, blackboard=tree.blackboard, logger=self._log,
                          request_tick=self.request_tick, request_tick_at=self.request_tick_at, ros=self.binding)
         for node in tree.nodes:
             node.bind(self._node_context(shared, node))
@@ -406,7 +406,7 @@ class BtExecutor(RosNode):
         st = self.state
         st.tree_file, st.refused, st.last_result, st.stopped_by, st.error, st.waiting = path, "", "", "", "", ""
         st.running = bool(self._param("autostart")) if old is None else st.running or bool(self._param("autostart"))
-        self._logger.info(f"loaded {path}: {len(tree.nodes)} nodes" + ("" if st.running else " (waiting for ~/start)"))
+        self._log.info(f"loaded {path}: {len(tree.nodes)} nodes" + ("" if st.running else " (waiting for ~/start)"))
         self.publish_status(force=True)
 
     # -- ticking ------------------------------------------------------------------------
@@ -519,11 +519,11 @@ class BtExecutor(RosNode):
             self.state.waiting = f"waiting for first message on {', '.join(silent)} ({waited:.1f} of {timeout:.1f} s)"
             if not self._wait_logged:
                 self._wait_logged = True
-                self._logger.info(f"{self.state.waiting}; the tree starts when it arrives")
+                self._log.info(f"{self.state.waiting}; the tree starts when it arrives")
             self.publish_status()
             return True
         if silent:
-            self._logger.warning(f"no message on {', '.join(silent)} within startup_timeout {timeout:g} s; starting anyway")
+            self._log.warning(f"no message on {', '.join(silent)} within startup_timeout {timeout:g} s; starting anyway")
         self.state.waiting = ""
         self._waited = True
         return False
@@ -532,11 +532,11 @@ class BtExecutor(RosNode):
         where = traceback.extract_tb(exc.__traceback__)[-1:] if exc.__traceback__ else []
         at = f" (at {os.path.basename(where[0].filename)}:{where[0].lineno})" if where else ""
         message = f"tick raised {type(exc).__name__}: {exc}{at}"
-        self._logger.error(f"{message}; halting the tree")
+        self._log.error(f"{message}; halting the tree")
         try:
             tree.halt()
         except Exception as halt_exc:  # noqa: BLE001
-            self._logger.error(f"halting after the error raised {type(halt_exc).__name__}: {halt_exc}")
+            self._log.error(f"halting after the error raised {type(halt_exc).__name__}: {halt_exc}")
         self.state.runs += 1
         self.state.error = safe_text(message)
         self.state.last_result = f"ERROR: {self.state.error}"
@@ -548,10 +548,10 @@ class BtExecutor(RosNode):
         if status is FAILURE:
             cause = tree.failure()
             self.state.last_result = f"FAILURE at {cause[0]}: {cause[1]}" if cause else "FAILURE"
-            self._logger.error(f"tree finished: {self.state.last_result}")
+            self._log.error(f"tree finished: {self.state.last_result}")
         else:
             self.state.last_result = "SUCCESS"
-            self._logger.info("tree finished: SUCCESS")
+            self._log.info("tree finished: SUCCESS")
         if self._param("on_finish") == "stop":
             self.state.running = False
 
@@ -583,7 +583,7 @@ class BtExecutor(RosNode):
         except Exception as exc:  # noqa: BLE001
             if not self._report_failed:  # once per streak, not at every tick
                 self._report_failed = True
-                self._logger.error(f"status report failed: {type(exc).__name__}: {exc}")
+                self._log.error(f"status report failed: {type(exc).__name__}: {exc}")
 
     def _publish_diagnostics(self, force: bool) -> None:
         tree = self.tree
@@ -681,7 +681,7 @@ class BtExecutor(RosNode):
                     try:
                         executor.spin_once(timeout_sec=0.05)
                     except Exception as exc:  # noqa: BLE001 - keep sending the cancels
-                        self._logger.error(f"while shutting down: {type(exc).__name__}: {exc}")
+                        self._log.error(f"while shutting down: {type(exc).__name__}: {exc}")
         finally:
             if self.tree is not None:
                 self.tree.unbind()
@@ -761,7 +761,7 @@ def main(args: list[str] | None = None) -> int:
 
 def _report_callback_error(node: BtExecutor) -> Any:
     def report(exc: BaseException) -> None:
-        node._logger.error(f"a callback raised {type(exc).__name__}: {exc}")
+        node._log.error(f"a callback raised {type(exc).__name__}: {exc}")
     return report
 
 

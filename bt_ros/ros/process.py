@@ -22,7 +22,7 @@ class StopOnSignal:
         self.requested = False
         self._previous: dict[int, Any] = {}
 
-    def __enter__(self) -> "StopOnSignal":
+    def __enter__(self) -> StopOnSignal:
         for s in self.SIGNALS:
             self._previous[s] = signal.signal(s, self._on_signal)
         return self

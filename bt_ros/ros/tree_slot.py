@@ -12,7 +12,6 @@ No ROS imports: the node wires the slot to its timers and parameters.
 from __future__ import annotations
 
 import ctypes
-import inspect
 import os
 import stat
 import sys
@@ -23,8 +22,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
-from bt_ros import loader
 from bt_ros.diagnostics import TreeLoadError
+from bt_ros.loader import LoadLimits, load_file
 from bt_ros.paths import PREFIX, PackagePathError, resolve_package_url
 from bt_ros.tree import Tree
 
@@ -35,12 +34,6 @@ MAX_WORKERS = 4
 #: Seconds past the loader's own deadline after which a load is given up as stuck.
 STUCK_GRACE = 2.0
 DEFAULT_TIMEOUT = 5.0
-
-try:  # helper A's bounded loader; until it lands, loads are bounded by the worker's deadline
-    from bt_ros.loader import LoadLimits  # type: ignore[attr-defined]
-except ImportError:  # pragma: no cover - depends on the loader version
-    LoadLimits = None  # type: ignore[assignment,misc]
-
 
 @dataclass
 class Outcome:
@@ -136,21 +129,11 @@ def check_path(path: str, allowed_dirs: list[str] | None) -> str | None:
     return None
 
 
-def _accepts_limits() -> bool:
-    try:
-        return LoadLimits is not None and "limits" in inspect.signature(loader.load_file).parameters
-    except (TypeError, ValueError):  # pragma: no cover
-        return False
-
-
 def load(path: str, allowed_dirs: list[str] | None, timeout_s: float) -> Outcome:
     """Load one file; never raises (anything unexpected becomes a refusal naming it)."""
+    limits = LoadLimits(allowed_dirs=None if allowed_dirs is None else tuple(allowed_dirs), timeout_s=timeout_s)
     try:
-        if _accepts_limits():
-            limits = LoadLimits(allowed_dirs=None if allowed_dirs is None else tuple(allowed_dirs), timeout_s=timeout_s)
-            tree = loader.load_file(path, limits=limits)  # type: ignore[call-arg]
-        else:
-            tree = loader.load_file(path)
+        tree = load_file(path, limits=limits)
     except TreeLoadError as exc:
         return Outcome(path, errors=[str(d) for d in exc.errors] or ["refused"])
     except Exception as exc:  # noqa: BLE001 - a loader bug must refuse the tree, not kill the worker
