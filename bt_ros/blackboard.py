@@ -14,7 +14,7 @@ from __future__ import annotations
 import copy
 from typing import Any, Iterator, Mapping
 
-from bt_ros.bounds import value_problem
+from bt_ros.bounds import MAX_INT_BITS, MAX_TEXT_LENGTH, value_problem
 from bt_ros.expressions import EvaluationError
 
 __all__ = ["Blackboard", "BlackboardValueError"]
@@ -37,7 +37,13 @@ class BlackboardValueError(EvaluationError):
 
 def refused(key: str, value: Any) -> BlackboardValueError | None:
     """The error writing ``value`` to ``key`` would raise, or None when it may be written."""
-    if value.__class__ in _PLAIN:
+    cls = value.__class__
+    if cls in _PLAIN:
+        return None
+    if cls is int:  # the commonest writes (counters), without a call
+        if value.bit_length() <= MAX_INT_BITS:
+            return None
+    elif cls is str and value.isascii() and len(value) <= MAX_TEXT_LENGTH:
         return None
     problem = value_problem(value)
     return None if problem is None else BlackboardValueError(key, problem)

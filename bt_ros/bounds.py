@@ -37,7 +37,6 @@ _SURROGATE = re.compile("[\ud800-\udfff]")
 _SCALARS = frozenset({bool, float, complex, type(None)})
 _CONTAINERS = frozenset({list, tuple, set, frozenset, dict, collections.deque})
 _FLAT_TEXT = frozenset({bytes, bytearray})
-_LEAF_TYPES = _SCALARS | {int, str}
 
 
 class ValueRefused(ValueError):
@@ -77,6 +76,26 @@ def _int_problem(value: int) -> str | None:
     return None
 
 
+# Sizes of recently measured big containers, so re-writing or re-reading the same
+# object (``set: {p: "path"}`` every tick, ``[w, w]`` over a stored ``w``) costs O(1).
+# An entry holds its object (so its id cannot be reused) and is trusted only while
+# the length is unchanged: expressions never mutate values; a plugin that mutates one
+# in place has bypassed the blackboard anyway. Few entries, so little is kept alive.
+_KNOWN: dict[int, tuple[Any, int, int, int, bool]] = {}
+_KNOWN_ENTRIES = 16
+_KNOWN_FROM = 64  # containers shorter than this are measured again: it is cheap
+_WALKED = _CONTAINERS | _FLAT_TEXT | {array.array}  # types whose parts count
+
+
+def _remember(value: Any, length: int, items: int, chars: int, strict: bool) -> None:
+    if len(_KNOWN) >= _KNOWN_ENTRIES:
+        try:  # another thread (a load) may measure at the same time: losing an entry is fine
+            del _KNOWN[next(iter(_KNOWN))]
+        except (KeyError, RuntimeError, StopIteration):
+            pass
+    _KNOWN[id(value)] = (value, length, items, chars, strict)
+
+
 class _Walk:
     """One measurement: expanded ``items`` and ``chars`` per container, memoised by id
     (the objects stay alive during the walk, so ids are stable)."""
@@ -113,7 +132,8 @@ class _Walk:
         return 0, 0  # a number, None, or an opaque object such as a ROS message
 
     def flat(self, parts: Any, kinds: set[type]) -> int:
-        """Characters in a container of numbers and strings, refusing what strict refuses."""
+        """Characters in a container of numbers, strings and opaque objects, refusing
+        what strict refuses; C-speed passes instead of a Python loop per part."""
         chars = 0
         if str in kinds:
             texts = [part for part in parts if part.__class__ is str]
@@ -138,52 +158,53 @@ class _Walk:
         known = self.memo.get(key)
         if known is not None:
             return known
+        length = len(value)
+        if length >= _KNOWN_FROM:
+            entry = _KNOWN.get(key)
+            if (entry is not None and entry[0] is value and entry[1] == length
+                    and (entry[4] or not self.strict)):
+                known = self.memo[key] = entry[2], entry[3]
+                return known  # the caller compares with its limits
         if depth >= MAX_NESTING:  # also ends a walk round a reference cycle
             raise _Over(f"would be nested deeper than {MAX_NESTING:,} levels (or contains itself)")
-        if cls is dict:
-            items, parts = 2 * len(value), [*value.keys(), *value.values()]
-        else:
-            items, parts = len(value), value
+        parts = (*value.keys(), *value.values()) if cls is dict else value
+        items = len(parts)
         limit, char_limit, strict = self.item_limit, self.char_limit, self.strict
-        kinds = set(map(type, parts))
-        if not kinds & _CONTAINERS and kinds <= _LEAF_TYPES:  # flat: measured at C speed
-            chars = self.flat(parts, kinds)
-            if items > limit:
-                raise _Over(f"would hold {items:,} items; the limit is {limit:,}")
-            if chars > char_limit:
-                raise _Over(
-                    f"would hold {chars:,} characters of text; the limit is {char_limit:,}"
-                )
-            self.memo[key] = (items, chars)
-            return items, chars
-        chars = 0
-        for part in parts:
-            part_cls = part.__class__
-            if part_cls in _SCALARS:
-                continue
-            if part_cls is int:
-                if strict and part.bit_length() > MAX_INT_BITS:
-                    raise _Over(_int_problem(part) or "")
-                continue
-            if part_cls is str and not strict:
-                chars += len(part)
-            else:
-                more, more_chars = self.size(part, depth + 1)
-                items += more
-                chars += more_chars
-            if items > limit:
-                raise _Over(
-                    f"would hold at least {items:,} items (a part used twice counts twice); "
-                    f"the limit is {limit:,}"
-                )
-            if chars > char_limit:
-                raise _Over(
-                    f"would hold at least {chars:,} characters of text; "
-                    f"the limit is {char_limit:,}"
-                )
         if items > limit:
             raise _Over(f"would hold {items:,} items; the limit is {limit:,}")
+        kinds = set(map(type, parts))
+        if kinds.isdisjoint(_WALKED) and not any(kind.__name__ == "ndarray" for kind in kinds):
+            chars = self.flat(parts, kinds)
+        else:
+            chars = 0
+            for part in parts:
+                part_cls = part.__class__
+                if part_cls in _SCALARS:
+                    continue
+                if part_cls is int:
+                    if strict and part.bit_length() > MAX_INT_BITS:
+                        raise _Over(_int_problem(part) or "")
+                    continue
+                if part_cls is str and not strict:
+                    chars += len(part)
+                else:
+                    more, more_chars = self.size(part, depth + 1)
+                    items += more
+                    chars += more_chars
+                    if items > limit:
+                        raise _Over(
+                            f"would hold at least {items:,} items (a part used twice counts "
+                            f"twice); the limit is {limit:,}"
+                        )
+                if chars > char_limit:
+                    break
+        if chars > char_limit:
+            raise _Over(
+                f"would hold at least {chars:,} characters of text; the limit is {char_limit:,}"
+            )
         self.memo[key] = (items, chars)
+        if length >= _KNOWN_FROM:
+            _remember(value, length, items, chars, strict)
         return items, chars
 
 
@@ -202,6 +223,23 @@ def value_problem(value: Any) -> str | None:
         if len(value) > MAX_TEXT_LENGTH:
             return f"would be {len(value):,} characters; the limit is {MAX_TEXT_LENGTH:,}"
         return text_problem(value)
+    if (cls is list or cls is tuple) and len(value) <= 16:
+        # a short list of plain scalars and ASCII text (most displays): no walk
+        chars = 0
+        for part in value:
+            part_cls = part.__class__
+            if part_cls in _SCALARS:
+                continue
+            if part_cls is str and part.isascii():
+                chars += len(part)
+            elif part_cls is not int or part.bit_length() > MAX_INT_BITS:
+                break
+        else:
+            if chars <= MAX_TEXT_LENGTH:
+                return None
+    entry = _KNOWN.get(id(value))
+    if entry is not None and entry[0] is value and entry[1] == len(value) and entry[4]:
+        return None  # measured (strictly, within the limits) when it was first written
     try:
         items, chars = _Walk(True, MAX_ITEMS, MAX_TEXT_LENGTH).size(value, 0)
     except _Over as over:
@@ -224,10 +262,17 @@ def expanded_items(value: Any, limit: int = MAX_ITEMS) -> int | None:
     """Container elements ``==``, ``<`` or ``hash()`` would visit in ``value`` (a part
     used twice counts twice), or None when more than ``limit``; costs at most about
     ``limit`` steps. Text is not counted: comparing it is one C loop."""
-    if value.__class__ not in _CONTAINERS:
+    cls = value.__class__
+    if cls not in _CONTAINERS:
         return 0
+    if (cls is list or cls is tuple) and len(value) <= 16:
+        for part in value:
+            if part.__class__ in _CONTAINERS:
+                break
+        else:
+            return len(value)
     try:
         items, _ = _Walk(False, limit, sys.maxsize).size(value, 0)
     except _Over:
         return None
-    return items
+    return items if items <= limit else None

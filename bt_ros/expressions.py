@@ -188,9 +188,9 @@ def _bounded(op: Callable[[Any, Any], Any], what: str) -> Callable[[Any, Any], A
     MAX_ITEMS: Python compares ``[w, w]`` nested 40 deep in 2**40 steps. The work is
     at most the smaller side, so one side under the limit is enough."""
     def compare(a: Any, b: Any) -> Any:
-        if (a.__class__ in _DEEP and b.__class__ in _DEEP
-                and expanded_items(a) is None and expanded_items(b) is None):
-            raise _too_costly(f"comparison with {what!r}")
+        if a.__class__ in _DEEP and b.__class__ in _DEEP and expanded_items(a) is None:
+            if expanded_items(b) is None:
+                raise _too_costly(f"comparison with {what!r}")
         return op(a, b)
     return compare
 
