@@ -324,3 +324,12 @@ root:
         assert h.tree.root.status is FAILURE
         assert f"value of 'big' would be {MAX_TEXT_LENGTH + 5:,} characters; the limit is {MAX_TEXT_LENGTH:,}" in node.reason
         assert "big" not in h.tree.blackboard
+
+
+def test_growth_bounds_remember_a_big_value_only_while_its_length_is_unchanged():
+    big = list(range(MAX_ITEMS - 10))
+    assert value_problem(big) is None
+    assert value_problem([big]) is None  # the inner list is not walked again
+    big.extend(range(20))  # mutated in place (only Python code can do that)
+    assert "items" in (value_problem(big) or "")
+    assert "items" in (value_problem([big]) or "")
