@@ -521,3 +521,26 @@ def test_hardening_stop_and_reload_services_still_answer_after_an_error():
         h.spin_until(future.done)
         assert future.result().success
         h.spin_until(lambda: h.bt.state.error == "" and h.tree.tick_count > 0 and h.tree.root.status is RUNNING)
+
+
+def test_hardening_background_reload_under_the_events_executor(tmp_path, peer):
+    """Item 1: the load is polled with a steady timer (the EventsExecutor has no guard
+    conditions): a reload under executor:=events swaps the tree and SIGTERM exits 0."""
+    first, second = tmp_path / "first.yaml", tmp_path / "second.yaml"
+    first.write_text("root: {wait: {name: first, seconds: 100}}\n")
+    second.write_text("root: {wait: {name: second, seconds: 100}}\n")
+    ex = Subprocess(tmp_path, str(first), "-p", "executor:=events", "-p", "status_period:=0.2")
+    try:
+        diags = watch_diagnostics(peer)
+        peer.spin_until(lambda: diags and diags[-1][1].message == "RUNNING: first", timeout=20)
+        assert set_tree_file(peer, str(second)).successful
+        peer.spin_until(lambda: diags[-1][1].message == "RUNNING: second", timeout=5)
+        (tmp_path / "second.yaml").write_text("root: {wiat: 1}\n")
+        assert peer.call(Trigger, "/bt_executor/reload").success
+        peer.spin_until(lambda: "refused" in diags[-1][1].message, timeout=5)
+        assert diags[-1][1].message.startswith("RUNNING: second")
+        rc, took = ex.stop()
+        assert rc == 0 and took < 5.0, (rc, took)
+    finally:
+        if ex.proc.poll() is None:
+            ex.stop(signal.SIGKILL)
