@@ -239,6 +239,9 @@ def test_surrogate_escape_in_an_expression_is_a_load_error_with_a_position():
     with pytest.raises(ExpressionError) as caught:
         compile_expression("'ok' + '\\ud800'")
     assert caught.value.column == 7
+    with pytest.raises(ExpressionError, match="surrogate") as caught:  # a raw one in the source
+        compile_expression("x == '\udc01'")
+    assert caught.value.column == 6
 
 
 def test_surrogate_escape_in_a_log_message_is_a_load_error():
