@@ -6,9 +6,10 @@ Two clocks: the rate limit is measured on a steady clock (``steady``), deadlines
 in the tree's clock (``tree_clock``, ROS time, maybe simulated).
 
 Deadlines belong to an owner (the node that asked). An owner has at most one: a new
-request replaces the previous one (a node asks once per activation, so an older one
-belongs to an activation that is over), and a deadline whose owner is no longer
-waiting when it falls due (halted, finished) brings no tick. Without this, a node
+request replaces the previous one (a node asks at the start of an activation or of a
+phase of it, such as waiting for a server, then for the acknowledgement, then for the
+result, so an older request belongs to a wait that is over), and a deadline whose
+owner is no longer waiting when it falls due (halted, finished) brings no tick. Without this, a node
 restarted on every tick leaves a deadline behind each time, each of those deadlines
 brings a tick that restarts it again, and the tick rate grows without bound.
 """

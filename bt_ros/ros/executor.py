@@ -298,7 +298,7 @@ class BtExecutor(RosNode):
                     continue  # we are putting back the running file after a refusal
                 problem = self.slot.start(value)
                 if problem is not None:
-                    self._refused([problem], problem)
+                    self._refused([problem], problem, put_back=False)  # refusing keeps the old value
                     return SetParametersResult(successful=False, reason=problem)
                 self._loading_started(value)
             elif name == "tick_rate_hz":
@@ -365,7 +365,7 @@ class BtExecutor(RosNode):
             self.slot.pending = (outcome.tree, outcome.path)  # swapped at the next tick boundary
             self.request_tick()
 
-    def _refused(self, errors: list[str], reason: str) -> None:
+    def _refused(self, errors: list[str], reason: str, put_back: bool = True) -> None:
         for error in errors[:MAX_LOGGED_ERRORS]:
             self._log.error(shorten(error, 2000))
         if len(errors) > MAX_LOGGED_ERRORS:
@@ -373,13 +373,19 @@ class BtExecutor(RosNode):
         self.state.refused = reason
         if self.tree is not None:
             self._log.error(f"refused the new tree; still running {self.state.tree_file}")
-            if self._param("tree_file") != self.slot.path:
-                self._reverting = self.slot.path  # so that ros2 param get tells the truth
-                try:
-                    self.set_parameters([Parameter("tree_file", value=self.slot.path)])
-                finally:
-                    self._reverting = None
+            if put_back and self.slot.loading is None:
+                self._show_tree_file(self.slot.path)  # so that ros2 param get tells the truth
         self.publish_status(force=True)
+
+    def _show_tree_file(self, path: str) -> None:
+        """Set the tree_file parameter to ``path`` without loading it again."""
+        if self._param("tree_file") == path:
+            return
+        self._reverting = path
+        try:
+            self.set_parameters([Parameter("tree_file", value=path)])
+        finally:
+            self._reverting = None
 
     def _bind(self, tree: Tree) -> None:
         """Bind ``tree``: each node gets its own view of the context, whose
@@ -407,6 +413,8 @@ class BtExecutor(RosNode):
         st.tree_file, st.refused, st.last_result, st.stopped_by, st.error, st.waiting = path, "", "", "", "", ""
         st.running = bool(self._param("autostart")) if old is None else st.running or bool(self._param("autostart"))
         self._log.info(f"loaded {path}: {len(tree.nodes)} nodes" + ("" if st.running else " (waiting for ~/start)"))
+        if self.slot.loading is None:
+            self._show_tree_file(path)
         self.publish_status(force=True)
 
     # -- ticking ------------------------------------------------------------------------
