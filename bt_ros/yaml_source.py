@@ -344,8 +344,9 @@ def parse(text: str, tree_keys: tuple[str, ...] | None = None,
 
     With ``tree_keys``, a document whose top level is not a mapping with one of them
     raises :class:`NotATreeFile` (an empty document is returned as None). ``budget``
-    (nodes left, deadline) may be shared by the files of one load. Raises :class:`YamlProblem` for anything that is
-    not plain, acceptable YAML, positioned, without quoting the text it could not read.
+    (nodes left, deadline) may be shared by the files of one load. Raises
+    :class:`YamlProblem` for anything that is not plain, acceptable YAML, positioned,
+    without quoting the text it could not read.
     """
     if len(text) > MAX_BYTES:
         raise YamlProblem(f"file is larger than {MAX_BYTES // (1024 * 1024)} MiB", Mark(1, 1))
