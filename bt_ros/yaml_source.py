@@ -49,7 +49,7 @@ _C_PARSER = _Parser.__module__.startswith("yaml._yaml")
 #: Files larger than this are refused before parsing (trees are small; this bounds work).
 MAX_BYTES = 8 * 1024 * 1024
 #: YAML nodes in one file (scalars, lists and mappings, each alias counted once).
-MAX_YAML_NODES = 100_000
+MAX_YAML_NODES = 150_000
 #: Nodes the file's data has with every alias expanded: what later traversals visit.
 MAX_EXPANDED_NODES = 400_000
 #: Nesting of lists and mappings (constructing recurses; this stays far from Python's limit).
