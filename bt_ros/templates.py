@@ -61,6 +61,7 @@ class Template:
         texts: list[str] = []
         total: int | None = 0
         for part in self._parts:
+            length: int | None
             if isinstance(part, str):
                 text, length = part, len(part)
             else:
