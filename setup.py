@@ -74,7 +74,10 @@ setup(
         "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
         # Action types for the ROS tests (test_msgs/action/Fibonacci).
         "ros-test": ["ros-jazzy-test-msgs"],
-        "test": ["pytest>=7", "hypothesis>=6", "jsonschema>=4"],
+        # behaviortreepy (BehaviorTree.CPP 4.8 compiled) is the reference the differential tests compare with.
+        "test": ["pytest>=7", "hypothesis>=6", "jsonschema>=4", "behaviortreepy"],
+        # What .ci/run checks the code with (pinned: new rules must not break a green main).
+        "lint": ["ruff==0.17.7", "mypy==2.4.1"],
         "bench": ["py-trees>=2.2", "behaviortreepy"],
     },
     zip_safe=False,  # the trees and tree.schema.json are read as files

@@ -11,7 +11,7 @@ from __future__ import annotations
 from bt_ros.clock import EPSILON
 from bt_ros.expressions import EvaluationError, Expression
 from bt_ros.fields import EXPRESSION, INTEGER, SECONDS, Field
-from bt_ros.node import Decorator, Node
+from bt_ros.node import Context, Decorator, Node
 from bt_ros.spec import NodeKind, specs_of
 from bt_ros.status import FAILURE, RUNNING, SUCCESS, Status
 
@@ -245,7 +245,7 @@ class Guard(Decorator):
         self.expr = expr
         self.blocked = False
 
-    def bind(self, ctx) -> None:  # type: ignore[no-untyped-def]
+    def bind(self, ctx: Context) -> None:
         super().bind(ctx)
         self._data = ctx.blackboard.data
 

@@ -110,9 +110,19 @@ def _watch(sim: Child, executor: Child, headless: bool, timeout: float, out: Any
     events: list[str] = []
     battery: list[float] = []
     latched = latched_profile()
-    node.create_subscription(String, "/bt_executor/tree", lambda m: docs.append(json.loads(m.data)), latched)
-    node.create_subscription(String, "/sim/events", lambda m: events.append(m.data), 50)
-    node.create_subscription(BatteryState, "/battery", lambda m: battery.append(m.percentage), 10)
+
+    def on_tree(msg: Any) -> None:
+        docs.append(json.loads(msg.data))
+
+    def on_event(msg: Any) -> None:
+        events.append(msg.data)
+
+    def on_battery(msg: Any) -> None:
+        battery.append(msg.percentage)
+
+    node.create_subscription(String, "/bt_executor/tree", on_tree, latched)
+    node.create_subscription(String, "/sim/events", on_event, 50)
+    node.create_subscription(BatteryState, "/battery", on_battery, 10)
     screen = None if headless else Screen(out)
     started = time.monotonic()
     failures: list[tuple[str, str]] = []

@@ -11,15 +11,15 @@ from __future__ import annotations
 import array
 import ast
 import collections
-import difflib
 import itertools
 import operator
 import re
 import warnings
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Any, cast
 
 from bt_ros.bounds import MAX_INT_BITS, MAX_ITEMS, MAX_TEXT_LENGTH, expanded_items, text_problem, value_problem
+from bt_ros.suggest import closest
 
 __all__ = [
     "ALLOWED_FUNCTIONS",
@@ -527,7 +527,7 @@ def _slice(container: Evaluator, lower: Evaluator, upper: Evaluator, step: Evalu
 
 
 def _call(name: str, args: list[Evaluator]) -> Evaluator:
-    function = _round_to if name == "round" and len(args) == 2 else _FUNCTIONS[name]
+    function: Callable[..., Any] = _round_to if name == "round" and len(args) == 2 else _FUNCTIONS[name]
     if len(args) == 1:
         (only,) = args
 
@@ -566,10 +566,12 @@ class _Compiler:
         return start + len(chunk.decode("utf-8", "ignore"))
 
     def start(self, node: ast.AST) -> int:
-        return self._position(node.lineno, node.col_offset)
+        located = cast(Any, node)  # every node the compiler reports on is an expr (it has a position)
+        return self._position(located.lineno, located.col_offset)
 
     def end(self, node: ast.AST) -> int:
-        return self._position(node.end_lineno, node.end_col_offset)
+        located = cast(Any, node)
+        return self._position(located.end_lineno, located.end_col_offset)
 
     def segment(self, node: ast.AST) -> str:
         return self.text[self.start(node):self.end(node)]
@@ -780,9 +782,9 @@ class _Compiler:
         name = func.id
         if name not in ALLOWED_FUNCTIONS:
             message = f"unknown function {name!r}"
-            close = difflib.get_close_matches(name, ALLOWED_FUNCTIONS, n=1)
+            close = closest(name, ALLOWED_FUNCTIONS)
             if close:
-                message += f"; did you mean {close[0]!r}?"
+                message += f"; did you mean {close!r}?"
             raise self.error(f"{message} (allowed: {_ALLOWED_TEXT})", func)
         for arg in node.args:
             if isinstance(arg, ast.Starred):
@@ -827,7 +829,7 @@ class _Compiler:
         for key, value in zip(node.keys, node.values):
             if key is None:
                 raise self.error("dict unpacking (**) is not allowed", value)
-        keys = [self.visit(key) for key in node.keys]
+        keys = [self.visit(key) for key in node.keys if key is not None]  # None (**) was refused above
         values = [self.visit(value) for value in node.values]
         pairs = [(_as_fn(key), _as_fn(value)) for key, value in zip(keys, values)]
 

@@ -216,7 +216,7 @@ class StatusQueue(Node):
     ) -> None:
         super().__init__(name)
         self.queue = tuple(queue)
-        self.eventually = eventually if eventually is not None else self.queue[-1]  # type: ignore[assignment]
+        self.eventually = eventually if eventually is not None else self.queue[-1]
         self.position = 0
 
     def tick(self) -> Status:

@@ -43,8 +43,8 @@ class Template:
         expressions = [part for part in parts if isinstance(part, Expression)]
         self.names: frozenset[str] = frozenset().union(*(e.names for e in expressions))
         self.is_constant = not self.names
-        only_one = len(parts) == 1 and isinstance(parts[0], Expression)
-        self._single = parts[0] if only_one else None
+        first = parts[0] if len(parts) == 1 else None
+        self._single: Expression | None = first if isinstance(first, Expression) else None
 
     def render(self, env: Mapping[str, Any], local: Mapping[str, Any] | None = None) -> Any:
         """The value itself for a lone ``${expr}``; otherwise the substituted str

@@ -16,6 +16,7 @@ import pytest
 from sensor_msgs.msg import BatteryState
 
 from bt_ros import RUNNING, SUCCESS
+
 from conftest import TREES
 from ros_helpers import RosHarness, SimInThread
 

@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import pytest
 
-from engine_helpers import Harness, control, leaf, load, load_errors
-
 from bt_ros import Blackboard, Context, Tree
 from bt_ros.leaves import AlwaysSuccess
+
+from engine_helpers import Harness, control, leaf, load, load_errors
 
 TEXT = """\
 blackboard:
@@ -78,7 +78,7 @@ def test_reading_does_not_change_the_revision():
     board = load(TEXT).blackboard
     board.get("battery")
     board["name"]
-    "armed" in board
+    _ = "armed" in board
     list(board)
     assert board.revision == 0
 

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import pytest
 
-from engine_helpers import Harness, control, decorator, leaf, load_errors, queue
-
 from bt_ros import FAILURE, IDLE, RUNNING, SUCCESS
+
+from engine_helpers import Harness, control, decorator, leaf, load_errors, queue
 
 
 def deco(kind: str, child: str, **options) -> Harness:

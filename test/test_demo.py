@@ -34,8 +34,8 @@ def test_the_demo_completes_the_mission_and_summarises_it():
     assert "went to charge 1 time mid-mission" in summary
     assert "nominal -> charging (when robot/battery_low succeeded)" in summary
     assert "Failures recovered: " in summary and "not in the pre-grasp pose" in summary
-    assert any("state charging: robot[charging]/dock" in l for l in lines)
-    assert any("/grasp/ensure_pregrasp/pregrasp/correct/approach_again" in l for l in lines)
+    assert any("state charging: robot[charging]/dock" in line for line in lines)
+    assert any("/grasp/ensure_pregrasp/pregrasp/correct/approach_again" in line for line in lines)
     assert time.monotonic() - started < 60
 
 

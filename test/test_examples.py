@@ -28,6 +28,7 @@ from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
 
 from bt_ros import FAILURE, IDLE, RUNNING, SUCCESS
+
 from conftest import REPO, TREES
 from ros_helpers import RosHarness
 
@@ -324,7 +325,7 @@ class NeverAnswers:
         self.node.destroy_node()
         rclpy.shutdown(context=self.context)
 
-    def __enter__(self) -> "NeverAnswers":
+    def __enter__(self) -> NeverAnswers:
         return self
 
     def __exit__(self, *exc) -> None:

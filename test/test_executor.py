@@ -81,7 +81,7 @@ class Executor:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait(timeout=5)
-            raise AssertionError("bt_executor did not exit within 15 s of SIGINT:\n" + self.output())
+            raise AssertionError("bt_executor did not exit within 15 s of SIGINT:\n" + self.output()) from None
         finally:
             self.log.close()
 

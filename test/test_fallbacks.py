@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import pytest
 
-from engine_helpers import Harness, control, leaf, queue
-
 from bt_ros import IDLE, SUCCESS
+
+from engine_helpers import Harness, control, leaf, queue
 
 
 def fb(kind: str, *children: str) -> Harness:

@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import pytest
 
-from engine_helpers import Harness, Probe, control, programmatic, queue
-
 from bt_ros import FAILURE, IDLE, RUNNING, SUCCESS, ManualClock, Tree
 from bt_ros.composites import Fallback, Parallel, ReactiveSequence, Sequence, SequenceWithMemory
 from bt_ros.decorators import Guard, Inverter, Retry, Timeout
 from bt_ros.expressions import compile_expression
+
+from engine_helpers import Harness, Probe, control, programmatic, queue
 
 
 def mission(events: list) -> tuple[Harness, dict[str, Probe]]:

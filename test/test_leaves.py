@@ -12,11 +12,10 @@ import time
 import pytest
 
 import bt_ros
-from engine_helpers import Harness, Probe, control, decorator, leaf, load, load_errors, programmatic, queue
-
 from bt_ros import FAILURE, IDLE, RUNNING, SUCCESS, Tree
 from bt_ros.composites import Sequence
 
+from engine_helpers import Harness, Probe, control, decorator, leaf, load, load_errors, programmatic, queue
 
 # ---------------------------------------------------------------------------------
 # always_success / always_failure

@@ -327,7 +327,7 @@ def test_an_alias_bomb_is_bounded():
     lines = ['a0: &a0 {always_success: {}}']
     for i in range(1, 20):
         lines.append(f"a{i}: &a{i} {{sequence: [*a{i-1}, *a{i-1}]}}")
-    text = "blackboard:\n  dummy: 1\nsubtrees:\n" + "\n".join("  " + l for l in lines) + "\nroot: *a19\n"
+    text = "blackboard:\n  dummy: 1\nsubtrees:\n" + "\n".join("  " + line for line in lines) + "\nroot: *a19\n"
     errs = errors_of(text)
     assert any("more than 100000 nodes" in e or "expand the file to more than" in e for e in errs)
 

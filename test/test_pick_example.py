@@ -8,6 +8,7 @@ import os
 from std_srvs.srv import Trigger
 
 from bt_ros import FAILURE, RUNNING, SUCCESS
+
 from conftest import TREES
 from ros_helpers import RosHarness
 

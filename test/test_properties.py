@@ -64,6 +64,11 @@ def build(spec: dict):
     return tree, clock
 
 
+def halted_paths(into: list):
+    """An on_halt callback that records the halted node's path in ``into``."""
+    return lambda node: into.append(node.path)
+
+
 def assert_consistent(tree) -> None:
     """No node that is not RUNNING has a RUNNING descendant; IDLE parents show IDLE children."""
     for node in tree.nodes:
@@ -90,7 +95,7 @@ def test_random_trees_only_return_valid_statuses_and_halting_leaves_nothing_runn
         else:
             running = {n.path for n in tree.nodes if n.status is RUNNING}
             halted: list[str] = []
-            with tree.traced(on_tick=lambda n: None, on_halt=lambda n: halted.append(n.path)):
+            with tree.traced(on_tick=lambda n: None, on_halt=halted_paths(halted)):
                 tree.halt()
                 tree.halt()  # a second halt is a no-op
             assert sorted(halted) == sorted(running)  # every RUNNING node exactly once, nothing else

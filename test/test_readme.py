@@ -9,6 +9,7 @@ import pytest
 
 from bt_ros import TreeLoadError, load_string
 from bt_ros.yaml_source import parse
+
 from conftest import REPO
 
 with open(os.path.join(REPO, "README.md"), encoding="utf-8") as f:

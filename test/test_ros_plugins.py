@@ -7,6 +7,8 @@ test starts a fresh one, so it sees the plugin distribution on sys.path.
 """
 from __future__ import annotations
 
+import os
+import re
 import sys
 import textwrap
 import time
@@ -21,6 +23,7 @@ from bt_ros.registry import ENTRY_POINT_GROUP
 from bt_ros.ros.leaves import GoalPhase
 from bt_ros.status import FAILURE, IDLE, SUCCESS
 
+from conftest import REPO
 from ros_helpers import RosHarness
 
 PLUGIN = '''
@@ -86,32 +89,10 @@ class Unknown(ActionLeaf):
         return None
 '''
 
-#: The README's example plugin, word for word.
-README_EXAMPLE = '''
-from bt_ros import SUCCESS, Field
-from bt_ros.fields import NUMBER
-from bt_ros.ros.plugin_leaves import ActionLeaf
-
-
-class Fibonacci(ActionLeaf):
-    """Asks the fibonacci server for `order` numbers and stores the last one."""
-
-    KIND = "fibonacci"
-    ACTION_TYPE = "test_msgs/action/Fibonacci"
-    ACTION_NAME = "fibonacci"  # a tree file may give ros_action: instead
-    FIELDS = ActionLeaf.FIELDS + (Field("order", NUMBER, "How many numbers.", required=True, minimum=1),)
-    WRITES = frozenset({"progress", "last_number"})
-
-    def make_goal(self, blackboard):
-        return self.action_type.Goal(order=int(self.fields["order"]))
-
-    def on_feedback(self, feedback):  # optional; returning SUCCESS or FAILURE ends (and cancels) the goal
-        self.blackboard.set("progress", len(feedback.sequence))
-
-    def on_result(self, result):
-        self.blackboard.set("last_number", result.sequence[-1])
-        return SUCCESS
-'''
+#: The README's example plugin, word for word (read from README.md, so the two cannot drift).
+with open(os.path.join(REPO, "README.md"), encoding="utf-8") as _readme:
+    README_EXAMPLE = next(block for block in re.findall(r"```python\n(.*?)```", _readme.read(), re.S)
+                          if "class Fibonacci(ActionLeaf)" in block)
 
 
 @pytest.fixture()

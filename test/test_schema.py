@@ -9,9 +9,10 @@ import pytest
 import yaml
 
 import bt_ros
-from bt_ros.yaml_source import parse
 from bt_ros.registry import Registry, builtin_classes
 from bt_ros.schema import tree_schema
+from bt_ros.yaml_source import parse
+
 from conftest import TREES
 
 SHIPPED = os.path.join(os.path.dirname(bt_ros.__file__), "tree.schema.json")

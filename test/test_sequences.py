@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import pytest
 
-from engine_helpers import Harness, control, leaf, queue
-
 from bt_ros import FAILURE, IDLE, RUNNING, SUCCESS
+
+from engine_helpers import Harness, control, leaf, queue
 
 
 def seq(kind: str, *children: str) -> Harness:

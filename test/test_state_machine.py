@@ -225,12 +225,16 @@ def test_transitions_that_chain_are_bounded_per_tick():
 
 
 def test_bt_ros_tick_runs_a_machine_whose_conditions_are_blackboard_checks(tmp_path):
-    import subprocess, shutil, os, sys, json
+    import json
+    import os
+    import shutil
+    import subprocess
+    import sys
     path = tmp_path / "m.yaml"
     path.write_text(textwrap.dedent(BATTERY).replace("battery: 1.0}", "battery: 0.1}"))
     exe = shutil.which("bt_ros") or os.path.join(os.path.dirname(sys.executable), "bt_ros")
     out = subprocess.run([exe, "tick", str(path), "--json", "--ticks", "3"], capture_output=True, text=True, timeout=60)
-    records = [json.loads(l) for l in out.stdout.splitlines()]
+    records = [json.loads(line) for line in out.stdout.splitlines()]
     assert records[0]["statuses"]["robot[charging]/dock"] == "RUNNING"
     assert "robot: nominal -> charging (when robot/battery_low succeeded)" in out.stderr
 

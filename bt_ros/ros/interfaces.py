@@ -18,7 +18,6 @@ given values it is, e.g. ``("poses", 2, "header")``.
 from __future__ import annotations
 
 import array
-import difflib
 import importlib
 import importlib.util
 import math
@@ -30,9 +29,11 @@ import sys
 import threading
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import rosidl_parser.definition as idl
+
+from bt_ros.suggest import did_you_mean
 
 try:  # the generated classes store fixed-size numeric arrays as numpy arrays
     import numpy
@@ -87,19 +88,8 @@ def _kind_phrase(kind: str) -> str:
     return f"{_ARTICLES[kind]} {_KIND_WORDS[kind]} type"
 
 
-def _suggest(word: str, candidates: Any) -> str | None:
-    """The candidate closest to ``word`` (case-insensitive), or None."""
-    candidates = sorted(set(candidates))
-    lowered = {c.lower(): c for c in candidates}
-    if word.lower() in lowered:
-        return lowered[word.lower()]
-    close = difflib.get_close_matches(word.lower(), list(lowered), n=1, cutoff=0.6)
-    return lowered[close[0]] if close else None
-
-
-def _did_you_mean(word: str, candidates: Any) -> str:
-    best = _suggest(word, candidates)
-    return f" (did you mean {best!r}?)" if best else ""
+#: The one did-you-mean rule (bt_ros.suggest).
+_did_you_mean = did_you_mean
 
 
 # --------------------------------------------------------------------------- ament index
@@ -441,7 +431,7 @@ def _resolve_namespaced(type_: Any) -> type:
         ) from None
     if not _is_message_class(found):
         raise InterfaceError(f"{module_name.replace('.', '/')}/{type_.name} is not a message type")
-    return found
+    return cast(type, found)
 
 
 def _element_info(type_: Any) -> tuple[str, str, str | None, type | None, int | None]:
@@ -502,7 +492,7 @@ def _interface_parts(cls: type) -> str | None:
 def _fields(msg_type: Any) -> dict[str, FieldInfo]:
     """Cached field table (shared: do not modify)."""
     with _FIELDS_LOCK:
-        cached = _FIELDS_CACHE.get(msg_type)  # type: ignore[arg-type]
+        cached = _FIELDS_CACHE.get(msg_type)
     if cached is not None:
         return cached
     if not _is_message_class(msg_type):
@@ -608,14 +598,14 @@ def _convert_basic(info: FieldInfo, value: Any, path: tuple) -> Any:
         if _is_bool(value) or not isinstance(value, numbers.Real):
             raise wrong()
         try:
-            number = float(value)
+            real = float(value)
         except OverflowError:
             raise InterfaceError(f"{_short(value)} is out of range for {label}", path) from None
-        if info.basic_type == "float32" and math.isfinite(number) and abs(number) > _FLOAT32_MAX:
+        if info.basic_type == "float32" and math.isfinite(real) and abs(real) > _FLOAT32_MAX:
             raise InterfaceError(
-                f"{number!r} is out of range for float32 (at most {_FLOAT32_MAX:g} in size)", path
+                f"{real!r} is out of range for float32 (at most {_FLOAT32_MAX:g} in size)", path
             )
-        return number
+        return real
     if kind == "byte":
         if isinstance(value, (bytes, bytearray)) and len(value) == 1:
             return bytes(value)
