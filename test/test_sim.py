@@ -40,6 +40,47 @@ def test_the_sim_process_publishes_its_state_and_exits_zero_on_sigint():
         assert proc.wait(timeout=15) == 0
 
 
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_the_sim_exits_cleanly_on_a_signal_even_mid_motion(signum):
+    """Shutdown used to end with "The following exception was never retrieved: cannot use
+    Destroyable" (a worker-thread callback outliving the executor's guard condition)."""
+    proc = subprocess.Popen([BT_ROS_SIM, "--ros-args", "-p", "motion_time:=5.0", "-p", "publish_rate:=200.0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=os.environ.copy())
+    try:
+        with Peer() as peer:
+            battery: list = []
+            peer.node.create_subscription(BatteryState, "battery", battery.append, 10)
+            peer.spin_until(lambda: battery, timeout=15)
+            client = peer.node.create_client(Trigger, "move_to_object")
+            peer.spin_until(client.service_is_ready, timeout=10)
+            pending = client.call_async(Trigger.Request())  # a motion in progress at the signal
+            peer.spin(0.3)
+            proc.send_signal(signum)
+            peer.spin_until(pending.done, timeout=10)
+            assert not pending.result().success  # answered (preempted by the shutdown), not left hanging
+        out, err = proc.communicate(timeout=15)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    assert "never retrieved" not in err and "Traceback" not in err, err
+
+
+def test_the_sim_help_is_a_usage_text():
+    result = subprocess.run([BT_ROS_SIM, "--help"], capture_output=True, text=True, timeout=30, env=os.environ.copy())
+    assert result.returncode == 0
+    lines = result.stdout.splitlines()
+    assert lines[0] == "usage: bt_ros_sim [--ros-args [-r __ns:=/NAMESPACE] [-p NAME:=VALUE ...]]"
+    assert "``" not in result.stdout and "* " not in result.stdout  # no raw docstring markup
+    assert "bt_ros_sim --ros-args -r __ns:=/robot1" in result.stdout
+    assert "ros2 param list /bt_ros_sim" in result.stdout and "param describe" not in result.stdout
+    for name in ("battery_drain_rate", "motion_time", "fail_grasp_every", "pregrasp_miss_every"):
+        assert f"  {name} " in result.stdout
+    for name in ("battery", "odom", "goal_pose", "move_to_object", "gripper/close", "check_pregrasp"):
+        assert name in result.stdout
+
+
 @pytest.fixture()
 def sim_and_peer():
     with SimInThread(motion_time=0.2, gripper_time=0.01, fail_grasp_every=2, pregrasp_miss_every=2,

@@ -62,6 +62,21 @@ class Motion:
     completed: bool = False
 
 
+#: (name, default, description, min, max): declared on the node and listed by --help.
+PARAMETERS: tuple[tuple[str, float | int, str, float, float], ...] = (
+    ("battery_initial", 1.0, "Charge at start, 0..1.", 0.0, 1.0),
+    ("battery_drain_rate", 0.04, "Charge lost per second of motion.", 0.0, 10.0),
+    ("battery_idle_drain", 0.002, "Charge lost per second standing still.", 0.0, 1.0),
+    ("battery_charge_rate", 0.2, "Charge gained per second when docked.", 0.0, 10.0),
+    ("motion_time", 1.5, "Seconds a motion service takes.", 0.0, 60.0),
+    ("gripper_time", 0.3, "Seconds the gripper takes.", 0.0, 10.0),
+    ("service_delay", 0.0, "Extra seconds before every service answers.", 0.0, 60.0),
+    ("fail_grasp_every", 0, "Every Nth gripper/close misses the object (0: never).", 0, 1000),
+    ("pregrasp_miss_every", 0, "Every Nth approach stops short of the pre-grasp pose (0: never).", 0, 1000),
+    ("publish_rate", 20.0, "Battery/odom publish rate, Hz.", 0.1, 1000.0),
+)
+
+
 def _range(lo: float, hi: float) -> list[FloatingPointRange]:
     return [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
 
@@ -71,17 +86,10 @@ class SimRobot(Node):
 
     def __init__(self, name: str = "bt_ros_sim", **kwargs: Any) -> None:
         super().__init__(name, **kwargs)
-        d = self.declare_parameter
-        d("battery_initial", 1.0, ParameterDescriptor(description="Charge at start, 0..1.", floating_point_range=_range(0.0, 1.0)))
-        d("battery_drain_rate", 0.04, ParameterDescriptor(description="Charge lost per second of motion.", floating_point_range=_range(0.0, 10.0)))
-        d("battery_idle_drain", 0.002, ParameterDescriptor(description="Charge lost per second standing still.", floating_point_range=_range(0.0, 1.0)))
-        d("battery_charge_rate", 0.2, ParameterDescriptor(description="Charge gained per second when docked.", floating_point_range=_range(0.0, 10.0)))
-        d("motion_time", 1.5, ParameterDescriptor(description="Seconds a motion service takes.", floating_point_range=_range(0.0, 60.0)))
-        d("gripper_time", 0.3, ParameterDescriptor(description="Seconds the gripper takes.", floating_point_range=_range(0.0, 10.0)))
-        d("service_delay", 0.0, ParameterDescriptor(description="Extra seconds before every service answers.", floating_point_range=_range(0.0, 60.0)))
-        d("fail_grasp_every", 0, ParameterDescriptor(description="Every Nth gripper/close misses the object (0: never).", integer_range=[IntegerRange(from_value=0, to_value=1000, step=1)]))
-        d("pregrasp_miss_every", 0, ParameterDescriptor(description="Every Nth approach stops short of the pre-grasp pose (0: never).", integer_range=[IntegerRange(from_value=0, to_value=1000, step=1)]))
-        d("publish_rate", 20.0, ParameterDescriptor(description="Battery/odom publish rate, Hz.", floating_point_range=_range(0.1, 1000.0)))
+        for param, default, description, lo, hi in PARAMETERS:
+            rng = ({"integer_range": [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]}
+                   if isinstance(default, int) else {"floating_point_range": _range(lo, hi)})
+            self.declare_parameter(param, default, ParameterDescriptor(description=description, **rng))
 
         self.battery = float(self.p("battery_initial"))
         self.position = PLACES["home"]
@@ -89,6 +97,8 @@ class SimRobot(Node):
         self.docked = False
         self.holding = False
         self.in_pregrasp = False
+        #: Set by release(): no new motion starts, so every call answers promptly at shutdown.
+        self.stopping = False
         self.approaches = 0
         self.grasps = 0
         #: (time, what) for tests and the demo summary.
@@ -109,7 +119,7 @@ class SimRobot(Node):
             ("check_pregrasp", self._check_pregrasp),
         ):
             self.create_service(Trigger, service, handler, callback_group=services)
-        self.create_timer(1.0 / float(self.p("publish_rate")), self._step, callback_group=physics)
+        self.timer = self.create_timer(1.0 / float(self.p("publish_rate")), self._step, callback_group=physics)
 
     # -- plumbing -----------------------------------------------------------------------
     def p(self, name: str) -> Any:
@@ -164,6 +174,8 @@ class SimRobot(Node):
     def _drive(self, name: str, goal: tuple[float, float]) -> bool:
         """Drive to ``goal`` and wait for it; False if another motion preempted this one."""
         with self.lock:
+            if self.stopping:
+                return False
             old = self.motion
             if old is not None and not old.finished.is_set():
                 self.log_event(f"{old.name} preempted by {name}")
@@ -233,8 +245,9 @@ class SimRobot(Node):
         return self._answer(response, ok, "in the pre-grasp pose" if ok else "not in the pre-grasp pose")
 
     def release(self) -> None:
-        """Let every service call still waiting for a motion answer (at shutdown)."""
+        """Let every service call still waiting for a motion answer, and start no new one (at shutdown)."""
         with self.lock:
+            self.stopping = True
             if self.motion is not None:
                 self.motion.finished.set()
                 self.motion = None
@@ -242,6 +255,8 @@ class SimRobot(Node):
     def _on_goal_pose(self, msg: PoseStamped) -> None:
         """Start driving to the pose; the physics timer completes the motion."""
         with self.lock:
+            if self.stopping:
+                return
             old = self.motion
             if old is not None and not old.finished.is_set():
                 self.log_event(f"{old.name} preempted by goal_pose")
@@ -256,14 +271,65 @@ def _near(a: tuple[float, float], b: tuple[float, float]) -> bool:
     return math.hypot(a[0] - b[0], a[1] - b[1]) < 0.05
 
 
+def finish(executor: MultiThreadedExecutor, node: SimRobot, timeout: float = 3.0) -> list[BaseException]:
+    """Stop the simulator without leaving work behind in the executor's worker threads.
+
+    rclpy 7.1's ``MultiThreadedExecutor.shutdown`` does not wait for the callbacks it
+    handed to its thread pool (its wait is skipped once the flag is set), then destroys
+    its guard condition; a callback still queued or running then fails on a destroyed
+    handle ("The following exception was never retrieved: cannot use Destroyable")
+    when its task is garbage-collected. So: answer every waiting call, stop the
+    physics timer, wait (bounded) until every submitted callback is done and collect
+    what they raised, and only then shut the executor down and destroy the node.
+    """
+    node.release()
+    node.destroy_timer(node.timer)
+    # The executor's own list of submitted callbacks (rclpy has no public way to wait for them).
+    submitted = list(getattr(executor, "_futures", []))
+    deadline = time.monotonic() + timeout
+    while any(not f.done() for f in submitted) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    raised = [exc for f in submitted if f.done() and (exc := f.exception()) is not None]
+    close(executor, node)
+    return raised
+
+
+USAGE = """usage: bt_ros_sim [--ros-args [-r __ns:=/NAMESPACE] [-p NAME:=VALUE ...]]
+
+A simulated mobile manipulator (no physics engine, no GUI), for demos and tests:
+it drives between home, an object and a dock, grasps, drains and charges a battery,
+and fails on demand, behind the standard interfaces a real robot driver offers.
+
+Publishes:  battery (sensor_msgs/BatteryState), odom (nav_msgs/Odometry),
+            object_detected (std_msgs/Bool), sim/events (std_msgs/String)
+Subscribes: goal_pose (geometry_msgs/PoseStamped: drives there)
+Services (std_srvs/Trigger): move_to_object, move_home, dock, gripper/open,
+            gripper/close, check_pregrasp (a motion answers when it ends; a new
+            motion preempts the one in progress, which answers success=false)
+
+Parameters (-p NAME:=VALUE):
+{parameters}
+
+Every name is relative: run a second robot in its own namespace with
+  bt_ros_sim --ros-args -r __ns:=/robot1
+and a tree's relative names follow it when bt_executor runs in the same namespace.
+On a ROS install, 'ros2 param list /bt_ros_sim' lists the parameters of a running one."""
+
+
+def usage() -> str:
+    width = max(len(p[0]) for p in PARAMETERS)
+    rows = [f"  {name:<{width}}  {description} (default {default!r})"
+            for name, default, description, _, _ in PARAMETERS]
+    return USAGE.format(parameters="\n".join(rows))
+
+
 def main(args: list[str] | None = None) -> int:
     """Console script ``bt_ros_sim``: ``bt_ros_sim --ros-args -p battery_drain_rate:=0.1``."""
     argv = args if args is not None else sys.argv
     if wants_help(argv):
-        print(__doc__.split("\n\n", 1)[1].rsplit("\n\nThreading:", 1)[0]
-              + "\n\nusage: bt_ros_sim [--ros-args -p NAME:=VALUE ...]  (ros2 param describe /bt_ros_sim lists them)")
+        print(usage())
         return 0
-    rclpy.init(args=args if args is not None else sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     node = SimRobot()
     executor = MultiThreadedExecutor(num_threads=8)
     executor.add_node(node)
@@ -271,8 +337,8 @@ def main(args: list[str] | None = None) -> int:
         with StopOnSignal() as stop:
             spin_until_stopped(executor, stop)
     finally:
-        node.release()
-        close(executor, node)
+        for exc in finish(executor, node):
+            print(f"bt_ros_sim: a callback failed while stopping: {exc}", file=sys.stderr)
     return 0
 
 
