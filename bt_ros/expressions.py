@@ -591,6 +591,8 @@ class _Compiler:
             if exc.lineno is not None and exc.offset is not None:
                 line = min(exc.lineno, len(self.line_starts)) - 1
                 at = min(self.line_starts[line] + max(exc.offset - 1, 0), len(self.text))
+                if exc.offset < 1:  # Python 3.11 (eval mode) says 0 for "ended too early"
+                    at = len(self.text.rstrip())
             raise self.error(f"syntax error: {exc.msg}", at) from None
         except RecursionError:
             raise self.error("expression is nested too deeply to parse") from None
@@ -772,12 +774,14 @@ class _Compiler:
     def visit_Call(self, node: ast.Call) -> _Compiled:
         func = node.func
         if not isinstance(func, ast.Name):
+            at: ast.AST | int = func
             if isinstance(func, ast.Attribute):
                 what = f"method {func.attr!r}"
+                at = max(self.start(func), self.end(func) - len(func.attr))  # the method's name
             else:
                 what = _REFUSED_NAMES.get(type(func), repr(self.segment(func)))
             raise self.error(
-                f"calling {what} is not allowed (only {_ALLOWED_TEXT} can be called)", func
+                f"calling {what} is not allowed (only {_ALLOWED_TEXT} can be called)", at
             )
         name = func.id
         if name not in ALLOWED_FUNCTIONS:

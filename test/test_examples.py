@@ -399,7 +399,8 @@ def test_a_deploy_that_never_answers_fails_the_pipeline_at_the_deadline_and_its_
 
 def test_every_tree_in_trees_passes_bt_ros_validate():
     files = sorted(glob.glob(os.path.join(TREES, "**", "*.yaml"), recursive=True))
-    names = [os.path.relpath(f, REPO) for f in files]
+    # bad.yaml is the README's sample of error messages (test_readme.py checks its output).
+    names = [os.path.relpath(f, REPO) for f in files if os.path.basename(f) != "bad.yaml"]
     for example in ("trees/patrol_guard.yaml", "trees/two_sensors.yaml", "trees/ci_pipeline.yaml"):
         assert example in names
     result = subprocess.run([BT_ROS, "validate", *names], capture_output=True, text=True, timeout=120,

@@ -337,7 +337,7 @@ def test_example_trees_in_the_repository_are_valid():
     found = 0
     for folder, _, files in os.walk(os.path.join(here, "trees")):
         for name in files:
-            if name.endswith(".yaml"):
+            if name.endswith(".yaml") and name != "bad.yaml":  # bad.yaml is the README's invalid sample
                 path = os.path.join(folder, name)
                 load_file(path, library=True)  # raises on any error
                 found += 1

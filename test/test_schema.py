@@ -39,7 +39,7 @@ def test_the_shipped_schema_matches_the_built_in_and_ros_kinds():
 def test_the_example_trees_satisfy_the_schema(validator):
     for folder, _, files in os.walk(TREES):
         for name in files:
-            if name.endswith(".yaml"):
+            if name.endswith(".yaml") and name != "bad.yaml":  # bad.yaml is the README's invalid sample
                 with open(os.path.join(folder, name), encoding="utf-8") as f:
                     data = json.loads(json.dumps(parse(f.read())[0], default=str))  # YAML 1.2 booleans, as the loader reads it
                 errors = list(validator.iter_errors(data))

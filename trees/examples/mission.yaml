@@ -1,6 +1,9 @@
-# A pick-and-place mission that needs no ROS: grasping fails twice before it works,
-# and the battery (a blackboard value here) is re-checked on every tick.
-# Run it with:  bt_ros tick trees/examples/mission.yaml
+# A pick-and-place mission that needs no ROS: three picks, each a move to the object, a
+# grasp and a move home (0.3 s waits stand in for the motions). The first grasp fails
+# twice before it works (the retry tries again; later grasps work at once), and the
+# battery (a blackboard value here, 0.2 used per pick) is re-checked on every tick.
+# Ends SUCCESS at tick 23 with 3 objects picked and the battery at 0.3:
+#   bt_ros tick trees/examples/mission.yaml
 blackboard:
   battery: 0.9
   picked: 0
