@@ -1,6 +1,6 @@
 # The hybrid: a state machine switches modes (nominal work, charging); each mode is a
 # behavior tree. The battery transition is checked on every tick, whatever the robot
-# is doing.
+# is doing. Ends SUCCESS once `goal` objects (3) are picked, charging as often as needed.
 include: [lib/pick_place.yaml]
 root:
   state_machine:

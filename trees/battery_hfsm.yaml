@@ -1,6 +1,7 @@
 # The seed's hierarchical variant: the Nominal superstate holds a state machine of its
 # own (fetch, deliver, decide). The battery transition is a property of the
-# superstate, so it interrupts whichever inner state is active.
+# superstate, so it interrupts whichever inner state is active; the inner machine starts
+# fresh at fetch after charging. Ends SUCCESS once `goal` objects (3) are picked.
 include: [lib/pick_place.yaml]
 root:
   state_machine:

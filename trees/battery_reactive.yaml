@@ -1,6 +1,6 @@
 # The same with reactive_sequence: the battery is re-checked on every tick, so a drop
 # halts the pick at once (the move is withdrawn), the robot charges, and the pick
-# starts again.
+# starts again. Ends SUCCESS once `goal` objects (3) are picked.
 include: [lib/pick_place.yaml]
 root:
   sequence:

@@ -1,5 +1,6 @@
 # The seed's battery example, non-reactive: the battery is checked when each pick
 # starts. A drop while the robot is moving is noticed only at the next start.
+# Ends SUCCESS once `goal` objects (3) are picked.
 include: [lib/pick_place.yaml]
 root:
   sequence:

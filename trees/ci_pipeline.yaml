@@ -2,7 +2,8 @@
 # service calls. Build (its response message, the artifact name, is stored on the
 # blackboard and logged), run the flaky test suite up to 3 times, then deploy the
 # artifact within a deadline (short, so the example's tests run fast; a real
-# pipeline would allow minutes). Any step that fails fails the pipeline.
+# pipeline would allow minutes). Ends SUCCESS once deployed; any step that fails
+# fails the pipeline (FAILURE, naming the step).
 blackboard: {artifact: ""}
 root:
   sequence:

@@ -3,6 +3,7 @@
 #   every tick, so the robot goes to charge mid-mission, whatever it is doing;
 # - before grasping, the pre-grasp pose is checked and corrected (the seed's Figure 9);
 # - a slipped grasp is retried.
+# Ends SUCCESS when the three objects are home (`bt_ros demo` then exits 0 with a summary).
 include: [lib/pick_place.yaml]
 blackboard: {picked: 0, goal: 3}
 subtrees:

@@ -2,7 +2,8 @@
 # hears a noise, else patrol. The reactive_fallback re-checks the higher
 # priorities on every tick, so a noise halts the patrol at once and an enemy
 # halts the search; the search is a reactive_sequence, so when the noise stops
-# the guard goes back to its patrol. Engaging the enemy ends the mission (SUCCESS).
+# the guard goes back to its patrol. Engaging the enemy ends the mission (SUCCESS);
+# a guard that never sees one patrols forever (RUNNING).
 # The guard's abilities are std_srvs/Trigger services of the game.
 root:
   reactive_fallback:

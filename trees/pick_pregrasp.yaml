@@ -1,7 +1,8 @@
 # The pick example with the seed's pre-grasp correction inserted (its Figure 9):
 # before closing the gripper, make sure the hand is in the pre-grasp pose, and if
 # it is not, approach again (up to three times). The rest of the tree is unchanged:
-# this is the modularity the seed argues for.
+# this is the modularity the seed argues for. Ends SUCCESS at home with the object;
+# FAILURE when three corrections did not reach the pose ("all 3 attempts failed").
 subtrees:
   ensure_pregrasp:
     retry:

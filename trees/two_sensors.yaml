@@ -4,6 +4,7 @@
 # it fails as soon as two waits have timed out, since two successes are then
 # impossible, without waiting for the third. Each sensor has its own boot
 # deadline (short, so the example's tests run fast): the lidar spins up slowest.
+# Ends SUCCESS after publishing "sensors ready" on /ready, or FAILURE (nothing published).
 root:
   sequence:
     name: startup
