@@ -185,3 +185,11 @@ def test_pick_against_the_simulated_robot_succeeds_and_fails_at_the_grasp_after_
                               "gripper/close: response.success is false (grasp failed: object not between the fingers)")
     assert "grasp missed: not in the pre-grasp pose" in events
     assert started(events) == ["move_to_object"]
+
+
+def test_readme_example_table_says_what_the_files_promise():
+    with open(os.path.join(REPO, "README.md"), encoding="utf-8") as f:
+        rows = re.findall(r"^\| \[examples/(\w+\.yaml)\].*ends (SUCCESS|FAILURE) at tick (\d+)", f.read(), re.M)
+    assert {name for name, _, _ in rows} == {"mission.yaml", "open_door.yaml"}
+    for name, status, tick in rows:
+        assert promised_end(os.path.join(TREES, "examples", name)) == (status, int(tick)), name
