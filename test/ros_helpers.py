@@ -67,18 +67,23 @@ class RosHarness:
         assert value, f"condition not met within {timeout} s"
         return value
 
-    def start(self) -> None:
-        """Start a tree loaded with autostart:=false through the executor's ~/start service."""
+    def trigger(self, service: str) -> Any:
+        """Call one of the executor's Trigger services (``start``, ``stop``, ``reload``)
+        from the peer, as a user would; returns the response."""
         from std_srvs.srv import Trigger
 
-        client = self.peer.create_client(Trigger, f"{self.bt.get_fully_qualified_name()}/start")
+        client = self.peer.create_client(Trigger, f"{self.bt.get_fully_qualified_name()}/{service}")
         try:
             self.spin_until(client.service_is_ready, 5.0)
             future = client.call_async(Trigger.Request())
             self.spin_until(future.done, 5.0)
-            assert future.result().success
+            return future.result()
         finally:
             self.peer.destroy_client(client)
+
+    def start(self) -> None:
+        """Start a tree loaded with autostart:=false through the executor's ~/start service."""
+        assert self.trigger("start").success
 
     def status(self, path: str):
         return self.tree.statuses()[path]

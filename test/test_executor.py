@@ -199,7 +199,7 @@ def test_stop_cancels_the_running_goal_and_start_runs_the_tree_again(write_tree,
         response = peer.call(Trigger, "/bt_executor/stop")
         assert response.success and "halted" in response.message
         peer.spin_until(lambda: cancels, timeout=5)
-        peer.spin_until(lambda: diags and diags[-1].message.startswith("stopped"), timeout=5)
+        peer.spin_until(lambda: diags and diags[-1].message == "stopped by ~/stop", timeout=5)
         assert len(cancels) == 1
         response = peer.call(Trigger, "/bt_executor/start")
         assert response.success
@@ -303,7 +303,9 @@ def test_a_missing_tree_file_is_reported_and_the_node_keeps_running(write_tree, 
     diags = diagnostics_of(peer, "/bt_executor")
     peer.spin_until(lambda: diags, timeout=15)
     assert diags[-1].level == b"\x02"
-    assert "file not found" in diags[-1].message
+    missing = tmp_path / "nothere.yaml"
+    assert diags[-1].message == (f"no tree: {missing} refused: 1 error(s): {missing}: file not found; "
+                                 "set tree_file to load one")
     good = write_tree("root: {wait: {name: later, seconds: 1000}}\n")
     assert set_parameter(peer, "/bt_executor", "tree_file", good).successful
     peer.spin_until(lambda: diags[-1].message == "RUNNING: later", timeout=5)

@@ -42,7 +42,15 @@ from bt_ros.node import Context, Node
 from bt_ros.ros.binding import RosBinding
 from bt_ros.ros.process import StopOnSignal, close, spin_until_stopped, wants_help
 from bt_ros.ros.qos import latched_profile
-from bt_ros.ros.status_report import ExecutorState, TickStats, diagnostic_values, headline, snapshot
+from bt_ros.ros.status_report import (
+    ExecutorState,
+    RepeatFilter,
+    TickStats,
+    clock_text,
+    diagnostic_values,
+    headline,
+    snapshot,
+)
 from bt_ros.ros.tree_slot import DEFAULT_TIMEOUT, Outcome, TreeSlot, default_allowed_dirs, shorten
 from bt_ros.scheduler import TickScheduler
 from bt_ros.status import FAILURE, RUNNING, SUCCESS
@@ -57,6 +65,14 @@ CLEANUP_DELAY = 2.0
 LOAD_POLL_PERIOD = 0.02
 #: Errors of a refused tree written to the log (the rest are counted).
 MAX_LOGGED_ERRORS = 50
+#: With use_sim_time, ROS time standing still for this many tick periods (and at least
+#: CLOCK_STALL_MIN_S seconds: /clock comes in steps) means nothing publishes /clock, or
+#: the simulator is paused: nothing ticks, and /diagnostics says so.
+CLOCK_STALL_PERIODS = 3
+CLOCK_STALL_MIN_S = 1.0
+#: Identical "tree finished" lines (on_finish:=restart with a tree that fails at once):
+#: the first is logged, then at most one per this many seconds with the count.
+REPEAT_LOG_INTERVAL = 10.0
 
 
 class ParameterError(ValueError):
@@ -134,7 +150,8 @@ PARAMETERS: tuple[tuple[str, Any, str, Any, bool], ...] = (
      "Default: the directory of the start-up tree_file and the share directories of installed packages; ['/'] allows "
      "any file. Read at start.", None, True),
     ("tick_rate_hz", 10.0, "Periodic tick rate.", (0.1, 1000.0), False),
-    ("autostart", True, "Start ticking as soon as the tree is loaded (else wait for ~/start).", None, False),
+    ("autostart", True, "Start ticking as soon as the tree is loaded (else wait for ~/start). After ~/stop the "
+     "executor stays stopped: a reload or a new tree_file loads the tree but waits for ~/start.", None, False),
     ("on_finish", "stop", "When the root finishes: 'stop' keeps the final status and stops ticking; 'restart' starts "
      "a new run on the next tick.", ON_FINISH, False),
     ("status_period", 1.0, "Longest gap between two /diagnostics messages, seconds.", (0.05, 60.0), False),
@@ -231,6 +248,9 @@ class BtExecutor(RosNode):
         self._waited = self._wait_logged = False
         self._report_failed = False
         self.shutdown_requested = False
+        self._finish_lines = RepeatFilter(REPEAT_LOG_INTERVAL)
+        #: ROS time last seen by the clock check, and the steady time it was first seen.
+        self._ros_seen, self._ros_seen_at = self.now_s(), self.now_wall()
 
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._tree_pub = self.create_publisher(String, "~/tree", latched_profile())
@@ -238,7 +258,9 @@ class BtExecutor(RosNode):
         self.create_service(Trigger, "~/stop", self._srv_stop)
         self.create_service(Trigger, "~/reload", self._srv_reload)
         self._tick_timer = self.create_timer(self.scheduler.period, self._on_timer)
-        self._status_timer = self.create_timer(self._param("status_period"), self._on_status_timer)
+        # Status runs on the steady clock: with use_sim_time and no /clock, ROS time does not
+        # move, and the node must still say so (the tick timer stays on ROS time).
+        self._status_timer = self.create_timer(self._param("status_period"), self._on_status_timer, clock=self._steady)
         self.add_pre_set_parameters_callback(self._coerce_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
@@ -298,7 +320,7 @@ class BtExecutor(RosNode):
                     continue  # we are putting back the running file after a refusal
                 problem = self.slot.start(value)
                 if problem is not None:
-                    self._refused([problem], problem, put_back=False)  # refusing keeps the old value
+                    self._refused(value, [problem], problem, put_back=False)  # refusing keeps the old value
                     return SetParametersResult(successful=False, reason=problem)
                 self._loading_started(value)
             elif name == "tick_rate_hz":
@@ -308,7 +330,7 @@ class BtExecutor(RosNode):
                 self._tick_timer = self.create_timer(self.scheduler.period, self._on_timer)
             elif name == "status_period":
                 self.destroy_timer(self._status_timer)
-                self._status_timer = self.create_timer(float(value), self._on_status_timer)
+                self._status_timer = self.create_timer(float(value), self._on_status_timer, clock=self._steady)
             elif name == "early_ticks":
                 self.scheduler.early_enabled = bool(value)
             elif name == "early_tick_min_interval":
@@ -355,7 +377,7 @@ class BtExecutor(RosNode):
     def _take(self, outcome: Outcome) -> None:
         """Act on a finished load: swap the tree in (now or at the next tick), or refuse it."""
         if outcome.tree is None:
-            self._refused(outcome.errors, outcome.reason)
+            self._refused(outcome.path, outcome.errors, outcome.reason)
             return
         for warning in outcome.warnings:
             self._log.warning(warning)
@@ -365,16 +387,22 @@ class BtExecutor(RosNode):
             self.slot.pending = (outcome.tree, outcome.path)  # swapped at the next tick boundary
             self.request_tick()
 
-    def _refused(self, errors: list[str], reason: str, put_back: bool = True) -> None:
+    def _refused(self, path: str, errors: list[str], reason: str, put_back: bool = True) -> None:
+        """Log and report a refused tree file; the running tree (if any) goes on."""
         for error in errors[:MAX_LOGGED_ERRORS]:
             self._log.error(shorten(error, 2000))
         if len(errors) > MAX_LOGGED_ERRORS:
             self._log.error(f"... and {len(errors) - MAX_LOGGED_ERRORS} more error(s)")
-        self.state.refused = reason
+        self.state.refused, self.state.refused_file = reason, path
         if self.tree is not None:
-            self._log.error(f"refused the new tree; still running {self.state.tree_file}")
+            # Name the version still running: after a refused reload of the same file,
+            # the file on disk is the refused one.
+            self._log.error(f"refused the new tree from {path}; still running {self.state.tree_file} "
+                            f"loaded at {clock_text(self.state.loaded_at)}")
             if put_back and self.slot.loading is None:
                 self._show_tree_file(self.slot.path)  # so that ros2 param get tells the truth
+        elif self.slot.loading is None:
+            self._log.error("running with no tree: set the tree_file parameter to load one")
         self.publish_status(force=True)
 
     def _show_tree_file(self, path: str) -> None:
@@ -406,13 +434,25 @@ class BtExecutor(RosNode):
         """Halt and unbind the old tree (its goals cancelled), bind the new one."""
         self.slot.pending = None
         self.scheduler.forget_deadlines()
-        old = self.slot.install(tree, path, self._bind)
+        self.slot.install(tree, path, self._bind)
         self._cleanup_at = self.now_wall() + CLEANUP_DELAY
         self._wait_since, self._waited, self._wait_logged = None, False, False
+        self._say(self._finish_lines.reset(self.now_wall()))
         st = self.state
-        st.tree_file, st.refused, st.last_result, st.stopped_by, st.error, st.waiting = path, "", "", "", "", ""
-        st.running = bool(self._param("autostart")) if old is None else st.running or bool(self._param("autostart"))
-        self._log.info(f"loaded {path}: {len(tree.nodes)} nodes" + ("" if st.running else " (waiting for ~/start)"))
+        held = st.stopped_by == "by ~/stop"  # a person stopped the robot: a new tree must not move it
+        st.tree_file, st.refused, st.refused_file, st.last_result, st.error, st.waiting = path, "", "", "", "", ""
+        st.loaded_at = time.time()
+        if not held:
+            st.stopped_by = ""
+        # autostart applies unless a person stopped the executor; a running one runs the new tree.
+        st.running = not held and (st.running or bool(self._param("autostart")))
+        if st.running:
+            note = ""
+        elif held:
+            note = " (stopped by ~/stop: waiting for ~/start)"
+        else:
+            note = " (waiting for ~/start)"
+        self._log.info(f"loaded {path}: {len(tree.nodes)} nodes{note}")
         if self.slot.loading is None:
             self._show_tree_file(path)
         self.publish_status(force=True)
@@ -556,12 +596,21 @@ class BtExecutor(RosNode):
         if status is FAILURE:
             cause = tree.failure()
             self.state.last_result = f"FAILURE at {cause[0]}: {cause[1]}" if cause else "FAILURE"
-            self._log.error(f"tree finished: {self.state.last_result}")
+            level = "error"
         else:
             self.state.last_result = "SUCCESS"
-            self._log.info("tree finished: SUCCESS")
+            level = "info"
+        # on_finish:=restart with a tree that ends at once: one line per run would flood the log.
+        self._say(self._finish_lines.offer(level, f"tree finished: {self.state.last_result}", self.now_wall()))
         if self._param("on_finish") == "stop":
             self.state.running = False
+
+    def _say(self, lines: list[tuple[str, str]]) -> None:
+        for level, text in lines:
+            if level == "error":
+                self._log.error(text)
+            else:
+                self._log.info(text)
 
     def halt(self, why: str) -> None:
         """Halt the tree (goals cancelled, requests withdrawn) and stop ticking."""
@@ -575,11 +624,38 @@ class BtExecutor(RosNode):
 
     # -- status -------------------------------------------------------------------------
     def _on_status_timer(self) -> None:
+        """Steady-clock housekeeping: achieved rate, clock check, held-back log lines,
+        entity cleanup, and the periodic /diagnostics."""
         self.state.stats.roll_window(self.now_s())
-        if self._cleanup_at is not None and self.now_wall() >= self._cleanup_at:
+        now = self.now_wall()
+        self._check_clock(now)
+        self._say(self._finish_lines.flush(now))
+        if self._cleanup_at is not None and now >= self._cleanup_at:
             self._cleanup_at = None
             self.binding.retain_used()
         self.publish_status(force=True)
+
+    def _check_clock(self, now: float) -> None:
+        """With use_sim_time, notice ROS time standing still (no /clock yet, or a paused
+        simulator): say so on /diagnostics, and once per stall in the log."""
+        ros = self.now_s()
+        still = now - self._ros_seen_at
+        if ros != self._ros_seen:
+            if self.state.clock_wait:
+                self.state.clock_wait = ""
+                self._log.info(f"ROS time moves again after {still:.0f} s; ticking")
+            self._ros_seen, self._ros_seen_at = ros, now
+            return
+        sim = bool(self.get_parameter("use_sim_time").value)
+        if not sim:
+            self.state.clock_wait = ""
+        elif still >= max(CLOCK_STALL_MIN_S, CLOCK_STALL_PERIODS * self.scheduler.period):
+            why = f"no /clock received in {still:.0f} s" if ros == 0.0 else f"ROS time has not moved for {still:.0f} s"
+            first = not self.state.clock_wait
+            self.state.clock_wait = f"waiting for /clock (use_sim_time is true; {why})"
+            if first:
+                self._log.warning(f"{self.state.clock_wait}: the tree ticks on ROS time, so it waits")
+
 
     def publish_status(self, force: bool = False) -> None:
         """Publish /diagnostics (on change, or ``force``) and ~/tree; never raises (a
@@ -624,7 +700,8 @@ class BtExecutor(RosNode):
         statuses = None if tree is None else tree.statuses()
         st = self.state
         signature = (
-            id(tree), st.running, st.last_result, st.refused, st.loading, st.waiting,
+            id(tree), st.running, st.last_result, st.refused, st.refused_file, st.loading, st.waiting, st.clock_wait,
+            st.stopped_by, st.loaded_at,
             None if tree is None else (tree.blackboard.revision, tuple(statuses.values())),  # type: ignore[union-attr]
         )
         if signature == self._tree_signature and not force:
@@ -640,10 +717,11 @@ class BtExecutor(RosNode):
     # -- control services ---------------------------------------------------------------
     def _srv_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if self.tree is None:
-            response.success, response.message = False, safe_text(self.state.refused or "no tree loaded")
+            response.success, response.message = False, safe_text(headline(None, self.state)[1])
         elif self.state.running:
             response.success, response.message = True, "already running"
         else:
+            self._say(self._finish_lines.reset(self.now_wall()))
             self.state.running = True
             self.state.stopped_by = self.state.last_result = self.state.error = ""
             response.success, response.message = True, safe_text(f"started {self.state.tree_file}")
@@ -656,6 +734,7 @@ class BtExecutor(RosNode):
             response.success, response.message = False, "no tree loaded"
             return response
         running = sum(1 for n in self.tree.nodes if n.status is RUNNING)
+        self._say(self._finish_lines.reset(self.now_wall()))
         self.halt("by ~/stop")
         response.success, response.message = True, f"stopped; halted {running} running node(s)"
         return response
@@ -669,7 +748,7 @@ class BtExecutor(RosNode):
             return response
         problem = self.slot.start(path)
         if problem is not None:
-            self._refused([problem], problem)
+            self._refused(path, [problem], problem)
             response.success, response.message = False, safe_text(problem)
             return response
         self._loading_started(path)
@@ -682,7 +761,7 @@ class BtExecutor(RosNode):
         running = self.tree is not None and self.tree.root.status is RUNNING
         self.slot.abandon_all()  # a big load must not compete with the cancels for the GIL
         try:
-            self.halt("shutting down")
+            self.halt("for shutdown")
             if running:
                 deadline = time.monotonic() + grace
                 while time.monotonic() < deadline:

@@ -6,6 +6,7 @@ Kept apart from the node so the wording (what a person reads in
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -58,11 +59,65 @@ class ExecutorState:
     stats: TickStats
     last_result: str = ""  # "SUCCESS" / "FAILURE at path: reason" of the last finished run
     refused: str = ""  # why the last tree change was refused
-    stopped_by: str = ""
+    refused_file: str = ""  # the file that change named
+    stopped_by: str = ""  # "by ~/stop" (holds: new trees wait for ~/start too), "for shutdown"
     runs: int = 0
     error: str = ""  # what escaped the tick that ended the last run ("" when none did)
     loading: str = ""  # the tree file being loaded in the background
     waiting: str = ""  # what the first tick of a new tree waits for
+    clock_wait: str = ""  # use_sim_time is true and ROS time stands still
+    loaded_at: float = 0.0  # wall time (time.time()) the running tree was installed
+
+
+def clock_text(when: float, now: float | None = None) -> str:
+    """A wall time as a person compares it with the log: HH:MM:SS, with the date when
+    it is not today."""
+    now = time.time() if now is None else now
+    local, today = time.localtime(when), time.localtime(now)
+    same_day = local[:3] == today[:3]
+    return time.strftime("%H:%M:%S" if same_day else "%Y-%m-%d %H:%M:%S", local)
+
+
+class RepeatFilter:
+    """Identical log lines in a row (a tree that fails at once, restarted on every
+    tick): the first goes out, then at most one per ``interval`` seconds saying how
+    many came meanwhile, so the log stays readable and no repeat goes uncounted.
+    Lines are (level, text); the caller passes a steady time."""
+
+    def __init__(self, interval: float = 10.0) -> None:
+        self.interval = interval
+        self._last: tuple[str, str] | None = None
+        self._since = 0.0  # when the last line about _last went out
+        self._held = 0  # repeats of _last since then
+
+    def offer(self, level: str, text: str, now: float) -> list[tuple[str, str]]:
+        """The lines to log now for this one."""
+        if self._last == (level, text):
+            self._held += 1
+            return self.flush(now)
+        out = self.flush(now, force=True)
+        self._last, self._since, self._held = (level, text), now, 0
+        out.append((level, text))
+        return out
+
+    def flush(self, now: float, force: bool = False) -> list[tuple[str, str]]:
+        """The count of held-back repeats, once ``interval`` has passed (or ``force``)."""
+        if self._last is None or self._held == 0 or (not force and now - self._since < self.interval):
+            return []
+        level, text = self._last
+        took = now - self._since
+        span = f"{took:.0f} s" if took >= 10 else f"{took:.1f} s"
+        times = "time" if self._held == 1 else "times"
+        line = f"{text} (again {self._held} {times} in the last {span})"
+        self._since, self._held = now, 0
+        return [(level, line)]
+
+    def reset(self, now: float) -> list[tuple[str, str]]:
+        """Say what is held back and forget the line: the next one goes out whatever it is
+        (a person asked for a new run: its outcome must reach the log)."""
+        out = self.flush(now, force=True)
+        self._last = None
+        return out
 
 
 def running_paths(tree: Tree) -> list[str]:
@@ -73,16 +128,22 @@ def running_paths(tree: Tree) -> list[str]:
 def headline(tree: Tree | None, state: ExecutorState) -> tuple[bytes, str]:
     """(level, message): the one line a person reads first."""
     if tree is None:
-        why = state.refused or "no tree loaded (set the tree_file parameter)"
-        return ERROR, why
+        loading = f"; loading {state.loading}" if state.loading else ""
+        if state.refused:
+            return ERROR, f"no tree: {no_tree_reason(state)}; set tree_file to load one{loading}"
+        return ERROR, f"no tree loaded (set the tree_file parameter){loading}"
     status = tree.root.status
     suffix = f"; refused a new tree: {state.refused}" if state.refused else ""
     if state.error and not state.running:
         return ERROR, f"ERROR: {state.error} (stopped){suffix}"
+    if state.clock_wait and state.running:
+        return WARN, f"{state.clock_wait}{suffix}"
     if state.waiting and state.running:
         return WARN, f"{state.waiting}{suffix}"
+    if not state.running and state.stopped_by:
+        return WARN, f"stopped {state.stopped_by}{suffix}"
     if not state.running and status is not RUNNING and not state.last_result:
-        return WARN, f"stopped{f' ({state.stopped_by})' if state.stopped_by else ''}{suffix}"
+        return WARN, f"waiting for ~/start{suffix}"
     if status is RUNNING:
         paths = running_paths(tree)
         level = WARN if state.refused else OK
@@ -99,10 +160,18 @@ def headline(tree: Tree | None, state: ExecutorState) -> tuple[bytes, str]:
     return WARN, f"IDLE{suffix}"
 
 
+def no_tree_reason(state: ExecutorState) -> str:
+    """The "FILE refused: errors" of a node with no tree (its start-up file was refused)."""
+    prefix = f"tree_file {state.refused_file!r}: "
+    detail = state.refused[len(prefix):] if state.refused.startswith(prefix) else state.refused
+    return f"{state.refused_file} refused: {detail}" if state.refused_file else detail
+
+
 def diagnostic_values(tree: Tree | None, state: ExecutorState, node_statuses: bool) -> list[tuple[str, str]]:
     stats = state.stats
     values = [
         ("tree_file", state.tree_file),
+        ("loaded_at", clock_text(state.loaded_at) if state.loaded_at else ""),
         ("state", "running" if state.running else "stopped"),
         ("root", tree.root.status.name if tree is not None else "none"),
         ("running", ", ".join(running_paths(tree)) if tree is not None else ""),
@@ -124,6 +193,8 @@ def diagnostic_values(tree: Tree | None, state: ExecutorState, node_statuses: bo
         values.append(("loading", state.loading))
     if state.waiting:
         values.append(("waiting", state.waiting))
+    if state.clock_wait:
+        values.append(("clock", state.clock_wait))
     if tree is not None:
         for node in tree.nodes:
             for key, value in node.extra_status().items():
@@ -146,8 +217,12 @@ def snapshot(tree: Tree | None, state: ExecutorState, statuses: dict[str, Status
         "state": "running" if state.running else "stopped",
         "last_result": state.last_result,
         "refused": state.refused,
+        "refused_file": state.refused_file,
         "error": state.error,
         "loading": state.loading,
+        "stopped_by": state.stopped_by,
+        "clock_wait": state.clock_wait,
+        "loaded_at": state.loaded_at or None,  # wall time (s since the epoch) the tree was installed
     }
     if tree is not None:
         doc.update(tree.snapshot(statuses))
