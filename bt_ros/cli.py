@@ -1,4 +1,6 @@
-"""The ``bt_ros`` command: validate, show, draw and dry-run tree files without ROS."""
+"""The ``bt_ros`` command: validate, show, draw and dry-run tree files without ROS; watch
+and control running executors without the ``ros2`` CLI (list, status, start, stop,
+reload, load)."""
 from __future__ import annotations
 
 import argparse
@@ -151,13 +153,33 @@ def cmd_tick(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from bt_ros.demo import run_demo
 
-    return run_demo(headless=args.headless, speed=args.speed, timeout=args.timeout, tree=args.tree)
+    return run_demo(headless=args.headless, speed=args.speed, timeout=args.timeout, tree=args.tree,
+                    keep_logs=args.keep_logs)
 
 
 def cmd_watch(args: argparse.Namespace) -> int:
     from bt_ros.watch import watch
 
     return watch(args.node, once=args.once, discovery_timeout=args.discovery_timeout)
+
+
+def cmd_control(args: argparse.Namespace) -> int:
+    """list, status, start, stop, reload, load: one line on stderr for anything that goes wrong."""
+    from bt_ros import control
+
+    try:
+        if args.command == "list":
+            return control.list_executors(timeout=args.timeout)
+        if args.command == "status":
+            return control.status(args.node, follow=args.follow, every_value=args.all, timeout=args.timeout)
+        if args.command == "reload":
+            return control.reload(args.node, timeout=args.timeout)
+        if args.command == "load":
+            return control.load(args.node, args.file, timeout=args.timeout)
+        return control.trigger(args.command, args.node, timeout=args.timeout)
+    except control.ControlError as exc:
+        print(f"bt_ros {args.command}: {exc}", file=sys.stderr)
+        return exc.code
 
 
 def cmd_render(args: argparse.Namespace) -> int:
@@ -189,7 +211,7 @@ def cmd_render(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="bt_ros",
-        description="Validate, show, draw and dry-run bt_ros behavior-tree files.",
+        description="Validate, show, draw and dry-run bt_ros behavior-tree files; watch and control running executors.",
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -233,6 +255,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, default=1.0, help="simulation speed-up (default 1)")
     p.add_argument("--timeout", type=float, default=180.0, help="give up after this many seconds")
     p.add_argument("--tree", default="package://bt_ros/trees/demo.yaml", help="the tree to run")
+    p.add_argument("--keep-logs", action="store_true", help="keep the simulator's and executor's logs (says where)")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("watch", help="live view of a running executor (its ~/tree topic)")
@@ -241,6 +264,43 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--discovery-timeout", type=float, default=8.0, metavar="S",
                    help="how long at most to look for executors when NODE is not given (default 8 s)")
     p.set_defaults(func=cmd_watch)
+
+    def timeout_option(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--timeout", type=_positive_float, default=10.0, metavar="S",
+                       help="give up after S seconds: finding the node, its answer, the load (default 10)")
+
+    node_help = "executor node name, e.g. /bt_executor (default: the only one running)"
+    p = sub.add_parser("list", help="list the executors on this ROS domain: name, root status, state, tree file",
+                       description="List the executors on this ROS domain (found by their ~/tree topics; "
+                       "discovery takes a few seconds). Exit 1 when there is none.")
+    timeout_option(p)
+    p.set_defaults(func=cmd_control)
+
+    p = sub.add_parser("status", help="an executor's /diagnostics report (level, message, values)",
+                       description="Print an executor's latest /diagnostics report: level, message and its values "
+                       "(like ros2 topic echo /diagnostics, for one executor).")
+    p.add_argument("node", nargs="?", metavar="NODE", help=node_help)
+    p.add_argument("--follow", "-f", action="store_true", help="print each changed report until Ctrl-C")
+    p.add_argument("--all", action="store_true", help="every value, node statuses included")
+    timeout_option(p)
+    p.set_defaults(func=cmd_control)
+
+    for verb, text in (("start", "start (or resume) ticking: calls NODE/start"),
+                       ("stop", "halt the tree (goals cancelled) and stop ticking: calls NODE/stop"),
+                       ("reload", "re-read tree_file (after editing it) and wait for the outcome: calls NODE/reload")):
+        p = sub.add_parser(verb, help=text, description=text + ". Exit 0 on success, 1 when the executor says no, "
+                           "2 when it cannot be found or does not answer in time.")
+        p.add_argument("node", nargs="?", metavar="NODE", help=node_help)
+        timeout_option(p)
+        p.set_defaults(func=cmd_control)
+
+    p = sub.add_parser("load", help="load another tree file into a running executor and wait for the outcome",
+                       description="Set NODE's tree_file parameter to FILE (made absolute) and wait until the tree "
+                       "is loaded (exit 0: 'loaded FILE (N nodes)') or refused (exit 1, with the reason).")
+    p.add_argument("node", nargs="?", metavar="NODE", help=node_help + "; may be left out with FILE alone")
+    p.add_argument("file", metavar="FILE", help="tree file (a path, or package://PKG/path)")
+    timeout_option(p)
+    p.set_defaults(func=cmd_control)
 
     p = sub.add_parser("schema", help="print the JSON Schema of tree files (for editors)")
     p.add_argument("-o", "--output", metavar="FILE", help="write to FILE instead of stdout")
@@ -253,6 +313,13 @@ def _positive_int(text: str) -> int:
     value = int(text)
     if value < 1:
         raise argparse.ArgumentTypeError("must be at least 1")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError("must be a number > 0")
     return value
 
 

@@ -8,7 +8,6 @@ place with colours; otherwise it prints a plain snapshot on every change.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import sys
 import time
@@ -16,10 +15,9 @@ from typing import Any, Callable, TextIO
 
 from bt_ros.display import render_lines
 
-#: Seconds ``bt_ros watch`` without NODE looks for executors before it picks one.
-MIN_DISCOVERY = 3.5  # Fast DDS re-announces participants every ~3 s after its first burst
-#: ...and until the list of executors has not changed for this long.
-STABLE_DISCOVERY = 3.0
+#: Seconds without a snapshot before watch says what it waits for (discovery of a named
+#: executor usually takes well under this).
+WAITING_NOTE_AFTER = 1.5
 
 RESET, BOLD, DIM = "\x1b[0m", "\x1b[1m", "\x1b[2m"
 COLOURS = {"RUNNING": "\x1b[33m", "SUCCESS": "\x1b[32m", "FAILURE": "\x1b[31m", "IDLE": "\x1b[90m"}
@@ -93,6 +91,14 @@ class Screen:
             self.out.write(render_snapshot(doc, colour=False) + tail + "\n\n")
         self.out.flush()
 
+    def note(self, lines: list[str]) -> None:
+        """Say what the view is waiting for (on the screen when live, else on stderr)."""
+        if self.live:
+            self.out.write("\x1b[H\x1b[2J" + "\n".join(lines) + "\n")
+            self.out.flush()
+        else:
+            print("\n".join(lines), file=sys.stderr, flush=True)
+
     def close(self) -> None:
         if self.live:
             self.out.write("\x1b[?25h\x1b[?1049l")
@@ -100,85 +106,73 @@ class Screen:
             self.live = False
 
 
-def find_executors(node: Any) -> list[str]:
-    """Fully qualified names of nodes that publish a ``~/tree`` snapshot topic."""
-    found = []
-    for name, types in node.get_topic_names_and_types():
-        if name.endswith("/tree") and "std_msgs/msg/String" in types:
-            owner = name[: -len("/tree")] or "/"
-            if any(True for _ in node.get_publishers_info_by_topic(name)):
-                found.append(owner)
-    return sorted(set(found))
-
-
 def watch(target: str | None, once: bool = False, discovery_timeout: float = 3.0,
           out: TextIO = sys.stdout, live: bool | None = None,
           until: Callable[[dict[str, Any]], bool] | None = None, timeout: float | None = None) -> int:
-    """Follow one executor's snapshots; returns an exit status."""
-    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
+    """Follow one executor's snapshots; returns an exit status.
+
+    SIGINT and SIGTERM end it cleanly (exit 0) even when it was started with SIGINT
+    ignored, as bash starts background jobs (``bt_ros watch &``).
+    """
     from std_msgs.msg import String
 
-    from bt_ros.ros.process import close
+    from bt_ros.control import Session, qualified, settle
+    from bt_ros.ros.process import StopOnSignal
     from bt_ros.ros.qos import latched_profile
 
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    node = rclpy.create_node(f"bt_ros_watch_{os.getpid()}")
-    executor = SingleThreadedExecutor()
-    executor.add_node(node)
     screen: Screen | None = None
-    try:
-        if target is None:
-            # Discovery trickles in (a new participant may learn of another only at its next
-            # announcement, every ~3 s): look for at least MIN_DISCOVERY s, then until the
-            # list has been stable for STABLE_DISCOVERY s, at most discovery_timeout s.
-            started = time.monotonic()
-            deadline = started + max(discovery_timeout, MIN_DISCOVERY)
-            found: list[str] = []
-            stable_since = started
-            while time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.1)
-                now_found = find_executors(node)
-                now = time.monotonic()
-                if now_found != found:
-                    found, stable_since = now_found, now
-                elif found and now - started >= MIN_DISCOVERY and now - stable_since >= STABLE_DISCOVERY:
-                    break
-            if not found:
-                print(f"no bt_executor found within {discovery_timeout:g} s (looked for */tree topics); "
-                      "is one running on this ROS_DOMAIN_ID?", file=sys.stderr)
-                return 1
-            if len(found) > 1:
-                print("several executors are running; name one:\n" + "\n".join(f"  bt_ros watch {f}" for f in found))
-                return 2
-            target = found[0]
-        topic = target.rstrip("/") + "/tree"
-        latest: list[dict[str, Any]] = []
-
-        def on_msg(msg: String) -> None:
-            try:
-                latest.append(json.loads(msg.data))
-            except ValueError:
-                pass
-
-        latched = latched_profile()
-        node.create_subscription(String, topic, on_msg, latched)
-        screen = Screen(out, live)
-        end = None if timeout is None else time.monotonic() + timeout
-        while end is None or time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.1)
-            if latest:
-                doc = latest[-1]
-                latest.clear()
-                screen.show(doc)
-                if once or (until is not None and until(doc)):
+    with StopOnSignal() as stop, Session("bt_ros_watch") as session:
+        try:
+            if target is None:
+                found = settle(session.executors, session.spin, discovery_timeout, stopped=lambda: stop.requested)
+                if stop.requested:
                     return 0
-        return 0 if end is None else 3
-    except KeyboardInterrupt:
-        return 0
-    finally:
-        if screen is not None:
-            screen.close()
-        close(executor, node)
+                if not found:
+                    print(f"no bt_executor found within {discovery_timeout:g} s (looked for */tree topics); "
+                          "is one running on this ROS_DOMAIN_ID?", file=sys.stderr)
+                    return 1
+                if len(found) > 1:
+                    print("several executors are running; name one:\n" + "\n".join(f"  bt_ros watch {f}" for f in found))
+                    return 2
+                target = found[0]
+            target = qualified(target)
+            topic = target.rstrip("/") + "/tree"
+            latest: list[dict[str, Any]] = []
+
+            def on_msg(msg: String) -> None:
+                try:
+                    latest.append(json.loads(msg.data))
+                except ValueError:
+                    pass
+
+            session.node.create_subscription(String, topic, on_msg, latched_profile())
+            screen = Screen(out, live)
+            started = time.monotonic()
+            end = None if timeout is None else started + timeout
+            said: list[str] | None = None
+            shown = False
+            while not stop.requested and (end is None or time.monotonic() < end):
+                session.spin(0.1)
+                if latest:
+                    doc = latest[-1]
+                    latest.clear()
+                    screen.show(doc)
+                    shown = True
+                    if once or (until is not None and until(doc)):
+                        return 0
+                elif not shown and time.monotonic() - started >= WAITING_NOTE_AFTER:
+                    seen = session.executors()
+                    note = [f"waiting for {topic}" + ("" if target in seen else " (no such executor seen yet)")]
+                    if target not in seen and seen:
+                        note.append(f"executors seen: {', '.join(seen)}")
+                    if note != said:
+                        said = note
+                        screen.note(note)
+            if stop.requested:
+                return 0
+            return 0 if end is None else 3
+        except KeyboardInterrupt:
+            return 0
+        finally:
+            if screen is not None:
+                screen.close()
