@@ -760,6 +760,7 @@ class BtExecutor(RosNode):
         """Halt the tree, then keep spinning briefly so cancel requests go out and answers come in."""
         running = self.tree is not None and self.tree.root.status is RUNNING
         self.slot.abandon_all()  # a big load must not compete with the cancels for the GIL
+        self._say(self._finish_lines.reset(self.now_wall()))  # repeats still held back
         try:
             self.halt("for shutdown")
             if running:
