@@ -300,7 +300,7 @@ def trigger(verb: str, target: str | None, timeout: float = 10.0) -> int:
     return EXIT_OK if response.success else EXIT_FAILED
 
 
-def _outcome(docs: list[dict[str, Any]], start: int, path: str | None) -> tuple[bool, str, str] | None:
+def _outcome(docs: list[dict[str, Any]], start: int, path: str | None, node: str = "NODE") -> tuple[bool, str, str] | None:
     """(loaded?, what to print, path) once the snapshots after ``docs[start]`` show how the load ended.
 
     The executor publishes a snapshot with ``loading`` = the file as the load starts, then
@@ -335,13 +335,17 @@ def _outcome(docs: list[dict[str, Any]], start: int, path: str | None) -> tuple[
         candidate = False
         fresh = stale_loaded_at is None or doc.get("loaded_at") != stale_loaded_at  # a new install, if it says
         if doc.get("tree_file") == path and not refused and fresh:
-            return True, f"loaded {path} ({count_nodes(doc.get('root'))} nodes)", path
+            text = f"loaded {path} ({count_nodes(doc.get('root'))} nodes)"
+            if doc.get("state") == "stopped":  # autostart off, or held after ~/stop: say how to run it
+                by = f" {doc['stopped_by']}" if doc.get("stopped_by") else ""
+                text += f"; stopped{by}: 'bt_ros start {node}' runs it"
+            return True, text, path
     return None
 
 
-def _await_load(s: Session, docs: list[dict[str, Any]], start: int, path: str | None, deadline: float,
+def _await_load(s: Session, name: str, docs: list[dict[str, Any]], start: int, path: str | None, deadline: float,
                 timeout: float) -> int:
-    result = s.spin_until(lambda: _outcome(docs, start, path), deadline)
+    result = s.spin_until(lambda: _outcome(docs, start, path, name), deadline)
     if result is None:
         shown = path or "the tree file"
         raise ControlError(f"no outcome of loading {shown} within {timeout:g} s (still loading?)")
@@ -371,7 +375,7 @@ def reload(target: str | None, timeout: float = 10.0) -> int:
             print(response.message, file=sys.stderr)
             return EXIT_FAILED
         print(response.message)
-        return _await_load(s, docs, start, None, deadline, timeout)
+        return _await_load(s, name, docs, start, None, deadline, timeout)
 
 
 def load(target: str | None, file: str, timeout: float = 10.0) -> int:
@@ -391,4 +395,4 @@ def load(target: str | None, file: str, timeout: float = 10.0) -> int:
         if result is None or not result.successful:
             print(result.reason if result is not None else f"{name} set no parameter", file=sys.stderr)
             return EXIT_FAILED
-        return _await_load(s, docs, start, path, deadline, timeout)
+        return _await_load(s, name, docs, start, path, deadline, timeout)

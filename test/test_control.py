@@ -171,10 +171,14 @@ def test_stop_halts_the_tree_and_start_runs_it_again(executor, trees):
     lines = status_of()
     assert lines[0].startswith(f"{NAME}  WARN  stopped")
     assert "  state: stopped" in lines and "  root: IDLE" in lines
+    held = run("load", NAME, str(trees / "good.yaml"))  # a stopped executor stays stopped with a new tree
+    assert held.returncode == 0, held.stderr
+    assert held.stdout.strip() == f"loaded {trees / 'good.yaml'} (3 nodes); stopped by ~/stop: 'bt_ros start {NAME}' runs it"
     started = run("start", NAME)
     assert started.returncode == 0, started.stderr
-    assert started.stdout.strip() == f"started {trees / 'long.yaml'}"
-    assert status_of()[0] == f"{NAME}  OK  RUNNING: main/long_wait"
+    assert started.stdout.strip() == f"started {trees / 'good.yaml'}"
+    assert status_of()[0] == f"{NAME}  OK  RUNNING: other/a"
+    assert run("load", NAME, str(trees / "long.yaml")).returncode == 0
 
 
 def test_status_follow_prints_each_change_and_ends_on_sigint_in_the_background(executor):
