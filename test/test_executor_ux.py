@@ -123,6 +123,7 @@ def test_sim_time_without_clock_says_waiting_for_clock_also_when_the_clock_stops
         assert re.fullmatch(r"waiting for /clock \(use_sim_time is true; ROS time has not moved for \d+ s\)",
                             stalled.message), stalled.message
         ticks = int(values(stalled)["ticks"])
+        assert values(stalled)["achieved_rate_hz"] == "0.00"  # not the rate from before the pause
         peer.spin(0.6)
         assert int(values(diags[-1])["ticks"]) == ticks  # nothing ticks while ROS time stands still
         assert diags[-1].message.startswith("waiting for /clock")  # still said, every status_period

@@ -45,6 +45,8 @@ class TickStats:
         elapsed = now - self.window_start
         if elapsed > 0:
             self.achieved_hz = self.window_ticks / elapsed
+        elif self.window_ticks == 0:  # ROS time stands still (use_sim_time, no /clock): nothing ticks
+            self.achieved_hz = 0.0
         self.window_start, self.window_ticks = now, 0
 
 
