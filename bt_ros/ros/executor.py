@@ -656,7 +656,6 @@ class BtExecutor(RosNode):
             if first:
                 self._log.warning(f"{self.state.clock_wait}: the tree ticks on ROS time, so it waits")
 
-
     def publish_status(self, force: bool = False) -> None:
         """Publish /diagnostics (on change, or ``force``) and ~/tree; never raises (a
         plugin's details() or unencodable text must not stop the tree)."""
