@@ -784,7 +784,7 @@ TREE may be a path or package://PKG/path. Parameters (ros2 param describe shows 
   early_ticks (true), early_tick_min_interval (0.002), tree_topic_period (0.1),
   diagnostics_node_statuses (true), startup_timeout (5.0), executor (single|events), use_sim_time
 Publishes /diagnostics and ~/tree; services ~/start, ~/stop, ~/reload (std_srvs/Trigger).
-Watch it with: ros2 topic echo /diagnostics, or bt_ros watch"""
+Watch and control it with: bt_ros status / bt_ros watch / bt_ros stop|start|reload|load (or ros2 topic echo /diagnostics)"""
 
 
 def make_executor(node: BtExecutor) -> Any:
