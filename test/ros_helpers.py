@@ -7,6 +7,10 @@ DDS stays on localhost and on this run's domain (see conftest.py).
 from __future__ import annotations
 
 import os
+import shutil
+import signal
+import subprocess
+import sys
 import tempfile
 import textwrap
 import time
@@ -16,8 +20,49 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile
 
 from bt_ros.ros.executor import BtExecutor
+
+#: The installed console script, as users run it.
+BT_EXECUTOR = shutil.which("bt_executor") or os.path.join(os.path.dirname(sys.executable), "bt_executor")
+#: How tools subscribe to an executor's latched ~/tree.
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class ExecutorProcess:
+    """bt_executor as a subprocess, as users run it (it inherits the whole environment:
+    the ROS wheels re-exec Python with their library path), its output in a file."""
+
+    def __init__(self, log_dir: str, tree_path: str, *ros_args: str) -> None:
+        self.log_path = os.path.join(log_dir, f"executor-{time.monotonic_ns()}.log")
+        self.log = open(self.log_path, "w")
+        self.proc = subprocess.Popen([BT_EXECUTOR, "--ros-args", "-p", f"tree_file:={tree_path}", *ros_args],
+                                     stdout=self.log, stderr=subprocess.STDOUT, env=os.environ.copy())
+        #: How long the last stop() took to see the process exit.
+        self.stop_seconds = 0.0
+
+    def output(self) -> str:
+        if not self.log.closed:
+            self.log.flush()
+        with open(self.log_path) as f:
+            return f.read()
+
+    def stop(self, sig: int = signal.SIGINT, timeout: float = 15.0) -> int:
+        """Send ``sig`` and wait for the exit status; SIGKILL and fail after ``timeout``."""
+        started = time.monotonic()
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        try:
+            code = self.proc.wait(timeout=timeout)
+            self.stop_seconds = time.monotonic() - started
+            return code
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait(timeout=5)
+            raise AssertionError(f"bt_executor did not exit within {timeout} s of signal {sig}:\n" + self.output()) from None
+        finally:
+            self.log.close()
 
 
 def destroy_waitables(node) -> None:

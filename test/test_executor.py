@@ -4,10 +4,8 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import subprocess
-import sys
 import textwrap
 import time
 
@@ -17,15 +15,11 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import DescribeParameters, GetParameters, SetParameters
 from rclpy.action import ActionServer, CancelResponse
-from rclpy.qos import DurabilityPolicy, QoSProfile
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 from test_msgs.action import Fibonacci
 
-from ros_helpers import Peer
-
-BT_EXECUTOR = shutil.which("bt_executor") or os.path.join(os.path.dirname(sys.executable), "bt_executor")
-LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+from ros_helpers import BT_EXECUTOR, LATCHED, ExecutorProcess, Peer
 
 TALKER = """
 blackboard: {n: 0}
@@ -59,31 +53,13 @@ def write_tree(tmp_path):
     return write
 
 
-class Executor:
+class Executor(ExecutorProcess):
     """A bt_executor subprocess; stopped with SIGINT (and checked) at the end."""
 
     def __init__(self, tree_path: str, *ros_args: str, log_dir: str) -> None:
-        self.log_path = os.path.join(log_dir, f"executor-{time.monotonic_ns()}.log")
-        self.log = open(self.log_path, "w")
-        args = [BT_EXECUTOR, "--ros-args", "-p", f"tree_file:={tree_path}", *ros_args]
-        self.proc = subprocess.Popen(args, stdout=self.log, stderr=subprocess.STDOUT, env=os.environ.copy())
+        super().__init__(log_dir, tree_path, *ros_args)
 
-    def output(self) -> str:
-        self.log.flush()
-        with open(self.log_path) as f:
-            return f.read()
-
-    def interrupt(self, timeout: float = 15.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-        try:
-            return self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait(timeout=5)
-            raise AssertionError("bt_executor did not exit within 15 s of SIGINT:\n" + self.output()) from None
-        finally:
-            self.log.close()
+    interrupt = ExecutorProcess.stop
 
 
 @pytest.fixture()

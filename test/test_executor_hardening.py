@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -20,16 +19,12 @@ from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from bt_ros import RUNNING
 
-from ros_helpers import PatientServer, Peer, RosHarness
-
-BT_EXECUTOR = shutil.which("bt_executor") or os.path.join(os.path.dirname(sys.executable), "bt_executor")
-LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+from ros_helpers import BT_EXECUTOR, LATCHED, ExecutorProcess, PatientServer, Peer, RosHarness
 
 GOAL_TREE = """
 root:
@@ -49,32 +44,14 @@ def big_machine(states: int = 10_000) -> str:
     return "\n".join(lines) + "\n"
 
 
-class Subprocess:
-    """bt_executor as users run it (inherits the whole environment)."""
+class Subprocess(ExecutorProcess):
+    """The executor subprocess, stopped with SIGTERM by default; stop() also says how long it took."""
 
     def __init__(self, tmp_path, tree_path: str, *ros_args: str) -> None:
-        self.log_path = str(tmp_path / f"executor-{time.monotonic_ns()}.log")
-        self.log = open(self.log_path, "w")
-        self.proc = subprocess.Popen([BT_EXECUTOR, "--ros-args", "-p", f"tree_file:={tree_path}", *ros_args],
-                                     stdout=self.log, stderr=subprocess.STDOUT, env=os.environ.copy())
+        super().__init__(str(tmp_path), tree_path, *ros_args)
 
-    def output(self) -> str:
-        self.log.flush()
-        with open(self.log_path) as f:
-            return f.read()
-
-    def stop(self, sig: int = signal.SIGTERM, timeout: float = 5.0) -> tuple[int, float]:
-        started = time.monotonic()
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-        try:
-            return self.proc.wait(timeout=timeout), time.monotonic() - started
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait(timeout=5)
-            raise AssertionError(f"bt_executor did not exit within {timeout} s:\n" + self.output()) from None
-        finally:
-            self.log.close()
+    def stop(self, sig: int = signal.SIGTERM, timeout: float = 5.0) -> tuple[int, float]:  # type: ignore[override]
+        return super().stop(sig, timeout), self.stop_seconds
 
 
 @pytest.fixture()

@@ -6,30 +6,22 @@ nodes, real subprocesses of the console script, real DDS on localhost."""
 from __future__ import annotations
 
 import json
-import os
 import re
-import shutil
-import signal
-import subprocess
-import sys
 import textwrap
 import time
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from bt_ros.ros.status_report import RepeatFilter, clock_text
 
-from ros_helpers import PatientServer, Peer, RosHarness
+from ros_helpers import LATCHED, ExecutorProcess, PatientServer, Peer, RosHarness
 
-BT_EXECUTOR = shutil.which("bt_executor") or os.path.join(os.path.dirname(sys.executable), "bt_executor")
 WARN, ERROR = b"\x01", b"\x02"
-LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 GOAL_TREE = """
 root:
@@ -40,32 +32,8 @@ root:
 """
 
 
-class Subprocess:
-    """bt_executor as users run it (inherits the whole environment), output in a file."""
-
-    def __init__(self, tmp_path, tree_path: str, *ros_args: str) -> None:
-        self.log_path = str(tmp_path / f"executor-{time.monotonic_ns()}.log")
-        self.log = open(self.log_path, "w")
-        self.proc = subprocess.Popen([BT_EXECUTOR, "--ros-args", "-p", f"tree_file:={tree_path}", *ros_args],
-                                     stdout=self.log, stderr=subprocess.STDOUT, env=os.environ.copy())
-
-    def output(self) -> str:
-        if not self.log.closed:
-            self.log.flush()
-        with open(self.log_path) as f:
-            return f.read()
-
-    def stop(self, timeout: float = 10.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-        try:
-            return self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait(timeout=5)
-            raise AssertionError("bt_executor did not exit after SIGINT:\n" + self.output()) from None
-        finally:
-            self.log.close()
+def Subprocess(tmp_path, tree_path: str, *ros_args: str) -> ExecutorProcess:
+    return ExecutorProcess(str(tmp_path), tree_path, *ros_args)
 
 
 @pytest.fixture()

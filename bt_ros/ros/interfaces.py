@@ -35,10 +35,13 @@ import rosidl_parser.definition as idl
 
 from bt_ros.suggest import did_you_mean
 
+numpy: Any
 try:  # the generated classes store fixed-size numeric arrays as numpy arrays
-    import numpy
+    import numpy as _numpy
+
+    numpy = _numpy
 except ImportError:  # pragma: no cover - numpy comes with every ROS 2 Python install
-    numpy = None  # type: ignore[assignment]
+    numpy = None
 
 __all__ = [
     "FieldInfo",

@@ -65,7 +65,24 @@ def _judged(node: Node, status: Any, hook: str) -> Status:
     return FAILURE
 
 
-class ActionLeaf(ActionClientLeaf):
+class _PluginHooks:
+    """What both plugin bases add to their client leaf: declared writes and the blackboard."""
+
+    #: Blackboard keys the hooks write (for the loader's read-before-write checks).
+    WRITES: ClassVar[frozenset[str]] = frozenset()
+    bb: Any
+
+    @classmethod
+    def writes(cls, values: dict[str, Any]) -> set[str]:
+        return set(cls.WRITES)
+
+    @property
+    def blackboard(self) -> Any:
+        """The tree's blackboard (``get``/``set``), for hooks that are not handed it."""
+        return self.bb
+
+
+class ActionLeaf(_PluginHooks, ActionClientLeaf):
     """A leaf that sends one goal per activation and judges its result.
 
     Set ``ACTION_TYPE`` (a class or ``"pkg/action/Name"``) and ``ACTION_NAME`` (or
@@ -83,8 +100,6 @@ class ActionLeaf(ActionClientLeaf):
     TIMEOUT: ClassVar[float] = 600.0
     ACK_TIMEOUT: ClassVar[float] = 5.0
     WAIT_TIMEOUT: ClassVar[float] = 5.0
-    #: Blackboard keys the hooks write (for the loader's read-before-write checks).
-    WRITES: ClassVar[frozenset[str]] = frozenset()
     LOCALS: ClassVar[frozenset[str]] = frozenset()
     FIELDS = (
         Field("ros_action", STRING, "Action server name (default: the class's ACTION_NAME)."),
@@ -109,15 +124,6 @@ class ActionLeaf(ActionClientLeaf):
     @classmethod
     def check(cls, values: dict[str, Any], n_children: int) -> list:
         return _check(cls, values, "ros_action", cls.ACTION_NAME, cls.ACTION_TYPE, "action", "ACTION_TYPE")
-
-    @classmethod
-    def writes(cls, values: dict[str, Any]) -> set[str]:
-        return set(cls.WRITES)
-
-    @property
-    def blackboard(self) -> Any:
-        """The tree's blackboard (``get``/``set``), for hooks other than make_goal."""
-        return self.bb
 
     # -- hooks for subclasses ---------------------------------------------------------
     def make_goal(self, blackboard: Any) -> Any:
@@ -156,7 +162,7 @@ class ActionLeaf(ActionClientLeaf):
         return FAILURE
 
 
-class ServiceLeaf(ServiceClientLeaf):
+class ServiceLeaf(_PluginHooks, ServiceClientLeaf):
     """A leaf that makes one service call per activation and judges the response.
 
     Set ``SERVICE_TYPE`` (a class or ``"pkg/srv/Name"``) and ``SERVICE_NAME`` (or
@@ -171,7 +177,6 @@ class ServiceLeaf(ServiceClientLeaf):
     SERVICE_NAME: ClassVar[str | None] = None
     TIMEOUT: ClassVar[float] = 30.0
     WAIT_TIMEOUT: ClassVar[float] = 5.0
-    WRITES: ClassVar[frozenset[str]] = frozenset()
     LOCALS: ClassVar[frozenset[str]] = frozenset()
     FIELDS = (
         Field("service", STRING, "Service name (default: the class's SERVICE_NAME)."),
@@ -192,15 +197,6 @@ class ServiceLeaf(ServiceClientLeaf):
     @classmethod
     def check(cls, values: dict[str, Any], n_children: int) -> list:
         return _check(cls, values, "service", cls.SERVICE_NAME, cls.SERVICE_TYPE, "srv", "SERVICE_TYPE")
-
-    @classmethod
-    def writes(cls, values: dict[str, Any]) -> set[str]:
-        return set(cls.WRITES)
-
-    @property
-    def blackboard(self) -> Any:
-        """The tree's blackboard (``get``/``set``), for hooks other than make_request."""
-        return self.bb
 
     # -- hooks for subclasses ---------------------------------------------------------
     def make_request(self, blackboard: Any) -> Any:
