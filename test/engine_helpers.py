@@ -230,3 +230,19 @@ def programmatic(root: bt_ros.Node, clock: ManualClock | None = None) -> Harness
 
 def names(nodes: Iterable[bt_ros.Node]) -> list[str]:
     return [n.name for n in nodes]
+
+
+def install_distribution(where: Any, name: str, modules: dict[str, str], entry_points: dict[str, str]) -> None:
+    """Write a real (tiny) installed distribution into the folder ``where``: the modules and
+    a ``*.dist-info`` with entry_points.txt for the ``bt_ros.leaves`` group, which
+    importlib.metadata finds exactly as it finds pip-installed packages once ``where`` is
+    on sys.path (the caller prepends it, e.g. with monkeypatch.syspath_prepend)."""
+    from bt_ros.registry import ENTRY_POINT_GROUP
+
+    for module, source in modules.items():
+        (where / f"{module}.py").write_text(source)
+    info = where / f"{name.replace('-', '_')}-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: 1.0\n")
+    lines = "".join(f"{key} = {value}\n" for key, value in entry_points.items())
+    (info / "entry_points.txt").write_text(f"[{ENTRY_POINT_GROUP}]\n{lines}")

@@ -7,12 +7,13 @@ exactly as it finds pip-installed packages.
 from __future__ import annotations
 
 import sys
-import textwrap
 
 import pytest
 
 from bt_ros import RUNNING, SUCCESS, ManualClock, TreeLoadError, load_string
-from bt_ros.registry import ENTRY_POINT_GROUP, Registry, RegistryError, builtin_classes
+from bt_ros.registry import Registry, RegistryError, builtin_classes
+
+from engine_helpers import install_distribution
 
 PLUGIN = '''
 from bt_ros import Field, Leaf, RUNNING, SUCCESS
@@ -51,16 +52,8 @@ KINDS = [Beep]
 
 @pytest.fixture()
 def plugin_path(tmp_path, monkeypatch):
-    (tmp_path / "my_leaves.py").write_text(PLUGIN)
-    info = tmp_path / "my_leaves-1.0.dist-info"
-    info.mkdir()
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: my-leaves\nVersion: 1.0\n")
-    (info / "entry_points.txt").write_text(textwrap.dedent(f"""
-        [{ENTRY_POINT_GROUP}]
-        blink = my_leaves:Blink
-        more = my_leaves:KINDS
-        broken = my_leaves:DoesNotExist
-    """))
+    install_distribution(tmp_path, "my-leaves", {"my_leaves": PLUGIN}, {
+        "blink": "my_leaves:Blink", "more": "my_leaves:KINDS", "broken": "my_leaves:DoesNotExist"})
     monkeypatch.syspath_prepend(str(tmp_path))
     yield tmp_path
     sys.modules.pop("my_leaves", None)

@@ -10,7 +10,6 @@ from __future__ import annotations
 import os
 import re
 import sys
-import textwrap
 import time
 
 import pytest
@@ -19,11 +18,11 @@ from test_ros_leaves import FibServer, fib
 
 import bt_ros.registry
 from bt_ros import TreeLoadError, load_string
-from bt_ros.registry import ENTRY_POINT_GROUP
 from bt_ros.ros.leaves import GoalPhase
 from bt_ros.status import FAILURE, IDLE, SUCCESS
 
 from conftest import REPO
+from engine_helpers import install_distribution
 from ros_helpers import RosHarness
 
 PLUGIN = '''
@@ -97,18 +96,9 @@ with open(os.path.join(REPO, "README.md"), encoding="utf-8") as _readme:
 
 @pytest.fixture()
 def plugin(tmp_path, monkeypatch):
-    (tmp_path / "my_ros_leaves.py").write_text(PLUGIN)
-    (tmp_path / "readme_example.py").write_text(README_EXAMPLE)
-    info = tmp_path / "my_ros_leaves-1.0.dist-info"
-    info.mkdir()
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: my-ros-leaves\nVersion: 1.0\n")
-    (info / "entry_points.txt").write_text(textwrap.dedent(f"""
-        [{ENTRY_POINT_GROUP}]
-        fib = my_ros_leaves:Fib
-        switch = my_ros_leaves:Switch
-        unknown_action = my_ros_leaves:Unknown
-        fibonacci = readme_example:Fibonacci
-    """))
+    install_distribution(tmp_path, "my-ros-leaves", {"my_ros_leaves": PLUGIN, "readme_example": README_EXAMPLE}, {
+        "fib": "my_ros_leaves:Fib", "switch": "my_ros_leaves:Switch",
+        "unknown_action": "my_ros_leaves:Unknown", "fibonacci": "readme_example:Fibonacci"})
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.setattr(bt_ros.registry, "_default", None)  # rebuilt with this distribution
     yield sys.modules.setdefault("my_ros_leaves", __import__("my_ros_leaves"))

@@ -18,9 +18,11 @@ import pytest
 
 from bt_ros import FAILURE, RUNNING, SUCCESS, Leaf, ManualClock, Node, TreeLoadError, load_string
 from bt_ros.fields import NUMBER, Field
-from bt_ros.registry import ENTRY_POINT_GROUP, Registry, RegistryError, builtin_kinds, default_registry
+from bt_ros.registry import Registry, RegistryError, builtin_kinds, default_registry
 from bt_ros.spec import Category, NodeKind, Problem, spec_of
 from bt_ros.status import Status
+
+from engine_helpers import install_distribution
 
 
 def _builtins() -> Registry:
@@ -216,15 +218,8 @@ KINDS = (FLAKY_SPEC, NOT_A_LEAF)
 
 @pytest.fixture()
 def spec_plugin(tmp_path, monkeypatch):
-    (tmp_path / "spec_leaves.py").write_text(PLUGIN)
-    info = tmp_path / "spec_leaves-1.0.dist-info"
-    info.mkdir()
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: spec-leaves\nVersion: 1.0\n")
-    (info / "entry_points.txt").write_text(textwrap.dedent(f"""
-        [{ENTRY_POINT_GROUP}]
-        cls = spec_leaves:Flaky
-        specs = spec_leaves:KINDS
-    """))
+    install_distribution(tmp_path, "spec-leaves", {"spec_leaves": PLUGIN},
+                         {"cls": "spec_leaves:Flaky", "specs": "spec_leaves:KINDS"})
     monkeypatch.syspath_prepend(str(tmp_path))
     yield tmp_path
     sys.modules.pop("spec_leaves", None)
