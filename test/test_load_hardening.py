@@ -415,10 +415,13 @@ def test_hardening_cli_validate_refuses_every_hostile_file_within_the_bounds(tmp
         start = time.monotonic()
         proc = subprocess.run(
             [sys.executable, "-c",
-             "import resource, sys\n"
+             # VmHWM is this process image's own peak RSS; getrusage's ru_maxrss would also
+             # count the pytest process it was forked from (Linux keeps maxrss across exec).
+             "import sys\n"
              "from bt_ros.cli import main\n"
              "code = main(sys.argv[1:])\n"
-             "print('MAXRSS', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)\n"
+             "hwm = next(line.split()[1] for line in open('/proc/self/status') if line.startswith('VmHWM:'))\n"
+             "print('MAXRSS', hwm, file=sys.stderr)\n"
              "sys.exit(code)\n",
              "validate", f"{name}.yaml"],
             cwd=tmp_path, capture_output=True, text=True, timeout=30)
