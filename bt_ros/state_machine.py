@@ -257,7 +257,7 @@ class StateMachine(Control):
         initial = body.get("initial", next(iter(states_raw)))
         if initial not in states_raw:
             where = body.value_mark("initial") if "initial" in body else kmark
-            b.error(where, f"unknown initial state {initial!r}{did_you_mean(initial, states_raw)} (states: {', '.join(map(str, states_raw))})")
+            b.error(where, f"unknown initial state {initial!r}{did_you_mean(initial, states_raw)} (states: {_listing(states_raw)})")
             ok = False
         transitions, good = cls._parse_transitions(b, body, known, final, kmark)
         ok = ok and good
@@ -298,7 +298,7 @@ class StateMachine(Control):
                     b.error(mark, f"transition {i} needs '{key}:'")
                     ok = False
                 elif value not in known and not (key == "from" and value == ANY):
-                    b.error(item.value_mark(key), f"transition {i}: unknown state {value!r}{did_you_mean(value, known)} (states: {', '.join(map(str, sorted(known)))})")
+                    b.error(item.value_mark(key), f"transition {i}: unknown state {value!r}{did_you_mean(value, known)} (states: {_listing(sorted(known))})")
                     ok = False
             if ("when" in item) == ("on" in item):
                 b.error(mark, f"transition {i} needs exactly one of 'when:' (a condition node) or 'on:' (SUCCESS or FAILURE)")
@@ -360,3 +360,16 @@ KINDS: tuple[NodeKind, ...] = (
         node_class=StateMachine,
     ),
 )
+
+
+#: How many state names an error message lists before it says how many more there are.
+LISTED_STATES = 20
+
+
+def _listing(names: Any) -> str:
+    """The state names for an error message, at most LISTED_STATES of them (a machine of
+    10,000 states would otherwise put 70 KB into one message, and on /diagnostics)."""
+    shown = [str(n) for n in list(names)[:LISTED_STATES + 1]]
+    if len(shown) <= LISTED_STATES:
+        return ", ".join(shown)
+    return ", ".join(shown[:LISTED_STATES]) + f", ... ({len(names)} in all)"

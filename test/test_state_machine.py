@@ -314,3 +314,15 @@ def test_on_is_a_key_not_a_yaml_boolean():
     tree = load_string("root: {state_machine: {states: {a: {always_failure: {}}, b: {always_success: {}}}, transitions: [{from: a, to: b, on: FAILURE}]}}\n")
     tree.bind()
     assert tree.tick() is SUCCESS
+
+
+def test_an_unknown_state_error_lists_at_most_20_states_of_a_big_machine():
+    """A 10,000-state machine once put every state name (70 KB) into one error message,
+    which the executor then published on /diagnostics."""
+    states = "\n".join(f"      s{i}: {{always_success: {{}}}}" for i in range(10_000))
+    text = (f"root:\n  state_machine:\n    initial: s0\n    states:\n{states}\n"
+            "    transitions:\n      - {from: s0, to: nowhere, on: SUCCESS}\n")
+    with pytest.raises(TreeLoadError) as info:
+        load_string(text)
+    (error,) = [str(e) for e in info.value.errors if "unknown state 'nowhere'" in str(e)]
+    assert error.endswith(", ... (10000 in all))") and len(error) < 400
