@@ -263,12 +263,12 @@ class SimInThread:
             return list(self.node.events)
 
     def close(self) -> None:
+        from bt_ros.sim.robot import finish
+
         self._stop.set()
         self.node.release()  # any call still waiting for a motion answers now
         self._thread.join(timeout=5)
-        self.executor.shutdown(timeout_sec=2.0)
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
+        finish(self.executor, self.node)  # the simulator's own clean shutdown (no callbacks left behind)
 
     def __enter__(self) -> SimInThread:
         return self

@@ -59,8 +59,9 @@ def spin_until_stopped(executor: Any, stop: StopOnSignal, period: float = 0.2,
 
 
 def close(executor: Any, node: Any) -> None:
-    """Stop the executor, destroy the node, shut rclpy down (each step once)."""
+    """Stop the executor, destroy the node, shut the node's rclpy context down (each step once)."""
+    context = node.context  # the default one for the console scripts; tests give each node its own
     executor.shutdown(timeout_sec=2.0)
     node.destroy_node()
-    if rclpy.ok():
-        rclpy.shutdown()
+    if context.ok():
+        rclpy.shutdown(context=context)
