@@ -81,6 +81,15 @@ class _PluginHooks:
         """The tree's blackboard (``get``/``set``), for hooks that are not handed it."""
         return self.bb
 
+    def on_failure(self, reason: str) -> None:
+        """Hook (see each base): the leaf FAILS with ``reason``."""
+
+    def _failed(self, reason: str) -> Status:
+        """The machinery's failure hook: record why, tell the plugin, FAIL."""
+        self.fail(reason)  # type: ignore[attr-defined]  # a Leaf method: the mixin sits before the leaf base
+        self.on_failure(reason)
+        return FAILURE
+
 
 class ActionLeaf(_PluginHooks, ActionClientLeaf):
     """A leaf that sends one goal per activation and judges its result.
@@ -156,11 +165,6 @@ class ActionLeaf(_PluginHooks, ActionClientLeaf):
     def _judge_result(self, result: Any) -> Status:
         return _judged(self, self.on_result(result), "on_result")
 
-    def _failed(self, reason: str) -> Status:
-        self.fail(reason)
-        self.on_failure(reason)
-        return FAILURE
-
 
 class ServiceLeaf(_PluginHooks, ServiceClientLeaf):
     """A leaf that makes one service call per activation and judges the response.
@@ -217,11 +221,6 @@ class ServiceLeaf(_PluginHooks, ServiceClientLeaf):
 
     def _judge_response(self, response: Any) -> Status:
         return _judged(self, self.on_response(response), "on_response")
-
-    def _failed(self, reason: str) -> Status:
-        self.fail(reason)
-        self.on_failure(reason)
-        return FAILURE
 
 
 __all__ = ["ActionLeaf", "ServiceLeaf"]
