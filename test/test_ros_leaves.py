@@ -15,6 +15,7 @@ import subprocess
 import sys
 import threading
 import time
+from typing import Any
 
 import pytest
 import rclpy
@@ -549,16 +550,39 @@ def test_ros_action_result_timeout_fails_and_cancels_the_goal():
         assert [how for _, how in server.endings] == ["canceled"]
 
 
+def halt_mid_goal_expecting_one_cancel(h: RosHarness, server: FibServer, node: Any) -> None:
+    """Halt ``node`` once its goal runs at ``server`` (outcome "hold"): the leaf is IDLE at
+    once and the server sees exactly one cancel, of that goal, which ends it canceled.
+    Shared by the tree-file action and the plugin ActionLeaf (one goal machinery)."""
+    h.spin_until(lambda: node.state is GoalPhase.RUNNING and server.goals, 5.0)
+    h.bt.halt("test")
+    assert node.status is IDLE
+    h.spin_until(lambda: server.endings, 3.0)
+    h.spin(0.3)
+    assert len(server.cancels) == 1 and server.cancels[0][1] == server.goals[0]
+    assert [how for _, how in server.endings] == ["canceled"]
+
+
+def halt_before_acceptance_expecting_one_cancel(h: RosHarness, server: FibServer, node: Any,
+                                                goal_delay: float = 0.5) -> None:
+    """Halt ``node`` while ``server`` (goal_delay, outcome "hold") has not yet accepted its
+    goal: the cancel follows the late acceptance within a few ms, exactly once, and the goal
+    ends canceled (no orphan)."""
+    h.spin_until(lambda: server.goal_requests and node.state is GoalPhase.SENT, 5.0)
+    h.bt.halt("test")
+    assert node.status is IDLE
+    h.spin_until(lambda: server.cancels, 3.0)
+    # as soon as it accepts: the cancel follows the acceptance within a few ms
+    assert server.cancels[0][0] - server.goal_requests[0][0] < goal_delay + 0.3
+    h.spin_until(lambda: server.endings, 3.0)
+    h.spin(0.3)
+    assert len(server.cancels) == 1
+    assert [how for _, how in server.endings] == ["canceled"]  # no orphaned goal
+
+
 def test_halting_a_running_goal_sends_exactly_one_cancel_request():
     with FibServer(outcome="hold") as server, RosHarness(fib_tree(), tick_rate_hz=20.0) as h:
-        node = leaf(h, "fib")
-        h.spin_until(lambda: node.state is GoalPhase.RUNNING, 5.0)
-        h.bt.halt("test")
-        assert node.status is IDLE
-        h.spin_until(lambda: server.endings, 3.0)
-        h.spin(0.3)
-        assert len(server.cancels) == 1 and server.cancels[0][1] == server.goals[0]
-        assert [how for _, how in server.endings] == ["canceled"]
+        halt_mid_goal_expecting_one_cancel(h, server, leaf(h, "fib"))
         h.tree.halt()  # halting again does nothing
         h.spin(0.1)
         assert len(server.cancels) == 1
@@ -567,17 +591,7 @@ def test_halting_a_running_goal_sends_exactly_one_cancel_request():
 def test_halting_before_the_goal_is_acknowledged_cancels_it_once_as_soon_as_it_is_accepted():
     with FibServer(goal_delay=0.5, outcome="hold") as server, \
             RosHarness(fib_tree("    ack_timeout: 5"), tick_rate_hz=20.0) as h:
-        node = leaf(h, "fib")
-        h.spin_until(lambda: server.goal_requests and node.state is GoalPhase.SENT, 5.0)
-        h.bt.halt("test")
-        assert node.status is IDLE
-        h.spin_until(lambda: server.cancels, 3.0)
-        # as soon as it accepts: the cancel follows the acceptance within a few ms
-        assert server.cancels[0][0] - server.goal_requests[0][0] < 0.5 + 0.3
-        h.spin_until(lambda: server.endings, 3.0)
-        h.spin(0.3)
-        assert len(server.cancels) == 1
-        assert [how for _, how in server.endings] == ["canceled"]  # no orphaned goal
+        halt_before_acceptance_expecting_one_cancel(h, server, leaf(h, "fib"))
 
 
 def test_a_reactivated_goal_ignores_the_late_result_and_feedback_of_the_halted_one():

@@ -14,12 +14,11 @@ import time
 
 import pytest
 from std_srvs.srv import SetBool
-from test_ros_leaves import FibServer, fib
+from test_ros_leaves import FibServer, fib, halt_before_acceptance_expecting_one_cancel, halt_mid_goal_expecting_one_cancel
 
 import bt_ros.registry
 from bt_ros import TreeLoadError, load_string
-from bt_ros.ros.leaves import GoalPhase
-from bt_ros.status import FAILURE, IDLE, SUCCESS
+from bt_ros.status import FAILURE, SUCCESS
 
 from conftest import REPO
 from engine_helpers import install_distribution
@@ -138,29 +137,13 @@ def test_plugins_action_leaf_without_a_server_fails_after_its_wait_timeout(plugi
 
 def test_plugins_halting_an_action_leaf_mid_goal_sends_the_server_one_cancel(plugin):
     with FibServer(outcome="hold") as server, RosHarness("root: {fib: {name: f, order: 4}}", tick_rate_hz=20.0) as h:
-        node = h.tree.by_path["f"]
-        h.spin_until(lambda: node.state is GoalPhase.RUNNING and server.goals, 5.0)
-        h.bt.halt("test")
-        assert node.status is IDLE
-        h.spin_until(lambda: server.endings, 3.0)
-        h.spin(0.3)
-        assert len(server.cancels) == 1 and server.cancels[0][1] == server.goals[0]
-        assert [how for _, how in server.endings] == ["canceled"]
+        halt_mid_goal_expecting_one_cancel(h, server, h.tree.by_path["f"])
 
 
 def test_plugins_halting_an_action_leaf_before_acceptance_cancels_the_goal_once_it_is_accepted(plugin):
     with FibServer(goal_delay=0.5, outcome="hold") as server, \
             RosHarness("root: {fib: {name: f, order: 4, ack_timeout: 5}}", tick_rate_hz=20.0) as h:
-        node = h.tree.by_path["f"]
-        h.spin_until(lambda: server.goal_requests and node.state is GoalPhase.SENT, 5.0)
-        h.bt.halt("test")
-        assert node.status is IDLE
-        h.spin_until(lambda: server.cancels, 3.0)
-        assert server.cancels[0][0] - server.goal_requests[0][0] < 0.5 + 0.3
-        h.spin_until(lambda: server.endings, 3.0)
-        h.spin(0.3)
-        assert len(server.cancels) == 1
-        assert [how for _, how in server.endings] == ["canceled"]
+        halt_before_acceptance_expecting_one_cancel(h, server, h.tree.by_path["f"])
 
 
 def test_plugins_on_feedback_returning_success_ends_the_leaf_and_cancels_the_goal(plugin):
