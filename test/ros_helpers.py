@@ -26,6 +26,15 @@ from bt_ros.ros.executor import BtExecutor
 
 #: The installed console script, as users run it.
 BT_EXECUTOR = shutil.which("bt_executor") or os.path.join(os.path.dirname(sys.executable), "bt_executor")
+#: A tree whose one goal (test_msgs Fibonacci on ``work``) runs until halted, for reload tests.
+GOAL_TREE = """
+root:
+  sequence:
+    name: old
+    children:
+      - action: {name: work, ros_action: work, type: test_msgs/action/Fibonacci, goal: {order: 2}, timeout: 60}
+"""
+
 #: How tools subscribe to an executor's latched ~/tree.
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 

@@ -24,15 +24,7 @@ from std_srvs.srv import Trigger
 
 from bt_ros import RUNNING
 
-from ros_helpers import BT_EXECUTOR, LATCHED, ExecutorProcess, PatientServer, Peer, RosHarness
-
-GOAL_TREE = """
-root:
-  sequence:
-    name: old
-    children:
-      - action: {name: work, ros_action: work, type: test_msgs/action/Fibonacci, goal: {order: 2}, timeout: 60}
-"""
+from ros_helpers import BT_EXECUTOR, GOAL_TREE, LATCHED, ExecutorProcess, PatientServer, Peer, RosHarness
 
 
 def big_machine(states: int = 10_000) -> str:

@@ -9,15 +9,7 @@ from std_srvs.srv import Trigger
 
 from bt_ros import RUNNING
 
-from ros_helpers import PatientServer, RosHarness
-
-GOAL_TREE = """
-root:
-  sequence:
-    name: old
-    children:
-      - action: {name: work, ros_action: work, type: test_msgs/action/Fibonacci, goal: {order: 2}, timeout: 60}
-"""
+from ros_helpers import GOAL_TREE, PatientServer, RosHarness
 
 
 def test_a_valid_new_tree_file_cancels_the_old_goal_and_starts_at_a_tick_boundary(tmp_path):
