@@ -26,9 +26,11 @@ from bt_ros.diagnostics import TreeLoadError
 from bt_ros.loader import LoadLimits, load_file
 from bt_ros.paths import PREFIX, PackagePathError, resolve_package_url
 from bt_ros.tree import Tree
+from bt_ros.tree_files import is_inside, path_problem
+from bt_ros.yaml_source import MAX_BYTES
 
-#: Largest tree file accepted (bytes): anything bigger is refused before reading.
-MAX_TREE_BYTES = 8 * 1024 * 1024
+#: Largest tree file accepted (bytes): the loader's own limit, refused here before reading.
+MAX_TREE_BYTES = MAX_BYTES
 #: Loads that may be still running at once (superseded ones finish in the background).
 MAX_WORKERS = 4
 #: Seconds past the loader's own deadline after which a load is given up as stuck.
@@ -73,21 +75,13 @@ def share_roots() -> list[str]:
 def default_allowed_dirs(start_file: str) -> list[str]:
     """The directory of the start-up tree file plus the package share directories."""
     dirs = []
-    if start_file and not start_file.startswith(PREFIX) and not _bad_chars(start_file):
+    if start_file and not start_file.startswith(PREFIX) and not path_problem(start_file):
         dirs.append(os.path.dirname(os.path.realpath(start_file)))
     return list(dict.fromkeys(dirs + share_roots()))
 
 
-def _bad_chars(path: str) -> bool:
-    return any(ord(c) < 32 or ord(c) == 127 for c in path)
-
-
 def _within(real: str, dirs: Iterable[str]) -> bool:
-    for d in dirs:
-        d = os.path.realpath(d)
-        if d == os.sep or real == d or real.startswith(d.rstrip(os.sep) + os.sep):
-            return True
-    return False
+    return any(is_inside(real, os.path.realpath(d)) for d in dirs)
 
 
 def _kind(mode: int) -> str:
@@ -105,7 +99,7 @@ def check_path(path: str, allowed_dirs: list[str] | None) -> str | None:
     """
     if not path:
         return "the name is empty"
-    if "\x00" in path or _bad_chars(path):
+    if path_problem(path):
         return "the name holds control characters"
     target = path
     if path.startswith(PREFIX):
