@@ -55,6 +55,14 @@ class _Over(Exception):
         self.problem = problem
 
 
+def encodable(text: str) -> str:
+    """``text`` with any lone surrogate as a backslash escape, so every UTF-8 publisher
+    and logger takes it (the one fix for text that got past the load-time refusals)."""
+    if text_problem(text) is None:
+        return text
+    return text.encode("utf-8", "backslashreplace").decode("utf-8")
+
+
 def text_problem(text: str) -> str | None:
     """Why ``text`` cannot be published or logged: only a lone surrogate (U+D800..U+DFFF)
     makes UTF-8 encoding fail, and only escapes (``'\\ud800'``) produce one."""

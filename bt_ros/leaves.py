@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any, Mapping, Sequence
 
 from bt_ros.blackboard import BlackboardValueError, refused
-from bt_ros.bounds import text_problem
+from bt_ros.bounds import encodable
 from bt_ros.clock import EPSILON
 from bt_ros.expressions import EvaluationError, Expression
 from bt_ros.fields import ASSIGNMENTS, EXPRESSION, SECONDS, STATUS, STATUS_LIST, STRING, TEMPLATE, Field
@@ -182,9 +182,7 @@ class Log(Node):
             text = self.message.render_text(self._data, limit=MAX_LOG_LENGTH)
         except EvaluationError as exc:
             text = shown(f"{self.message.text} (cannot substitute: {exc})", MAX_LOG_LENGTH)
-        if text_problem(text) is not None:  # e.g. from a plugin's write; loggers refuse it
-            text = text.encode("utf-8", "backslashreplace").decode("utf-8")
-        self._emit(text)
+        self._emit(encodable(text))  # a surrogate from a plugin's write: loggers refuse it
         self.status = SUCCESS
         return SUCCESS
 

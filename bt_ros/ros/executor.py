@@ -38,6 +38,7 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from bt_ros.bounds import encodable
 from bt_ros.node import Context, Node
 from bt_ros.ros.binding import RosBinding
 from bt_ros.ros.process import StopOnSignal, close, spin_until_stopped, wants_help
@@ -82,12 +83,7 @@ class ParameterError(ValueError):
 def safe_text(text: Any) -> str:
     """``text`` as a string every ROS message and log call can encode: lone surrogates
     and other unencodable code points become backslash escapes."""
-    s = text if isinstance(text, str) else str(text)
-    try:
-        s.encode("utf-8")
-        return s
-    except UnicodeEncodeError:
-        return s.encode("utf-8", "backslashreplace").decode("utf-8")
+    return encodable(text if isinstance(text, str) else str(text))
 
 
 def _finite(value: Any) -> Any:
