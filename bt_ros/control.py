@@ -162,8 +162,9 @@ class Session:
         """Subscribe to ``executor``'s ``~/tree``; returns the list its snapshots are appended to, in order."""
         import json
 
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
         from std_msgs.msg import String
+
+        from bt_ros.ros.qos import latched_profile
 
         docs: list[dict[str, Any]] = []
 
@@ -176,8 +177,7 @@ class Session:
                 docs.append(doc)
 
         # Latched like the publisher, but deep enough that no snapshot between two spins is lost.
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.node.create_subscription(String, executor.rstrip("/") + "/tree", on_msg, qos)
+        self.node.create_subscription(String, executor.rstrip("/") + "/tree", on_msg, latched_profile(depth=100))
         return docs
 
     def diagnostics(self, executor: str | Callable[[], str | None]) -> list[Any]:

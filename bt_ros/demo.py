@@ -246,7 +246,7 @@ def _watch(sim: Child, executor: Child, signals: Signals, headless: bool, timeou
     from std_srvs.srv import Trigger
 
     from bt_ros.ros.process import close
-    from bt_ros.ros.qos import parse_qos, to_profile
+    from bt_ros.ros.qos import latched_profile
     from bt_ros.watch import Screen
 
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -272,7 +272,7 @@ def _watch(sim: Child, executor: Child, signals: Signals, headless: bool, timeou
         battery.append(msg.percentage)
 
     # Relative names: the demo's own simulator and executor, never another one on the domain.
-    node.create_subscription(String, "bt_executor/tree", on_tree, to_profile(parse_qos({"preset": "latched", "depth": TREE_DEPTH})))
+    node.create_subscription(String, "bt_executor/tree", on_tree, latched_profile(depth=TREE_DEPTH))
     node.create_subscription(String, "sim/events", on_event, 50)
     node.create_subscription(BatteryState, "battery", on_battery, 10)
     # The executor waits for ~/start (autostart:=false) until this process hears both children,

@@ -77,6 +77,7 @@ def to_profile(description: tuple[tuple[str, Any], ...]) -> Any:
     )
 
 
-def latched_profile() -> Any:
-    """The ``latched`` preset as an rclpy profile (the executor's ~/tree and its viewers)."""
-    return to_profile(parse_qos("latched"))
+def latched_profile(depth: int = 1) -> Any:
+    """The ``latched`` preset as an rclpy profile (the executor's ~/tree and its viewers);
+    a viewer that must not lose a snapshot between two spins asks for more ``depth``."""
+    return to_profile(parse_qos({"preset": "latched", "depth": depth}))
