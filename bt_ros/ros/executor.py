@@ -41,6 +41,7 @@ from std_srvs.srv import Trigger
 from bt_ros.bounds import encodable
 from bt_ros.node import Context, Node
 from bt_ros.ros.binding import RosBinding
+from bt_ros.ros.observers import Observers
 from bt_ros.ros.process import StopOnSignal, close, spin_until_stopped, wants_help
 from bt_ros.ros.qos import latched_profile
 from bt_ros.ros.status_report import (
@@ -227,6 +228,8 @@ class BtExecutor(RosNode):
             name=self.get_fully_qualified_name(), tree_file="", running=False,
             tick_rate_hz=float(self._param("tick_rate_hz")), stats=TickStats(window_start=self.now_s()))
         self._log = SafeLogger(self.get_logger())
+        #: Recording, Groot2 and other watchers of the running tree (see observers.py).
+        self.observers = Observers(self._log)
         self._last_headline: tuple[Any, ...] = ()
         self._tree_period = float(self._param("tree_topic_period"))
         self._ticking = False
@@ -449,6 +452,8 @@ class BtExecutor(RosNode):
         else:
             note = " (waiting for ~/start)"
         self._log.info(f"loaded {path}: {len(tree.nodes)} nodes{note}")
+        if self.observers:
+            self.observers.notify("tree_installed", tree, path)
         if self.slot.loading is None:
             self._show_tree_file(path)
         self.publish_status(force=True)
@@ -536,9 +541,12 @@ class BtExecutor(RosNode):
                     raise TypeError(f"the root returned {status!r} instead of a status")
             except Exception as exc:  # noqa: BLE001 - a tick must never take the node down
                 self._tick_failed(tree, exc)
+                status = tree.status
             else:
                 if status is not RUNNING:
                     self._finished(tree, status)
+            if self.observers:
+                self.observers.notify("ticked", tree, status)
             self.publish_status()
             # The whole callback counts (tick and status reports): that is what the period must hold.
             self.state.stats.record(time.perf_counter() - started, self.scheduler.period, early)
@@ -613,6 +621,8 @@ class BtExecutor(RosNode):
         try:
             if self.tree is not None:
                 self.tree.halt()
+                if self.observers:
+                    self.observers.notify("halted", self.tree, why)
         finally:
             self.state.running = False
             self.state.stopped_by = why
@@ -769,6 +779,7 @@ class BtExecutor(RosNode):
             if self.tree is not None:
                 self.tree.unbind()
             self.binding.destroy_all()
+            self.observers.notify("close")
 
 
 USAGE = """usage: bt_executor --ros-args -p tree_file:=TREE.yaml [-p NAME:=VALUE ...] [--params-file FILE]
