@@ -1,0 +1,349 @@
+"""Load time of bt_ros tree files against BehaviorTree.CPP XML (behaviortreepy), same trees.
+
+What it measures
+    One tree spec is written twice: as a bt_ros YAML file (block style, leaves in flow
+    style, as a person writes them) and as a BehaviorTree.CPP v4 XML document. Timed:
+      * bt_ros   ``load_string(text)``: parsing, every check, building the nodes
+                 (not ``bind()``);
+      * BT.CPP   ``BehaviorTreeFactory().create_tree_from_text(xml)`` on one factory
+                 that has the scripted leaf registered (registering is set-up, not load).
+    With ``--compare DIR`` a second bt_ros checkout (e.g. an older commit, through
+    ``git worktree add``) is timed in a worker subprocess, interleaved with the others,
+    so before/after come from the same run.
+
+Mixes (each a root sequence of blocks; a block is a sequence of groups; a group is a
+sequence, fallback or parallel of 4 leaves, so 5 nodes):
+    plain    leaves always_success / status_queue      (BT.CPP: AlwaysSuccess / a
+             registered simple action)
+    scripts  leaves set / check with expressions        (BT.CPP: Script / ScriptCondition)
+    mixed    the four leaf kinds in turn
+Every expression's text is different (it contains the leaf's number), so no cache of
+identical expressions helps here; ``--same-exprs`` repeats one text instead.
+
+Method
+    Both trees are built and checked once (bt_ros: ``len(tree.nodes)`` equals the spec's
+    node count and one tick returns SUCCESS; BT.CPP: one tick returns SUCCESS). Then
+    ``--reps`` rounds; each round times one load per engine, the engine that starts
+    rotating. ``gc.collect()`` runs before each timed load and the built tree is freed
+    after the timer stops (freeing is not counted). GC stays on during the load, as in
+    a real load. Reported: median seconds per load, µs per node and the ratio
+    bt_ros / BT.CPP (the target is at most 3 at 10,000 nodes).
+
+Run (from the repository root; bt_ros is imported from this checkout):
+    python bench/bench_loading.py                       # 1k and 10k nodes, 3 mixes, ~1 min
+    python bench/bench_loading.py --sizes 10000 --mixes mixed --reps 7
+    python bench/bench_loading.py --compare /tmp/load-old   # + an older checkout, same run
+    python bench/bench_loading.py --profile mixed --sizes 10000   # cProfile of one load
+
+The Markdown table goes to stdout, progress to stderr.
+"""
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+
+MIXES = ("plain", "scripts", "mixed")
+LEAVES = {"plain": ("ok", "queue"), "scripts": ("set", "check"), "mixed": ("ok", "set", "queue", "check")}
+COMPOSITES = ("sequence", "fallback", "parallel")
+GROUPS_PER_BLOCK = 20
+
+
+# --------------------------------------------------------------------------------------
+# Tree text
+# --------------------------------------------------------------------------------------
+@dataclass
+class TreeText:
+    yaml: str
+    xml: str
+    nodes: int
+
+
+def make_tree(mix: str, size: int, same_exprs: bool = False) -> TreeText:
+    """About ``size`` nodes of ``mix``, as bt_ros YAML and BT.CPP XML (same structure)."""
+    leaves = LEAVES[mix]
+    groups = max(1, round((size - 2) / 5.2))  # 5 nodes a group, one block per 20 groups
+    y = ["root:", "  sequence:", "    - set: {values: {x: '0'}}"]
+    x = ['<root BTCPP_format="4" main_tree_to_execute="Main"><BehaviorTree ID="Main"><Sequence>',
+         '<Script code="x := 0"/>']
+    nodes = 2
+    leaf_no = 0
+    for g in range(groups):
+        if g % GROUPS_PER_BLOCK == 0:
+            if g:
+                x.append("</Sequence>")
+            y.append("    - sequence:")
+            x.append("<Sequence>")
+            nodes += 1
+        comp = COMPOSITES[g % len(COMPOSITES)]
+        if comp == "parallel":
+            y.append("        - parallel:")
+            y.append("            success_threshold: 4")
+            y.append("            children:")
+            x.append('<Parallel success_count="4" failure_count="1">')
+            ind = "              - "
+        else:
+            y.append(f"        - {comp}:")
+            x.append("<Sequence>" if comp == "sequence" else "<Fallback>")
+            ind = "            - "
+        nodes += 1
+        for _ in range(4):
+            kind = leaves[leaf_no % len(leaves)]
+            n = 1 if same_exprs else leaf_no
+            if kind == "ok":
+                y.append(f"{ind}always_success: {{}}")
+                x.append("<AlwaysSuccess/>")
+            elif kind == "queue":
+                y.append(f"{ind}status_queue: {{queue: [SUCCESS]}}")
+                x.append("<Scripted/>")
+            elif kind == "set":
+                y.append(f"{ind}set: {{values: {{x: 'x + {n % 3}'}}}}")
+                x.append(f'<Script code="x := x + {n % 3}"/>' if same_exprs else
+                         f'<Script code="x := x + {n} - {n}"/>')
+                if not same_exprs:  # distinct text, same value: x stays >= 0
+                    y[-1] = f"{ind}set: {{values: {{x: 'x + {n} - {n}'}}}}"
+            else:
+                y.append(f"{ind}check: {{expr: 'x >= -{n} and x < {n} + 1000000'}}")
+                x.append(f'<ScriptCondition code="x &gt;= -{n} &amp;&amp; x &lt; {n} + 1000000"/>')
+            nodes += 1
+            leaf_no += 1
+        x.append({"parallel": "</Parallel>", "sequence": "</Sequence>", "fallback": "</Fallback>"}[comp])
+    x.append("</Sequence></Sequence></BehaviorTree></root>")
+    return TreeText("\n".join(y) + "\n", "".join(x), nodes)
+
+
+# --------------------------------------------------------------------------------------
+# Engines
+# --------------------------------------------------------------------------------------
+class BtRos:
+    """bt_ros from this checkout (or from ``root`` in a worker process)."""
+
+    def __init__(self) -> None:
+        from bt_ros import load_string
+
+        self.load_string = load_string
+
+    def check(self, tree: TreeText) -> None:
+        from bt_ros import SUCCESS
+
+        t = self.load_string(tree.yaml)
+        assert len(t.nodes) == tree.nodes, (len(t.nodes), tree.nodes)
+        t.bind()
+        assert t.tick() is SUCCESS, "the bt_ros tree did not succeed"
+
+    def time_load(self, text: str) -> float:
+        gc.collect()
+        start = time.perf_counter()
+        tree = self.load_string(text)
+        elapsed = time.perf_counter() - start
+        del tree
+        return elapsed
+
+
+class BtCpp:
+    def __init__(self) -> None:
+        import behaviortreepy as btp
+
+        self.btp = btp
+        self.factory = btp.BehaviorTreeFactory()
+        self.factory.register_simple_action("Scripted", lambda node: btp.NodeStatus.SUCCESS)
+
+    def check(self, tree: TreeText) -> None:
+        t = self.factory.create_tree_from_text(tree.xml)
+        assert t.tick_once() == self.btp.NodeStatus.SUCCESS, "the BT.CPP tree did not succeed"
+
+    def time_load(self, text: str) -> float:
+        gc.collect()
+        start = time.perf_counter()
+        tree = self.factory.create_tree_from_text(text)
+        elapsed = time.perf_counter() - start
+        del tree
+        return elapsed
+
+
+class Worker:
+    """bt_ros from another checkout, in a subprocess that loads on request."""
+
+    def __init__(self, root: str) -> None:
+        self.root = os.path.realpath(root)
+        self.proc = subprocess.Popen(
+            [sys.executable, str(HERE / "bench_loading.py"), "--worker", self.root],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=self.root)
+
+    def _ask(self, request: dict[str, Any]) -> Any:
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        self.proc.stdin.write(json.dumps(request) + "\n")
+        self.proc.stdin.flush()
+        reply = json.loads(self.proc.stdout.readline())
+        if "error" in reply:
+            raise RuntimeError(f"worker ({self.root}): {reply['error']}")
+        return reply["value"]
+
+    def check(self, tree: TreeText) -> None:
+        self._ask({"op": "check", "yaml": tree.yaml, "nodes": tree.nodes})
+
+    def time_load(self, text: str) -> float:
+        return float(self._ask({"op": "load", "yaml": text}))
+
+    def close(self) -> None:
+        if self.proc.stdin is not None:
+            self.proc.stdin.close()
+        self.proc.wait(timeout=10)
+
+
+def worker_main(root: str) -> None:
+    sys.path.insert(0, root)
+    engine = BtRos()
+    for line in sys.stdin:
+        request = json.loads(line)
+        try:
+            if request["op"] == "check":
+                engine.check(TreeText(request["yaml"], "", request["nodes"]))
+                value: Any = True
+            else:
+                value = engine.time_load(request["yaml"])
+            reply: dict[str, Any] = {"value": value}
+        except Exception as exc:  # noqa: BLE001 - reported to the parent
+            reply = {"error": f"{type(exc).__name__}: {exc}"}
+        sys.stdout.write(json.dumps(reply) + "\n")
+        sys.stdout.flush()
+
+
+# --------------------------------------------------------------------------------------
+# Running
+# --------------------------------------------------------------------------------------
+def run_row(engines: dict[str, Any], tree: TreeText, reps: int) -> dict[str, list[float]]:
+    texts = {name: (tree.xml if name == "BT.CPP" else tree.yaml) for name in engines}
+    for engine in engines.values():
+        engine.check(tree)
+    names = list(engines)
+    times: dict[str, list[float]] = {name: [] for name in names}
+    for rep in range(reps):
+        order = names[rep % len(names):] + names[:rep % len(names)]
+        for name in order:
+            times[name].append(engines[name].time_load(texts[name]))
+    return times
+
+
+def profile(mix: str, size: int, same_exprs: bool) -> None:
+    import cProfile
+    import pstats
+
+    tree = make_tree(mix, size, same_exprs)
+    engine = BtRos()
+    engine.check(tree)
+    gc.collect()
+    prof = cProfile.Profile()
+    prof.enable()
+    engine.load_string(tree.yaml)
+    prof.disable()
+    stats = pstats.Stats(prof, stream=sys.stdout)
+    stats.sort_stats("tottime").print_stats(30)
+    stats.sort_stats("cumulative").print_stats(30)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
+    parser.add_argument("--sizes", default="1000,10000", help="approximate node counts (default 1000,10000)")
+    parser.add_argument("--mixes", default=",".join(MIXES), help=f"comma list of {', '.join(MIXES)}")
+    parser.add_argument("--reps", type=int, default=5, help="interleaved rounds (default 5)")
+    parser.add_argument("--same-exprs", action="store_true", help="repeat one expression text instead of distinct ones")
+    parser.add_argument("--compare", metavar="DIR", help="also time bt_ros from this checkout (worker process)")
+    parser.add_argument("--no-btcpp", action="store_true", help="leave BehaviorTree.CPP out")
+    parser.add_argument("--profile", metavar="MIX", help="cProfile one bt_ros load of MIX at the largest size, then exit")
+    parser.add_argument("--worker", metavar="ROOT", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.worker:
+        worker_main(args.worker)
+        return 0
+    sys.path.insert(0, str(HERE.parent))
+    sizes = [int(s) for s in args.sizes.split(",") if s]
+    mixes = [m for m in args.mixes.split(",") if m]
+    for m in mixes:
+        if m not in MIXES:
+            parser.error(f"unknown mix {m!r}")
+    if args.profile:
+        profile(args.profile, max(sizes), args.same_exprs)
+        return 0
+
+    import bt_ros
+
+    sys.path.insert(0, str(HERE))
+    from machine import cpu_model
+
+    engines: dict[str, Any] = {"bt_ros": BtRos()}
+    notes = []
+    worker = None
+    if args.compare:
+        worker = Worker(args.compare)
+        engines["bt_ros (compare)"] = worker
+    if not args.no_btcpp:
+        try:
+            engines["BT.CPP"] = BtCpp()
+        except ImportError:
+            notes.append("behaviortreepy is not installed (pip install .[bench]): BT.CPP left out")
+    versions = f"bt_ros {getattr(bt_ros, '__version__', '?')}"
+    try:
+        from importlib.metadata import version
+
+        versions += f" | behaviortreepy {version('behaviortreepy')}"
+    except Exception:  # noqa: BLE001 - not installed
+        pass
+    print(f"Python {platform.python_implementation()} {platform.python_version()} | CPU: {cpu_model()} "
+          f"({os.cpu_count()} cores) | {versions} | {args.reps} interleaved rounds, medians | GC on"
+          + (f" | compare: {args.compare}" if args.compare else "") + (" | same expressions" if args.same_exprs else ""))
+    print()
+    cols = list(engines)
+    header = ["mix", "nodes"] + [f"{c} ms" for c in cols] + [f"{c} µs/node" for c in cols]
+    if "BT.CPP" in engines:
+        header += [f"{c} / BT.CPP" for c in cols if c != "BT.CPP"]
+    if worker is not None:
+        header.append("bt_ros / compare")
+    print("| " + " | ".join(header) + " |")
+    print("|" + "---|" * len(header))
+    worst: float | None = None
+    try:
+        for size in sizes:
+            for mix in mixes:
+                tree = make_tree(mix, size, args.same_exprs)
+                times = run_row(engines, tree, args.reps)
+                med = {c: statistics.median(v) for c, v in times.items()}
+                print(f"{mix} {tree.nodes}: " + ", ".join(
+                    f"{c} {min(v) * 1e3:.1f}-{max(v) * 1e3:.1f} ms" for c, v in times.items()), file=sys.stderr)
+                row = [mix, f"{tree.nodes:,}"] + [f"{med[c] * 1e3:.1f}" for c in cols]
+                row += [f"{med[c] * 1e6 / tree.nodes:.2f}" for c in cols]
+                if "BT.CPP" in engines:
+                    for c in cols:
+                        if c != "BT.CPP":
+                            row.append(f"{med[c] / med['BT.CPP']:.2f}×")
+                    if size >= 10000:
+                        ratio = med["bt_ros"] / med["BT.CPP"]
+                        worst = ratio if worst is None else max(worst, ratio)
+                if worker is not None:
+                    row.append(f"{med['bt_ros'] / med['bt_ros (compare)']:.2f}×")
+                print("| " + " | ".join(row) + " |", flush=True)
+    finally:
+        if worker is not None:
+            worker.close()
+    print()
+    for note in notes:
+        print(f"Note: {note}")
+    if worst is not None:
+        verdict = "met" if worst <= 3 else "NOT met"
+        print(f"Target (bt_ros load ≤ 3× BT.CPP at ≥ 10,000 nodes): {verdict} (worst {worst:.2f}×)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
