@@ -10,10 +10,12 @@ and a required ``root:``. A node is a mapping with exactly one key, its kind.
 """
 from __future__ import annotations
 
+import functools
+import gc
 import os
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, TypeVar
 
 from bt_ros.blackboard import refused as refused_value
 from bt_ros.diagnostics import Diagnostic, TreeLoadError
@@ -69,6 +71,29 @@ class LoadLimits:
 
     allowed_dirs: tuple[str, ...] | None = None
     timeout_s: float = 5.0
+
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _gc_paused(load: _F) -> _F:
+    """Run a load with the cyclic garbage collector off, restoring it after.
+
+    A load allocates many small containers that all stay alive; each collection
+    then walks every one of them again (half of a large load's time was collections).
+    Whatever a refused or finished load leaves behind is freed by reference counting,
+    or by the next collection once the collector is back on.
+    """
+    @functools.wraps(load)
+    def paused(*args: Any, **kwargs: Any) -> Any:
+        was_on = gc.isenabled()
+        gc.disable()
+        try:
+            return load(*args, **kwargs)
+        finally:
+            if was_on:
+                gc.enable()
+    return paused  # type: ignore[return-value]
 
 
 class _OutOfTime(BaseException):
@@ -620,6 +645,7 @@ class NodeBuilder:
         return ok
 
 
+@_gc_paused
 def load_file(path: str, registry: Registry | None = None, resolve: Resolver | None = None,
               library: bool = False, limits: LoadLimits | None = None) -> Tree | None:
     """Load and validate a tree file; raises :class:`TreeLoadError` with every error.
@@ -655,6 +681,7 @@ def load_file(path: str, registry: Registry | None = None, resolve: Resolver | N
         raise _unexpected(loader, shown, exc) from None
 
 
+@_gc_paused
 def load_string(text: str, filename: str = "<string>", registry: Registry | None = None,
                 resolve: Resolver | None = None, limits: LoadLimits | None = None) -> Tree:
     """Like :func:`load_file` for text; includes are relative to the working directory."""
