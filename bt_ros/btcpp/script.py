@@ -385,8 +385,8 @@ class _Translator:
             ops = node.value
             assert isinstance(ops, tuple)
             parts = [self.emit(node.parts[0])]
-            for symbol, operand in zip(ops, node.parts[1:]):
-                parts += [str(symbol), self.emit(operand)]
+            for symbol, item in zip(ops, node.parts[1:]):
+                parts += [str(symbol), self.emit(item)]
             return "(" + " ".join(parts) + ")"
         if kind == "logic":
             word = "and" if node.value == "&&" else "or"
