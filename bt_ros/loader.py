@@ -71,6 +71,8 @@ class LoadLimits:
 
     allowed_dirs: tuple[str, ...] | None = None
     timeout_s: float = 5.0
+    #: BehaviorTree.CPP node libraries for .xml trees (bt_ros.btcpp.library), after the bundled one.
+    node_libraries: tuple[str, ...] = ()
 
 
 _F = TypeVar("_F", bound=Callable[..., Any])
@@ -199,6 +201,10 @@ class _Loader:
         return self.parse_text(text, path)
 
     def parse_text(self, text: str, file: str) -> Any:
+        if file.lower().endswith(".xml"):  # BehaviorTree.CPP v4 XML: the same document, from bt_ros.btcpp
+            from bt_ros.btcpp.importer import loader_document
+
+            return loader_document(self, text, file)
         try:
             data, duplicates = parse(text, TOP_LEVEL, self.budget)
         except NotATreeFile:
