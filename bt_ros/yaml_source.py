@@ -22,6 +22,8 @@ import yaml
 from yaml.constructor import SafeConstructor
 from yaml.events import (
     AliasEvent,
+    DocumentEndEvent,
+    DocumentStartEvent,
     MappingEndEvent,
     MappingStartEvent,
     ScalarEvent,
@@ -97,6 +99,10 @@ class MarkedList(list):
 
     def item_mark(self, index: int) -> Mark:
         return self.item_marks[index] if 0 <= index < len(self.item_marks) else self.mark
+
+
+class _Unusual(Exception):
+    """The fast path met something it leaves to the general one (see ``read_plain``)."""
 
 
 class YamlProblem(Exception):
@@ -238,6 +244,142 @@ class _Loader(_Parser, SafeConstructor, yaml.resolver.Resolver):
                 parent[0].value.append((parent[3], node))
                 parent[3] = None
 
+    # -- the fast path: C parser events -> MarkedDict/MarkedList, in one pass -------
+    def read_plain(self) -> Any:
+        """The document's data built straight from the events, for plain files.
+
+        Plain: no explicit tag, no merge key (``<<``), nothing a bound refuses and
+        nothing the constructor would refuse. On anything else it raises
+        :class:`_Unusual` and :func:`parse` reads the text again the general way
+        (compose, check, construct), which gives that path's positioned errors; a
+        :class:`LoadTimeout` is final. Same data, marks, alias sharing and
+        duplicate-key reports as the general way.
+        """
+        try:
+            return self._read_plain()
+        except (LoadTimeout, _Unusual):
+            raise
+        except Exception:  # noqa: BLE001 - a YAML error, a value the constructor refuses: the general way says which
+            raise _Unusual from None
+
+    def _read_plain(self) -> Any:
+        get_event = self.get_event
+        get_event()  # StreamStart
+        event = get_event()
+        if type(event) is StreamEndEvent:
+            return None
+        if type(event) is not DocumentStartEvent:
+            raise _Unusual
+        budget = self.budget
+        deadline = budget.deadline
+        resolve = self.resolve
+        constructors = self.yaml_constructors
+        duplicates = self.duplicates
+        anchors: dict[str, tuple[Any, Mark, int]] = {}  # name -> (value, mark, expanded size)
+        tags: dict[str, str] = {}  # plain scalar text -> its resolved tag
+        nodes = budget.nodes
+        expanded = 0
+        # each open collection: [value, anchor, expanded before it, pending key, its mark, mark]
+        stack: list[list[Any]] = []
+        value: Any = None
+        mark: Mark = NOWHERE
+        while True:
+            event = get_event()
+            kind = type(event)
+            if kind is ScalarEvent:
+                nodes -= 1
+                expanded += 1
+                if nodes < 0 or expanded > MAX_EXPANDED_NODES:
+                    raise _Unusual
+                if nodes % _CLOCK_EVERY == 0 and deadline is not None and time.monotonic() > deadline:
+                    raise LoadTimeout(timeout_message(budget.timeout_s), _event_mark(event))
+                if event.tag is not None and event.tag != "!":
+                    raise _Unusual
+                text = event.value
+                if event.implicit[0]:
+                    tag = tags.get(text)
+                    if tag is None:
+                        tag = tags[text] = resolve(ScalarNode, text, event.implicit)
+                else:
+                    tag = _STR
+                start = event.start_mark
+                mark = Mark(start.line + 1, start.column + 1, event.style or None)
+                if tag == _STR:
+                    value = text
+                elif tag == _NULL:
+                    value = None
+                elif tag == _BOOL:
+                    value = text[0] in "tT"
+                elif tag in _PLAIN_TAGS:
+                    value = constructors[tag](self, ScalarNode(tag, text, start, event.end_mark))
+                else:  # merge keys (<<), the value key (=)
+                    raise _Unusual
+                anchor = event.anchor
+                if anchor is not None:
+                    if anchor in anchors:
+                        raise _Unusual
+                    anchors[anchor] = (value, mark, 1)
+            elif kind is MappingStartEvent or kind is SequenceStartEvent:
+                nodes -= 1
+                expanded += 1
+                if nodes < 0 or expanded > MAX_EXPANDED_NODES or len(stack) >= MAX_YAML_DEPTH:
+                    raise _Unusual
+                if nodes % _CLOCK_EVERY == 0 and deadline is not None and time.monotonic() > deadline:
+                    raise LoadTimeout(timeout_message(budget.timeout_s), _event_mark(event))
+                if event.tag is not None and event.tag != "!":
+                    raise _Unusual
+                anchor = event.anchor
+                if anchor is not None and anchor in anchors:
+                    raise _Unusual
+                start = event.start_mark
+                container = MarkedDict() if kind is MappingStartEvent else MarkedList()
+                container.mark = Mark(start.line + 1, start.column + 1)
+                stack.append([container, anchor, expanded - 1, None, None, container.mark])
+                continue
+            elif kind is MappingEndEvent or kind is SequenceEndEvent:
+                entry = stack.pop()
+                value, mark = entry[0], entry[5]
+                if entry[1] is not None:
+                    if entry[1] in anchors:  # defined again inside this collection
+                        raise _Unusual
+                    anchors[entry[1]] = (value, mark, expanded - entry[2])
+            elif kind is AliasEvent:
+                target = anchors.get(event.anchor)
+                if target is None:  # unknown, or the collection that contains it
+                    raise _Unusual
+                value, mark, size = target
+                expanded += size
+                if expanded > MAX_EXPANDED_NODES:
+                    raise _Unusual
+            else:
+                raise _Unusual
+            if not stack:
+                break
+            parent = stack[-1]
+            container = parent[0]
+            if type(container) is MarkedList:
+                container.append(value)
+                container.item_marks.append(mark)
+            elif parent[4] is None:  # the key; its value comes next
+                if type(value) is MarkedDict or type(value) is MarkedList:
+                    raise _Unusual
+                if value in container:
+                    duplicates.append((f"duplicate key {value!r} (the later value would silently win)", mark))
+                parent[3] = value
+                parent[4] = mark
+            else:
+                key = parent[3]
+                container[key] = value
+                container.key_marks[key] = parent[4]
+                container.value_marks[key] = mark
+                parent[4] = None
+        if type(value) is not MarkedDict:  # the general way says what a tree file cannot be
+            raise _Unusual
+        if type(get_event()) is not DocumentEndEvent or type(self.peek_event()) is not StreamEndEvent:
+            raise _Unusual
+        budget.nodes = nodes
+        return value
+
     def construct_object(self, node: Node, deep: bool = False) -> Any:
         deadline = self.budget.deadline
         if deadline is not None and time.monotonic() > deadline:
@@ -299,6 +441,10 @@ def _refuse(loader: _Loader, node: yaml.Node) -> Any:
 # YAML 1.2 booleans: only true/false. PyYAML follows YAML 1.1, where on/off/yes/no are
 # booleans too, which would turn a state machine's `on: SUCCESS` key into True.
 _BOOL = "tag:yaml.org,2002:bool"
+_STR = "tag:yaml.org,2002:str"
+_NULL = "tag:yaml.org,2002:null"
+#: Implicit tags read_plain hands to the constructor (str, null and bool it builds itself).
+_PLAIN_TAGS = frozenset({"tag:yaml.org,2002:int", "tag:yaml.org,2002:float", "tag:yaml.org,2002:timestamp"})
 _Loader.yaml_implicit_resolvers = {
     first: [(tag, rx) for tag, rx in resolvers if tag != _BOOL]
     for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
@@ -356,7 +502,22 @@ def parse(text: str, tree_keys: tuple[str, ...] | None = None,
         before = text[:exc.start]
         raise YamlProblem("invalid YAML: a character that is not valid Unicode (a lone surrogate)",
                           Mark(before.count("\n") + 1, exc.start - (before.rfind("\n") + 1) + 1)) from None
-    loader = _Loader(text, budget or Budget())
+    budget = budget or Budget()
+    loader = _Loader(text, budget)
+    try:
+        data = loader.read_plain()
+    except _Unusual:
+        loader.dispose()
+        loader = _Loader(text, budget)  # the general way, from the start (the budget was not spent)
+    except LoadTimeout:
+        loader.dispose()
+        raise
+    else:
+        loader.dispose()
+        if data is not None and tree_keys is not None and not (
+                isinstance(data, MarkedDict) and any(isinstance(k, str) and k in tree_keys for k in data)):
+            raise NotATreeFile("", Mark(1, 1))
+        return data, loader.duplicates
     try:
         node = loader.compose_single()
         if node is None:
