@@ -213,7 +213,20 @@ class BtExecutor(RosNode):
 
     def __init__(self, node_name: str = "bt_executor", **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
+        # The steps, in order; the lifecycle node (lifecycle.py) runs the same steps from
+        # its transitions: construction, configure, activate, deactivate, cleanup.
         self._declare_parameters()
+        self._init_state()
+        self._create_status()
+        self._create_control()
+        self._create_tree_topic()
+        self._start_ticking()
+        self._load_start_tree()
+        self.publish_status(force=True)
+
+    # -- construction steps -------------------------------------------------------------
+    def _init_state(self) -> None:
+        """Plain state from the parameters (no ROS entities): clocks, scheduler, slot."""
         self._clock_ros = self.get_clock()
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.binding = RosBinding(self, self.now_s, self.request_tick)
@@ -250,24 +263,61 @@ class BtExecutor(RosNode):
         self._finish_lines = RepeatFilter(REPEAT_LOG_INTERVAL)
         #: ROS time last seen by the clock check, and the steady time it was first seen.
         self._ros_seen, self._ros_seen_at = self.now_s(), self.now_wall()
+        self._tree_pub: Any = None
+        self._tick_timer: Any = None
 
+    def _create_status(self) -> None:
+        """/diagnostics and the steady housekeeping timer."""
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self._tree_pub = self.create_publisher(String, "~/tree", latched_profile())
-        self.create_service(Trigger, "~/start", self._srv_start)
-        self.create_service(Trigger, "~/stop", self._srv_stop)
-        self.create_service(Trigger, "~/reload", self._srv_reload)
-        self._tick_timer = self.create_timer(self.scheduler.period, self._on_timer)
         # Status runs on the steady clock: with use_sim_time and no /clock, ROS time does not
         # move, and the node must still say so (the tick timer stays on ROS time).
         self._status_timer = self.create_timer(self._param("status_period"), self._on_status_timer, clock=self._steady)
+
+    def _create_control(self) -> None:
+        """~/start, ~/stop, ~/reload and the parameter callbacks (hot reload)."""
+        self.create_service(Trigger, "~/start", self._srv_start)
+        self.create_service(Trigger, "~/stop", self._srv_stop)
+        self.create_service(Trigger, "~/reload", self._srv_reload)
         self.add_pre_set_parameters_callback(self._coerce_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
+    def _create_tree_topic(self) -> None:
+        self._tree_pub = self.create_publisher(String, "~/tree", latched_profile())
+
+    def _start_ticking(self) -> None:
+        if self._tick_timer is None:
+            self._tick_timer = self.create_timer(self.scheduler.period, self._on_timer)
+
+    def _stop_ticking(self) -> None:
+        """No timer ticks any more (the tree is left as it is: halt it first)."""
+        for name in ("_tick_timer", "_retry_timer", "_deadline_timer"):
+            timer = getattr(self, name)
+            if timer is not None:
+                self.destroy_timer(timer)
+                setattr(self, name, None)
+        self._deadline_armed_for = None
+        self.scheduler.forget_deadlines()
+
+    def _load_start_tree(self) -> bool:
+        """Load tree_file now (bounded); whether a tree is installed."""
+        start_file = self._param("tree_file")
         if start_file:
             self._take(self.slot.load_now(start_file))
         else:
             self._log.error("no tree to run: set the tree_file parameter (--ros-args -p tree_file:=/path/tree.yaml)")
-        self.publish_status(force=True)
+        return self.tree is not None
+
+    def _drop_tree(self) -> None:
+        """Unbind the tree and destroy every entity it used (shutdown, lifecycle cleanup)."""
+        self.slot.abandon_all()
+        if self.tree is not None:
+            self.tree.unbind()
+        self.slot.tree, self.slot.path, self.slot.pending = None, "", None
+        if self._poll_timer is not None:
+            self.destroy_timer(self._poll_timer)
+            self._poll_timer = None
+        self.state.loading = ""
+        self.binding.destroy_all()
 
     # -- parameters ---------------------------------------------------------------------
     def _declare_parameters(self) -> None:
@@ -325,8 +375,9 @@ class BtExecutor(RosNode):
             elif name == "tick_rate_hz":
                 self.state.tick_rate_hz = float(value)
                 self.scheduler.period = 1.0 / float(value)
-                self.destroy_timer(self._tick_timer)
-                self._tick_timer = self.create_timer(self.scheduler.period, self._on_timer)
+                if self._tick_timer is not None:  # None: not ticking (an inactive lifecycle node)
+                    self.destroy_timer(self._tick_timer)
+                    self._tick_timer = self.create_timer(self.scheduler.period, self._on_timer)
             elif name == "status_period":
                 self.destroy_timer(self._status_timer)
                 self._status_timer = self.create_timer(float(value), self._on_status_timer, clock=self._steady)
@@ -444,19 +495,27 @@ class BtExecutor(RosNode):
         if not held:
             st.stopped_by = ""
         # autostart applies unless a person stopped the executor; a running one runs the new tree.
-        st.running = not held and (st.running or bool(self._param("autostart")))
+        st.running = not held and (st.running or self._autostart())
         if st.running:
             note = ""
         elif held:
             note = " (stopped by ~/stop: waiting for ~/start)"
         else:
-            note = " (waiting for ~/start)"
+            note = f" ({self._idle_note()})"
         self._log.info(f"loaded {path}: {len(tree.nodes)} nodes{note}")
         if self.observers:
             self.observers.notify("tree_installed", tree, path)
         if self.slot.loading is None:
             self._show_tree_file(path)
         self.publish_status(force=True)
+
+    def _autostart(self) -> bool:
+        """Whether a tree installed while nothing runs starts at once."""
+        return bool(self._param("autostart"))
+
+    def _idle_note(self) -> str:
+        """What a tree installed without starting waits for (log line)."""
+        return "waiting for ~/start"
 
     # -- ticking ------------------------------------------------------------------------
     def _on_timer(self) -> None:
@@ -676,18 +735,23 @@ class BtExecutor(RosNode):
 
     def _publish_diagnostics(self, force: bool) -> None:
         tree = self.tree
-        level, message = headline(tree, self.state)
+        level, message = self._headline(tree)
         key = (level, message, self.state.running)
         if not force and key == self._last_headline:
             return
         self._last_headline = key
         name = safe_text(self.state.name)
         status = DiagnosticStatus(level=level, name=name, message=safe_text(message), hardware_id=name)
-        status.values = [KeyValue(key=safe_text(k), value=safe_text(v)) for k, v in
-                         diagnostic_values(tree, self.state, bool(self._param("diagnostics_node_statuses")))]
+        status.values = [KeyValue(key=safe_text(k), value=safe_text(v)) for k, v in self._diagnostic_values(tree)]
         array = DiagnosticArray(status=[status])
         array.header.stamp = self._clock_ros.now().to_msg()
         self._diag_pub.publish(array)
+
+    def _headline(self, tree: Tree | None) -> tuple[bytes, str]:
+        return headline(tree, self.state)
+
+    def _diagnostic_values(self, tree: Tree | None) -> list[tuple[str, str]]:
+        return diagnostic_values(tree, self.state, bool(self._param("diagnostics_node_statuses")))
 
     def _publish_tree(self, force: bool) -> None:
         """Publish ~/tree when something a viewer would see changed, at most every period.
@@ -696,6 +760,8 @@ class BtExecutor(RosNode):
         JSON is built only when it moved, and not at all while nobody subscribes (the
         latched last snapshot still reaches late joiners, and the next check refreshes it).
         """
+        if self._tree_pub is None:  # not configured (lifecycle node)
+            return
         now = self.now_wall()
         if not force:
             if now - self._last_tree_check < self._tree_period or self._tree_pub.get_subscription_count() == 0:
@@ -761,6 +827,15 @@ class BtExecutor(RosNode):
         return response
 
     # -- shutdown ------------------------------------------------------------------------
+    def spin_for(self, executor: Any, seconds: float) -> None:
+        """Spin ``seconds`` (after a halt: cancel requests go out, answers come in)."""
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            try:
+                executor.spin_once(timeout_sec=0.05)
+            except Exception as exc:  # noqa: BLE001 - keep sending the cancels
+                self._log.error(f"while shutting down: {type(exc).__name__}: {exc}")
+
     def shutdown_tree(self, executor: Any, grace: float = 1.0) -> None:
         """Halt the tree, then keep spinning briefly so cancel requests go out and answers come in."""
         running = self.tree is not None and self.tree.root.status is RUNNING
@@ -769,12 +844,7 @@ class BtExecutor(RosNode):
         try:
             self.halt("for shutdown")
             if running:
-                deadline = time.monotonic() + grace
-                while time.monotonic() < deadline:
-                    try:
-                        executor.spin_once(timeout_sec=0.05)
-                    except Exception as exc:  # noqa: BLE001 - keep sending the cancels
-                        self._log.error(f"while shutting down: {type(exc).__name__}: {exc}")
+                self.spin_for(executor, grace)
         finally:
             if self.tree is not None:
                 self.tree.unbind()
