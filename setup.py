@@ -27,7 +27,7 @@ from setuptools import find_packages, setup
 PACKAGE = "bt_ros"
 # Real path: colcon --symlink-install runs a symlink to this file from build/bt_ros.
 HERE = os.path.dirname(os.path.realpath(__file__))
-SCRIPTS = ["bt_executor", "bt_ros", "bt_ros_sim"]  # the console_scripts below
+SCRIPTS = ["bt_executor", "bt_lifecycle_executor", "bt_ros", "bt_ros_sim"]  # the console_scripts below
 SCRIPTS_TO_LIB_BY_SETUP_CFG = any(arg in ("install", "develop") for arg in sys.argv[1:])
 
 
@@ -85,6 +85,7 @@ setup(
         "console_scripts": [
             "bt_ros = bt_ros.cli:main",
             "bt_executor = bt_ros.ros.executor:main",
+            "bt_lifecycle_executor = bt_ros.ros.lifecycle:main",
             "bt_ros_sim = bt_ros.sim.robot:main",
         ],
         # The ROS kinds reach the registry the way teams' own leaves do.
