@@ -14,7 +14,7 @@ from typing import Sequence
 from bt_ros.clock import ManualClock, monotonic
 from bt_ros.diagnostics import TreeLoadError
 from bt_ros.display import render_dot, render_text, tick_record
-from bt_ros.loader import load_file
+from bt_ros.loader import LoadLimits, load_file
 from bt_ros.node import Node
 from bt_ros.status import FAILURE, RUNNING, SUCCESS
 from bt_ros.tree import Tree
@@ -22,10 +22,15 @@ from bt_ros.tree import Tree
 EXIT_SUCCESS, EXIT_FAILURE, EXIT_USAGE, EXIT_RUNNING = 0, 1, 2, 3
 
 
-def _load(path: str, command: str) -> Tree | None:
+def _limits(libraries: Sequence[str] | None) -> LoadLimits:
+    """Default limits, with the node libraries named by --library (for .xml trees)."""
+    return LoadLimits(node_libraries=tuple(libraries or ()))
+
+
+def _load(path: str, command: str, libraries: Sequence[str] | None = None) -> Tree | None:
     """The tree in ``path``, or None after saying on stderr why there is none to use."""
     try:
-        tree = load_file(path, library=True)
+        tree = load_file(path, library=True, limits=_limits(libraries))
     except TreeLoadError as exc:
         for d in exc.errors + exc.warnings:
             print(d, file=sys.stderr)
@@ -43,7 +48,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     bad = 0
     for path in args.files:
         try:
-            tree = load_file(path, library=True)
+            tree = load_file(path, library=True, limits=_limits(args.library))
         except TreeLoadError as exc:
             bad += 1
             for d in exc.errors + exc.warnings:
@@ -63,7 +68,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
-    tree = _load(args.file, args.command)
+    tree = _load(args.file, args.command, args.library)
     if tree is None:
         return EXIT_FAILURE
     print(render_text(tree, unicode=not args.ascii))
@@ -71,7 +76,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 
 def cmd_dot(args: argparse.Namespace) -> int:
-    tree = _load(args.file, args.command)
+    tree = _load(args.file, args.command, args.library)
     if tree is None:
         return EXIT_FAILURE
     sys.stdout.write(render_dot(tree))
@@ -97,7 +102,7 @@ def cmd_schema(args: argparse.Namespace) -> int:
 
 
 def cmd_tick(args: argparse.Namespace) -> int:
-    tree = _load(args.file, args.command)
+    tree = _load(args.file, args.command, args.library)
     if tree is None:
         return EXIT_FAILURE
     ros = tree.needs_ros()
@@ -163,6 +168,12 @@ def cmd_watch(args: argparse.Namespace) -> int:
     return watch(args.node, once=args.once, discovery_timeout=args.discovery_timeout)
 
 
+def cmd_web(args: argparse.Namespace) -> int:
+    from bt_ros.web.server import run_web
+
+    return run_web(args.node or None, port=args.port, host=args.host, replay=args.replay)
+
+
 def cmd_control(args: argparse.Namespace) -> int:
     """list, status, start, stop, reload, load: one line on stderr for anything that goes wrong."""
     from bt_ros import control
@@ -186,7 +197,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     import shutil
     import subprocess
 
-    tree = _load(args.file, args.command)
+    tree = _load(args.file, args.command, args.library)
     if tree is None:
         return EXIT_FAILURE
     fmt = os.path.splitext(args.output)[1].lstrip(".").lower()
@@ -217,15 +228,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("validate", help="check tree files; exit 1 if any is invalid")
     p.add_argument("files", nargs="+", metavar="FILE")
+    p.add_argument("--library", action="append", default=[], metavar="FILE",
+                   help="a node library for BehaviorTree.CPP .xml trees (custom node IDs -> bt_ros leaves); repeatable")
     p.set_defaults(func=cmd_validate)
 
     p = sub.add_parser("show", help="print a tree as indented text (→ sequence, ? fallback, ⇒ parallel)")
     p.add_argument("file", metavar="FILE")
     p.add_argument("--ascii", action="store_true", help="ASCII symbols only")
+    p.add_argument("--library", action="append", default=[], metavar="FILE",
+                   help="a node library for BehaviorTree.CPP .xml trees (custom node IDs -> bt_ros leaves); repeatable")
     p.set_defaults(func=cmd_show)
 
     p = sub.add_parser("dot", help="print a tree as Graphviz DOT")
     p.add_argument("file", metavar="FILE")
+    p.add_argument("--library", action="append", default=[], metavar="FILE",
+                   help="a node library for BehaviorTree.CPP .xml trees (custom node IDs -> bt_ros leaves); repeatable")
     p.set_defaults(func=cmd_dot)
 
     p = sub.add_parser(
@@ -243,11 +260,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="one JSON object per tick (see README)")
     p.add_argument("--realtime", action="store_true", help="sleep --period between ticks, use the wall clock")
     p.add_argument("--ascii", action="store_true", help="ASCII symbols only")
+    p.add_argument("--library", action="append", default=[], metavar="FILE",
+                   help="a node library for BehaviorTree.CPP .xml trees (custom node IDs -> bt_ros leaves); repeatable")
     p.set_defaults(func=cmd_tick)
 
     p = sub.add_parser("render", help="draw a tree as SVG/PNG/PDF with Graphviz")
     p.add_argument("file", metavar="FILE")
     p.add_argument("-o", "--output", required=True, metavar="OUT", help="tree.svg, tree.png or tree.pdf")
+    p.add_argument("--library", action="append", default=[], metavar="FILE",
+                   help="a node library for BehaviorTree.CPP .xml trees (custom node IDs -> bt_ros leaves); repeatable")
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("demo", help="run the pick-and-place demo on the simulated robot")
@@ -264,6 +285,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--discovery-timeout", type=float, default=8.0, metavar="S",
                    help="how long at most to look for executors when NODE is not given (default 8 s)")
     p.set_defaults(func=cmd_watch)
+
+    p = sub.add_parser("web", help="live view of running executors in the browser (or --replay a recording)",
+                       description="Serve a page with the running executors' trees, live (Server-Sent Events), "
+                       "or a recording's replay. Binds to 127.0.0.1 unless --host says otherwise; read-only.")
+    p.add_argument("node", nargs="*", metavar="NODE", help="executors to show (default: every one found)")
+    p.add_argument("--port", type=int, default=8080, help="TCP port (default 8080; 0 picks a free one)")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1: this machine only)")
+    p.add_argument("--replay", metavar="FILE", help="show this recording with a timeline instead of live executors")
+    p.set_defaults(func=cmd_web)
 
     def timeout_option(p: argparse.ArgumentParser) -> None:
         p.add_argument("--timeout", type=_positive_float, default=10.0, metavar="S",

@@ -331,6 +331,8 @@ class _Import:
             self.report(file, el.mark, f"{node_id} is not supported by bt_ros: {builtin.note.removeprefix('not supported: ')}")
             return None
         kind = builtin.kind
+        if builtin.handled_by == "script" and node_id in ("Script", "ScriptCondition"):
+            return self._script(node_id, el, attrs, file, scope) if ok else None
         if builtin.handled_by not in (None, "set_blackboard") or self.registry.get(kind) is None:
             self.report(file, el.mark, f"{node_id} is not yet supported by bt_ros's import"
                                        + (f" (bt_ros has no {kind!r} kind yet)" if self.registry.get(kind) is None else ""))
@@ -379,6 +381,63 @@ class _Import:
             self.report(file, el.children[0].mark, f"{node_id} is a leaf and takes no child elements")
             ok = False
         return _node_of(kind, body, el.mark) if ok else None
+
+    def _script(self, node_id: str, el: Element, attrs: dict[str, str], file: str, scope: _Scope) -> MarkedDict | None:
+        """Script -> script (or set, for one assignment); ScriptCondition -> check."""
+        from bt_ros.btcpp.script import ScriptError, translate_condition, translate_script
+
+        code = attrs.get("code")
+        if code is None:
+            self.report(file, el.mark, f"{node_id} needs port 'code' (a BT.CPP script)")
+            return None
+        mark = el.value_mark("code")
+        ok = [True]
+
+        def key(name: str) -> str:
+            resolved = scope.resolve(name, file, mark)
+            if resolved is None:
+                ok[0] = False
+            return resolved or name.lstrip("@")
+
+        body = MarkedDict()
+        body.mark = el.mark
+        try:
+            if node_id == "ScriptCondition":
+                _put(body, "expr", translate_condition(code, key=key), el.name_mark("code"), mark)
+                return _node_of("check", body, el.mark) if ok[0] else None
+            assignments = translate_script(code, key=key)
+        except ScriptError as exc:
+            self.report(file, _inside(mark, exc.offset) if "\n" not in code else mark,
+                        f"{node_id}: {exc.message} (in its code, at character {exc.offset + 1})")
+            return None
+        if not ok[0]:
+            return None
+        if not assignments:
+            return _node_of("always_success", body, el.mark)
+        if self.registry.get("script") is None and len(assignments) > 1:
+            self.report(file, mark, f"{node_id}: a script of several statements is not yet supported "
+                                    "(bt_ros has no 'script' kind yet)")
+            return None
+        values = MarkedDict()
+        values.mark = mark
+        if len(assignments) == 1:
+            _put(values, assignments[0][0], assignments[0][1], mark, mark)
+            _put(body, "values", values, el.name_mark("code"), mark)
+            return _node_of("set", body, el.mark)
+        return self._script_kind(assignments, body, el, mark)
+
+    def _script_kind(self, assignments: list[tuple[str, str]], body: MarkedDict, el: Element,
+                     mark: Mark) -> MarkedDict:
+        items = MarkedList()
+        items.mark = mark
+        for target, expression in assignments:
+            item = MarkedDict()
+            item.mark = mark
+            _put(item, target, expression, mark, mark)
+            items.append(item)
+            items.item_marks.append(mark)
+        _put(body, "code", items, el.name_mark("code"), mark)
+        return _node_of("script", body, el.mark)
 
     def _check_ports(self, node_id: str, ports: list[str], el: Element, attrs: dict[str, str], file: str) -> bool:
         ok = True
@@ -693,8 +752,9 @@ def _document(imp: _Import, text: str, file: str, top: bool, library: bool) -> M
             imp.report(file, root.mark, "the file has no <BehaviorTree>")
     for tree_id, tree in imp.trees.items():  # each once as written (its keys as they are), so all are checked
         raw = imp.tree_body(tree_id, _Scope(imp), ())
-        if raw is not None:
-            _put(imp.subtrees, tree_id, raw, tree.element.value_mark("ID"), tree.element.mark)
+        if raw is None:  # its errors are reported; a stand-in keeps its uses from being "unknown"
+            raw = _node_of("always_failure", MarkedDict(), tree.element.mark)
+        _put(imp.subtrees, tree_id, raw, tree.element.value_mark("ID"), tree.element.mark)
     document = MarkedDict()
     document.mark = root.mark
     if imp.blackboard:

@@ -44,6 +44,9 @@ from bt_ros.ros.binding import RosBinding
 from bt_ros.ros.observers import Observers
 from bt_ros.ros.process import StopOnSignal, close, spin_until_stopped, wants_help
 from bt_ros.ros.qos import latched_profile
+from bt_ros.ros.recording_observer import PARAMETERS as RECORDING_PARAMETERS
+from bt_ros.ros.recording_observer import start_recording
+from bt_ros.ros.spin import LeanExecutor
 from bt_ros.ros.status_report import (
     ExecutorState,
     RepeatFilter,
@@ -59,7 +62,7 @@ from bt_ros.status import FAILURE, RUNNING, SUCCESS
 from bt_ros.tree import Tree
 
 ON_FINISH = ("stop", "restart")
-EXECUTORS = ("single", "events")
+EXECUTORS = ("lean", "single", "events")
 #: Seconds after a swap before entities the new tree does not use are destroyed, so
 #: the cancel requests the old tree just sent are on the wire first.
 CLEANUP_DELAY = 2.0
@@ -146,6 +149,9 @@ PARAMETERS: tuple[tuple[str, Any, str, Any, bool], ...] = (
     ("allowed_tree_dirs", Parameter.Type.STRING_ARRAY, "Directories tree files and their includes may be read from. "
      "Default: the directory of the start-up tree_file and the share directories of installed packages; ['/'] allows "
      "any file. Read at start.", None, True),
+    ("node_libraries", Parameter.Type.STRING_ARRAY, "Node library files (YAML) that map the custom node IDs of "
+     "BehaviorTree.CPP .xml trees to bt_ros leaves, after the bundled ros_std library; inside allowed_tree_dirs. "
+     "Read at start.", None, True),
     ("tick_rate_hz", 10.0, "Periodic tick rate.", (0.1, 1000.0), False),
     ("autostart", True, "Start ticking as soon as the tree is loaded (else wait for ~/start). After ~/stop the "
      "executor stays stopped: a reload or a new tree_file loads the tree but waits for ~/start.", None, False),
@@ -161,8 +167,10 @@ PARAMETERS: tuple[tuple[str, Any, str, Any, bool], ...] = (
     ("diagnostics_node_statuses", True, "List every node's status by path in the /diagnostics values.", None, False),
     ("startup_timeout", 5.0, "Before the first tick of a new tree, wait up to this many seconds for the first message "
      "on every topic a condition reads (DDS discovery takes a moment); 0 disables.", (0.0, 3600.0), False),
-    ("executor", "single", "rclpy executor: 'single' (SingleThreadedExecutor) or 'events' "
-     "(rclpy.experimental.EventsExecutor, less CPU per callback; experimental in Jazzy). Read at start.", EXECUTORS, True),
+    ("executor", "lean", "Executor: 'lean' (bt_ros.ros.spin.LeanExecutor: single-threaded, its wait set kept between "
+     "wake-ups), 'single' (rclpy's SingleThreadedExecutor) or 'events' (rclpy.experimental.EventsExecutor, "
+     "experimental in Jazzy). Read at start.", EXECUTORS, True),
+    *((name, default, text, limits, True) for name, default, text, limits in RECORDING_PARAMETERS),
 )
 _DOUBLES = frozenset(name for name, default, *_ in PARAMETERS if isinstance(default, float))
 _TYPE_WORDS = {bool: "true or false", float: "a number", str: "a string"}
@@ -221,6 +229,7 @@ class BtExecutor(RosNode):
         self._create_control()
         self._create_tree_topic()
         self._start_ticking()
+        start_recording(self)
         self._load_start_tree()
         self.publish_status(force=True)
 
@@ -237,6 +246,7 @@ class BtExecutor(RosNode):
         start_file = self._param("tree_file")
         self.allowed_dirs = list(self._param("allowed_tree_dirs") or default_allowed_dirs(start_file))
         self.slot = TreeSlot(self.allowed_dirs, DEFAULT_TIMEOUT)
+        self.slot.node_libraries = tuple(self._param("node_libraries"))
         self.state = ExecutorState(
             name=self.get_fully_qualified_name(), tree_file="", running=False,
             tick_rate_hz=float(self._param("tick_rate_hz")), stats=TickStats(window_start=self.now_s()))
@@ -248,6 +258,10 @@ class BtExecutor(RosNode):
         self._ticking = False
         self._last_tree_check = -1e9
         self._tree_signature: Any = None
+        #: Whether ~/tree had a subscriber at the last check, and the one-shot timer that
+        #: publishes a change held back by tree_topic_period (only while watched).
+        self._tree_watched = False
+        self._tree_timer: Any = None
         self._retry_timer: Any = None
         self._deadline_timer: Any = None
         self._deadline_armed_for: float | None = None
@@ -348,7 +362,7 @@ class BtExecutor(RosNode):
             raise ParameterError(f"allowed_tree_dirs must list absolute directories, got {bad[0]!r}")
 
     def _param(self, name: str) -> Any:
-        if name == "allowed_tree_dirs":  # statically typed with no default: may be unset
+        if name in ("allowed_tree_dirs", "node_libraries"):  # statically typed with no default: may be unset
             return self.get_parameter_or(name, Parameter(name, value=[])).value or []
         return self.get_parameter(name).value
 
@@ -753,6 +767,12 @@ class BtExecutor(RosNode):
     def _diagnostic_values(self, tree: Tree | None) -> list[tuple[str, str]]:
         return diagnostic_values(tree, self.state, bool(self._param("diagnostics_node_statuses")))
 
+    def _on_tree_timer(self) -> None:
+        if self._tree_timer is not None:
+            self.destroy_timer(self._tree_timer)
+            self._tree_timer = None
+        self.publish_status()
+
     def _publish_tree(self, force: bool) -> None:
         """Publish ~/tree when something a viewer would see changed, at most every period.
 
@@ -764,7 +784,14 @@ class BtExecutor(RosNode):
             return
         now = self.now_wall()
         if not force:
-            if now - self._last_tree_check < self._tree_period or self._tree_pub.get_subscription_count() == 0:
+            if now - self._last_tree_check < self._tree_period:
+                if self._tree_watched and self._tree_timer is None:
+                    # Someone watches: a change inside the period goes out as it ends, not at a later tick.
+                    self._tree_timer = self.create_timer(self._last_tree_check + self._tree_period - now,
+                                                         self._on_tree_timer, clock=self._steady)
+                return
+            self._tree_watched = self._tree_pub.get_subscription_count() > 0
+            if not self._tree_watched:
                 return
         self._last_tree_check = now
         tree = self.tree
@@ -856,21 +883,26 @@ USAGE = """usage: bt_executor --ros-args -p tree_file:=TREE.yaml [-p NAME:=VALUE
 
 Runs a bt_ros behavior tree as a ROS 2 node (also: ros2 run bt_ros bt_executor ...).
 TREE may be a path or package://PKG/path. Parameters (ros2 param describe shows each):
-  tree_file, allowed_tree_dirs (start-up file's directory + package shares; ['/'] = any),
+  tree_file (.yaml, or BehaviorTree.CPP v4 .xml), allowed_tree_dirs (start-up file's directory + package
+  shares; ['/'] = any), node_libraries (node library files for .xml trees),
   tick_rate_hz (10), autostart (true), on_finish (stop|restart), status_period (1.0),
   early_ticks (true), early_tick_min_interval (0.002), tree_topic_period (0.1),
-  diagnostics_node_statuses (true), startup_timeout (5.0), executor (single|events), use_sim_time
+  diagnostics_node_statuses (true), startup_timeout (5.0), executor (lean|single|events), use_sim_time,
+  record_file ('' = off), record_max_mb (100), record_max_age_s (0 = none)
 Publishes /diagnostics and ~/tree; services ~/start, ~/stop, ~/reload (std_srvs/Trigger).
 Watch and control it with: bt_ros status / bt_ros watch / bt_ros stop|start|reload|load (or ros2 topic echo /diagnostics)"""
 
 
 def make_executor(node: BtExecutor) -> Any:
-    """The executor the ``executor`` parameter names (both run every callback on one thread)."""
-    if node.get_parameter("executor").value == "events":
+    """The executor the ``executor`` parameter names (each runs every callback on one thread)."""
+    kind = node.get_parameter("executor").value
+    if kind == "events":
         from rclpy.experimental import EventsExecutor
 
         return EventsExecutor()
-    return SingleThreadedExecutor()
+    if kind == "single":
+        return SingleThreadedExecutor()
+    return LeanExecutor()
 
 
 def _missing_params_file(argv: list[str]) -> str | None:

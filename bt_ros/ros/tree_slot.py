@@ -123,9 +123,10 @@ def check_path(path: str, allowed_dirs: list[str] | None) -> str | None:
     return None
 
 
-def load(path: str, allowed_dirs: list[str] | None, timeout_s: float) -> Outcome:
+def load(path: str, allowed_dirs: list[str] | None, timeout_s: float, node_libraries: tuple[str, ...] = ()) -> Outcome:
     """Load one file; never raises (anything unexpected becomes a refusal naming it)."""
-    limits = LoadLimits(allowed_dirs=None if allowed_dirs is None else tuple(allowed_dirs), timeout_s=timeout_s)
+    limits = LoadLimits(allowed_dirs=None if allowed_dirs is None else tuple(allowed_dirs), timeout_s=timeout_s,
+                        node_libraries=node_libraries)
     try:
         tree = load_file(path, limits=limits)
     except TreeLoadError as exc:
@@ -138,8 +139,9 @@ def load(path: str, allowed_dirs: list[str] | None, timeout_s: float) -> Outcome
 
 
 class _Job:
-    def __init__(self, path: str, generation: int, allowed: list[str] | None, timeout_s: float) -> None:
-        self.path, self.generation = path, generation
+    def __init__(self, path: str, generation: int, allowed: list[str] | None, timeout_s: float,
+                 node_libraries: tuple[str, ...] = ()) -> None:
+        self.path, self.generation, self.node_libraries = path, generation, node_libraries
         self.started = time.monotonic()
         self.outcome: Outcome | None = None
         self.thread = threading.Thread(target=self._run, args=(allowed, timeout_s),
@@ -148,7 +150,7 @@ class _Job:
     def _run(self, allowed: list[str] | None, timeout_s: float) -> None:
         try:
             with _responsive_gil():
-                self.outcome = load(self.path, allowed, timeout_s)  # one reference assignment: atomic
+                self.outcome = load(self.path, allowed, timeout_s, self.node_libraries)  # one reference assignment: atomic
         except Abandoned:
             pass
 
@@ -198,6 +200,8 @@ class TreeSlot:
     def __init__(self, allowed_dirs: list[str] | None, timeout_s: float = DEFAULT_TIMEOUT) -> None:
         self.allowed_dirs = allowed_dirs
         self.timeout_s = timeout_s
+        #: Node libraries for BehaviorTree.CPP .xml trees (the executor's node_libraries).
+        self.node_libraries: tuple[str, ...] = ()
         self.tree: Tree | None = None
         self.path = ""
         #: Loaded and waiting for the next tick boundary to be swapped in.
@@ -220,7 +224,7 @@ class TreeSlot:
         if len(self._jobs) >= MAX_WORKERS:
             return f"tree_file {path!r}: {len(self._jobs)} earlier loads are still running; try again later"
         self._generation += 1
-        job = _Job(path, self._generation, self.allowed_dirs, self.timeout_s)
+        job = _Job(path, self._generation, self.allowed_dirs, self.timeout_s, self.node_libraries)
         self._job = job
         self._jobs.append(job)
         job.thread.start()
