@@ -44,9 +44,6 @@ from bt_ros.ros.binding import RosBinding
 from bt_ros.ros.observers import Observers
 from bt_ros.ros.process import StopOnSignal, close, spin_until_stopped, wants_help
 from bt_ros.ros.qos import latched_profile
-from bt_ros.ros.recording_observer import PARAMETERS as RECORDING_PARAMETERS
-from bt_ros.ros.recording_observer import start_recording
-from bt_ros.ros.spin import LeanExecutor
 from bt_ros.ros.status_report import (
     ExecutorState,
     RepeatFilter,
@@ -62,7 +59,7 @@ from bt_ros.status import FAILURE, RUNNING, SUCCESS
 from bt_ros.tree import Tree
 
 ON_FINISH = ("stop", "restart")
-EXECUTORS = ("lean", "single", "events")
+EXECUTORS = ("single", "events")
 #: Seconds after a swap before entities the new tree does not use are destroyed, so
 #: the cancel requests the old tree just sent are on the wire first.
 CLEANUP_DELAY = 2.0
@@ -167,10 +164,8 @@ PARAMETERS: tuple[tuple[str, Any, str, Any, bool], ...] = (
     ("diagnostics_node_statuses", True, "List every node's status by path in the /diagnostics values.", None, False),
     ("startup_timeout", 5.0, "Before the first tick of a new tree, wait up to this many seconds for the first message "
      "on every topic a condition reads (DDS discovery takes a moment); 0 disables.", (0.0, 3600.0), False),
-    ("executor", "lean", "Executor: 'lean' (bt_ros.ros.spin.LeanExecutor: single-threaded, its wait set kept between "
-     "wake-ups), 'single' (rclpy's SingleThreadedExecutor) or 'events' (rclpy.experimental.EventsExecutor, "
-     "experimental in Jazzy). Read at start.", EXECUTORS, True),
-    *((name, default, text, limits, True) for name, default, text, limits in RECORDING_PARAMETERS),
+    ("executor", "single", "rclpy executor: 'single' (SingleThreadedExecutor) or 'events' "
+     "(rclpy.experimental.EventsExecutor, less CPU per callback; experimental in Jazzy). Read at start.", EXECUTORS, True),
 )
 _DOUBLES = frozenset(name for name, default, *_ in PARAMETERS if isinstance(default, float))
 _TYPE_WORDS = {bool: "true or false", float: "a number", str: "a string"}
@@ -229,7 +224,6 @@ class BtExecutor(RosNode):
         self._create_control()
         self._create_tree_topic()
         self._start_ticking()
-        start_recording(self)
         self._load_start_tree()
         self.publish_status(force=True)
 
@@ -258,10 +252,6 @@ class BtExecutor(RosNode):
         self._ticking = False
         self._last_tree_check = -1e9
         self._tree_signature: Any = None
-        #: Whether ~/tree had a subscriber at the last check, and the one-shot timer that
-        #: publishes a change held back by tree_topic_period (only while watched).
-        self._tree_watched = False
-        self._tree_timer: Any = None
         self._retry_timer: Any = None
         self._deadline_timer: Any = None
         self._deadline_armed_for: float | None = None
@@ -767,12 +757,6 @@ class BtExecutor(RosNode):
     def _diagnostic_values(self, tree: Tree | None) -> list[tuple[str, str]]:
         return diagnostic_values(tree, self.state, bool(self._param("diagnostics_node_statuses")))
 
-    def _on_tree_timer(self) -> None:
-        if self._tree_timer is not None:
-            self.destroy_timer(self._tree_timer)
-            self._tree_timer = None
-        self.publish_status()
-
     def _publish_tree(self, force: bool) -> None:
         """Publish ~/tree when something a viewer would see changed, at most every period.
 
@@ -784,14 +768,7 @@ class BtExecutor(RosNode):
             return
         now = self.now_wall()
         if not force:
-            if now - self._last_tree_check < self._tree_period:
-                if self._tree_watched and self._tree_timer is None:
-                    # Someone watches: a change inside the period goes out as it ends, not at a later tick.
-                    self._tree_timer = self.create_timer(self._last_tree_check + self._tree_period - now,
-                                                         self._on_tree_timer, clock=self._steady)
-                return
-            self._tree_watched = self._tree_pub.get_subscription_count() > 0
-            if not self._tree_watched:
+            if now - self._last_tree_check < self._tree_period or self._tree_pub.get_subscription_count() == 0:
                 return
         self._last_tree_check = now
         tree = self.tree
@@ -887,22 +864,18 @@ TREE may be a path or package://PKG/path. Parameters (ros2 param describe shows 
   shares; ['/'] = any), node_libraries (node library files for .xml trees),
   tick_rate_hz (10), autostart (true), on_finish (stop|restart), status_period (1.0),
   early_ticks (true), early_tick_min_interval (0.002), tree_topic_period (0.1),
-  diagnostics_node_statuses (true), startup_timeout (5.0), executor (lean|single|events), use_sim_time,
-  record_file ('' = off), record_max_mb (100), record_max_age_s (0 = none)
+  diagnostics_node_statuses (true), startup_timeout (5.0), executor (single|events), use_sim_time
 Publishes /diagnostics and ~/tree; services ~/start, ~/stop, ~/reload (std_srvs/Trigger).
 Watch and control it with: bt_ros status / bt_ros watch / bt_ros stop|start|reload|load (or ros2 topic echo /diagnostics)"""
 
 
 def make_executor(node: BtExecutor) -> Any:
-    """The executor the ``executor`` parameter names (each runs every callback on one thread)."""
-    kind = node.get_parameter("executor").value
-    if kind == "events":
+    """The executor the ``executor`` parameter names (both run every callback on one thread)."""
+    if node.get_parameter("executor").value == "events":
         from rclpy.experimental import EventsExecutor
 
         return EventsExecutor()
-    if kind == "single":
-        return SingleThreadedExecutor()
-    return LeanExecutor()
+    return SingleThreadedExecutor()
 
 
 def _missing_params_file(argv: list[str]) -> str | None:
