@@ -61,7 +61,7 @@ setup(
     license="Apache-2.0",
     python_requires=">=3.10",
     packages=find_packages(include=[PACKAGE, PACKAGE + ".*"]),
-    package_data={PACKAGE: ["tree.schema.json", "py.typed"]},
+    package_data={PACKAGE: ["tree.schema.json", "py.typed"], PACKAGE + ".web": ["static/*"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
@@ -75,7 +75,8 @@ setup(
         # Action types for the ROS tests (test_msgs/action/Fibonacci).
         "ros-test": ["ros-jazzy-test-msgs"],
         # behaviortreepy (BehaviorTree.CPP 4.8 compiled) is the reference the differential tests compare with.
-        "test": ["pytest>=7", "hypothesis>=6", "jsonschema>=4", "behaviortreepy"],
+        # playwright drives Debian's /usr/bin/chromium for the web view tests (it downloads no browser).
+        "test": ["pytest>=7", "hypothesis>=6", "jsonschema>=4", "behaviortreepy", "playwright>=1.40"],
         # What .ci/run checks the code with (pinned: new rules must not break a green main).
         "lint": ["ruff==0.17.7", "mypy==2.4.1"],
         "bench": ["py-trees>=2.2", "behaviortreepy"],

@@ -1,0 +1,378 @@
+"""``bt_ros web`` in a real headless Chromium, against real executors (subprocesses) and
+the simulated robot: what a person sees on the page, as the trees run.
+
+Needs Debian's Chromium (``apt-get install chromium``) and Playwright for Python (the
+``test`` extra); Playwright drives the system's /usr/bin/chromium, it downloads no browser.
+Without them the tests skip, saying how to install them. One browser and one
+``bt_ros web`` for the whole module. ``BT_ROS_SAVE_SCREENSHOTS=1`` also saves the
+README's screenshot as docs/img/web_view.png.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import select
+import shutil
+import signal
+import struct
+import subprocess
+import sys
+import textwrap
+import time
+import urllib.request
+import zlib
+
+import pytest
+
+from conftest import REPO, TREES
+
+CHROMIUM = os.environ.get("BT_ROS_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
+if not os.path.exists(CHROMIUM):
+    pytest.skip("no Chromium for the web view tests: install it with 'apt-get install -y chromium' "
+                "(Debian) and set BT_ROS_CHROMIUM if it is elsewhere", allow_module_level=True)
+sync_api = pytest.importorskip("playwright.sync_api", reason="no Playwright for the web view tests: "
+                               "pip install -e '.[test]' (or pip install playwright; no 'playwright install' needed)")
+pytest.importorskip("rclpy")
+
+from std_msgs.msg import Int32  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from ros_helpers import ExecutorProcess, Peer, SimInThread  # noqa: E402
+
+BT_ROS = shutil.which("bt_ros") or os.path.join(os.path.dirname(sys.executable), "bt_ros")
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         "--disable-dev-shm-usage"]
+#: Status colours of the page (style.css): RUNNING, SUCCESS, FAILURE.
+COLOURS = {"RUNNING": (0xF0, 0xC0, 0x40), "SUCCESS": (0x60, 0xC0, 0x60), "FAILURE": (0xE0, 0x60, 0x60)}
+GATE_TREE = """
+root:
+  reactive_fallback:
+    name: gatekeeper
+    children:
+      - condition: {name: gate, topic: gate, type: std_msgs/msg/Int32, expr: "msg.data % 2 == 1"}
+      - check: {name: never, expr: "1 > 2"}
+      - wait: {name: hold, seconds: 1000}
+"""
+HOSTILE_TREE = """
+blackboard: {note: "<script>alert(1)</script>"}
+root:
+  sequence:
+    name: "<img src=x onerror=alert(1)>"
+    children:
+      - log: "<script>alert(2)</script>"
+      - wait: {name: "<script>alert(3)<script>", seconds: 1000}
+"""
+SMALL_TREE = """
+root:
+  sequence:
+    name: patrol
+    children:
+      - wait: {name: pause, seconds: 1000}
+"""
+
+
+@pytest.fixture(scope="module")
+def browser():
+    # launch() gives the browser a fresh temporary profile of its own (--user-data-dir), removed at close.
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+@pytest.fixture(scope="module")
+def web():
+    """``bt_ros web --port 0`` as users start it; yields its address (from its first line)."""
+    proc = subprocess.Popen([BT_ROS, "web", "--port", "0"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, env=os.environ.copy())
+    try:
+        ready, _, _ = select.select([proc.stdout], [], [], 20.0)
+        assert ready, "bt_ros web printed nothing within 20 s"
+        line = proc.stdout.readline()
+        match = re.search(r"http://127\.0\.0\.1:(\d+)/", line)
+        assert match and "this machine only" in line, line
+        yield match.group(0)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            assert proc.wait(timeout=10) == 0
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+
+
+@pytest.fixture
+def page(browser):
+    context = browser.new_context(viewport={"width": 1500, "height": 900})
+    pg = context.new_page()
+    pg.dialogs = []  # alert() from injected text would land here
+    pg.errors = []
+
+    def on_dialog(dialog):
+        pg.dialogs.append(dialog.message)
+        dialog.dismiss()
+
+    pg.on("dialog", on_dialog)
+    pg.on("pageerror", lambda exc: pg.errors.append(str(exc)))
+    yield pg
+    context.close()
+    assert not pg.errors, pg.errors
+
+
+def write_tree(folder, name: str, text: str) -> str:
+    path = os.path.join(str(folder), name)
+    with open(path, "w") as f:
+        f.write(textwrap.dedent(text))
+    return path
+
+
+def statuses(pg) -> dict[str, str]:
+    return pg.evaluate("Object.fromEntries([...document.querySelectorAll('#nodes g.node')]"
+                       ".map(g => [g.dataset.path, g.dataset.status || '']))")
+
+
+def listed(pg) -> dict[str, str]:
+    """The side list: executor -> 'yes' (present) or 'no' (marked gone)."""
+    return pg.evaluate("Object.fromEntries([...document.querySelectorAll('#executors li')]"
+                       ".map(li => [li.dataset.name, li.dataset.present]))")
+
+
+def wait_until(pg, predicate, timeout: float = 15.0, what: str = "condition"):
+    end = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > end:
+            raise AssertionError(f"{what} not seen within {timeout} s")
+        pg.wait_for_timeout(50)
+
+
+def png_pixels(path: str) -> tuple[int, int, list[bytes]]:
+    """(width, height, rows of RGB(A) bytes) of an 8-bit, non-interlaced PNG (as Chromium writes)."""
+    with open(path, "rb") as f:
+        data = f.read()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    pos, idat, header = 8, b"", None
+    while pos < len(data):
+        length, kind = struct.unpack(">I4s", data[pos:pos + 8])
+        body = data[pos + 8:pos + 8 + length]
+        if kind == b"IHDR":
+            header = struct.unpack(">IIBBBBB", body)
+        elif kind == b"IDAT":
+            idat += body
+        pos += 12 + length
+    width, height, depth, colour, _, _, interlace = header
+    assert depth == 8 and interlace == 0 and colour in (2, 6), header
+    bpp = 3 if colour == 2 else 4
+    raw = zlib.decompress(idat)
+    rows, prev, stride = [], bytearray(width * bpp), width * bpp
+    for y in range(height):
+        kind, line = raw[y * (stride + 1)], bytearray(raw[y * (stride + 1) + 1:(y + 1) * (stride + 1)])
+        for i in range(stride):
+            a = line[i - bpp] if i >= bpp else 0
+            b, c = prev[i], prev[i - bpp] if i >= bpp else 0
+            if kind == 1:
+                line[i] = (line[i] + a) & 255
+            elif kind == 2:
+                line[i] = (line[i] + b) & 255
+            elif kind == 3:
+                line[i] = (line[i] + (a + b) // 2) & 255
+            elif kind == 4:
+                p = a + b - c
+                pa, pb, pc = abs(p - a), abs(p - b), abs(p - c)
+                line[i] = (line[i] + (a if pa <= pb and pa <= pc else b if pb <= pc else c)) & 255
+        rows.append(bytes(line))
+        prev = line
+    return width, height, [bytes(r[i:i + 3]) for r in rows for i in range(0, stride, bpp)]
+
+
+def colour_counts(path: str) -> dict[str, int]:
+    _w, _h, pixels = png_pixels(path)
+    counts = {name: 0 for name in COLOURS}
+    distinct = set()
+    for px in pixels[::3]:
+        distinct.add(px)
+        for name, rgb in COLOURS.items():
+            if all(abs(px[i] - rgb[i]) <= 6 for i in range(3)):
+                counts[name] += 1
+    counts["distinct"] = len(distinct)
+    return counts
+
+
+def test_live_view_follows_the_demo_tree_on_the_simulated_robot(web, page, tmp_path):
+    """Statuses change in the DOM as the tree runs, the running path is highlighted, a
+    failure reason appears, the state machine, blackboard and tick statistics are shown."""
+    with SimInThread(motion_time=0.25, gripper_time=0.1, battery_initial=0.9, battery_idle_drain=0.0,
+                     pregrasp_miss_every=2, fail_grasp_every=3) as _sim:
+        ex = ExecutorProcess(str(tmp_path), os.path.join(TREES, "demo.yaml"), "-r", "__node:=web_demo",
+                             "-p", "on_finish:=restart", "-p", "tick_rate_hz:=20.0")
+        try:
+            page.goto(web + "?executor=/web_demo")
+            wait_until(page, lambda: listed(page).get("/web_demo") == "yes", 20, "/web_demo in the side list")
+            seen: dict[str, set[str]] = {}
+            reason = ""
+            highlighted_ok = False
+            end = time.monotonic() + 25
+            while time.monotonic() < end:
+                for path, status in statuses(page).items():
+                    seen.setdefault(path, set()).add(status)
+                if not reason:
+                    reason = page.evaluate("[...document.querySelectorAll('#nodes text.reason')]"
+                                           ".map(t => t.textContent).find(t => t) || ''")
+                if not highlighted_ok:
+                    highlighted_ok = page.evaluate("""() => {
+                        const on = [...document.querySelectorAll('#nodes g.node.onpath')].map(g => g.dataset.path);
+                        const running = (window.btView && document.querySelectorAll('#nodes g.node.onpath.st-RUNNING').length);
+                        if (!on.length || !running) return false;
+                        // every highlighted node's parent is highlighted too, up to the root
+                        const root = document.querySelector('#nodes g.node').dataset.path;
+                        return on.includes(root) && on.every(p => p === root || on.some(q => p.startsWith(q + '/') || p.startsWith(q + '[')));
+                    }""")
+                changed = [p for p, s in seen.items() if {"RUNNING", "SUCCESS"} <= s]
+                if reason and highlighted_ok and len(changed) >= 5 and any("FAILURE" in s for s in seen.values()):
+                    break
+                page.wait_for_timeout(40)
+            changed = sorted(p for p, s in seen.items() if {"RUNNING", "SUCCESS"} <= s)
+            assert len(changed) >= 5, seen
+            assert any(p.endswith("move_to_object") for p in changed), changed
+            assert highlighted_ok, "no highlighted path from the root to a RUNNING leaf"
+            assert reason.startswith("✗ "), reason
+            # The state machine's states, the current one marked; the blackboard; tick statistics.
+            states = page.evaluate("[...document.querySelectorAll('#machines li.state')].map(li => li.dataset.state)")
+            assert {"starting", "nominal", "charging"} <= set(states), states
+            assert page.locator("#machines li.state.current").count() == 1
+            board = page.locator("#blackboard").inner_text()
+            assert "picked" in board and "goal" in board, board
+            stats = page.locator("#stats").inner_text()
+            assert "rate (Hz)" in stats and "worst tick (ms)" in stats and "overruns" in stats, stats
+            # A screenshot with the status colours, not a blank page.
+            wait_until(page, lambda: page.locator("#nodes g.node.st-RUNNING").count() > 0
+                       and page.locator("#nodes g.node.st-SUCCESS").count() > 0, 10, "RUNNING and SUCCESS nodes")
+            shot = str(tmp_path / "live.png")
+            page.screenshot(path=shot)
+            counts = colour_counts(shot)
+            assert counts["distinct"] > 20 and counts["RUNNING"] > 50 and counts["SUCCESS"] > 50, counts
+            if os.environ.get("BT_ROS_SAVE_SCREENSHOTS") == "1":
+                os.makedirs(os.path.join(REPO, "docs", "img"), exist_ok=True)
+                shutil.copy(shot, os.path.join(REPO, "docs", "img", "web_view.png"))
+        finally:
+            assert ex.stop() == 0, ex.output()
+
+
+def test_update_latency_hot_reload_and_hostile_names(web, page, tmp_path):
+    """A state change reaches the DOM fast (measured: message to the executor -> DOM
+    change); a reloaded tree replaces the drawing without a page reload; names, log text
+    and blackboard values that look like HTML show as text and run nothing."""
+    tree = write_tree(tmp_path, "gate.yaml", GATE_TREE)
+    ex = ExecutorProcess(str(tmp_path), tree, "-r", "__ns:=/web_r1", "-r", "__node:=gate_exec",
+                         "-p", "on_finish:=restart")
+    name = "/web_r1/gate_exec"
+    try:
+        with Peer("web_probe") as peer:
+            pub = peer.node.create_publisher(Int32, "/web_r1/gate", 10)
+            page.goto(web + "?executor=" + name)
+            wait_until(page, lambda: statuses(page).get("gatekeeper/hold") == "RUNNING", 20, "hold RUNNING")
+            reasons = [t for t in page.locator("#nodes text.reason").all_text_contents() if t]
+            assert len(reasons) == 2 and any("1 > 2" in t for t in reasons), reasons  # gate and never failed
+            page.evaluate("""() => { window.gateFlips = [];
+                new MutationObserver(records => { for (const r of records) {
+                    const g = r.target; if (g.dataset.path === 'gatekeeper/gate' && r.oldValue !== g.dataset.status)
+                        window.gateFlips.push({at: Date.now(), status: g.dataset.status}); } })
+                .observe(document.getElementById('nodes'), {subtree: true, attributes: true,
+                         attributeFilter: ['data-status'], attributeOldValue: true}); window.marker = 'same page'; }""")
+            latencies = []
+            for i in range(1, 17):
+                expected = "SUCCESS" if i % 2 == 1 else "FAILURE"
+                peer.spin(0.12 + 0.037 * (i % 5))  # not in step with the executor's 10 Hz ticks
+                before = page.evaluate("window.gateFlips.length")
+                sent = time.time() * 1000.0
+                pub.publish(Int32(data=i))
+                peer.spin(0.0)
+                script = f"window.gateFlips.slice({before}).find(f => f.status === '{expected}')"
+                flip = wait_until(page, lambda script=script: page.evaluate(script), 5, f"gate {expected} in the DOM")
+                latencies.append(flip["at"] - sent)
+            latencies.sort()
+            median, worst = latencies[len(latencies) // 2], latencies[-1]
+            print(f"\nweb view latency, message to the executor -> DOM change: median {median:.0f} ms, "
+                  f"worst {worst:.0f} ms over {len(latencies)} changes (tree_topic_period 0.1 s)")
+            assert median < 100, latencies
+            assert worst < 400, latencies
+
+            # Hot reload: the new tree replaces the old drawing, on the same page.
+            draws = page.evaluate("window.btView.draws")
+            write_tree(tmp_path, "gate.yaml", HOSTILE_TREE)
+            assert peer.call(Trigger, name + "/reload").success
+            hostile = "<img src=x onerror=alert(1)>"
+            wait_until(page, lambda: hostile in statuses(page), 15, "the reloaded tree")
+            paths = statuses(page)
+            assert not any(p.startswith("gatekeeper") for p in paths), paths
+            assert page.evaluate("window.marker") == "same page"
+            assert page.evaluate("window.btView.draws") > draws
+            # Shown as text, character for character...
+            labels = page.locator("#nodes text.label").all_text_contents()
+            assert "→ " + hostile in labels and "<script>alert(3)<script>" in labels, labels
+            assert "<script>alert(2)</script>" in " ".join(page.locator("#nodes text.sub").all_text_contents())
+            assert '"<script>alert(1)</script>"' in page.locator("#blackboard").inner_text()
+            # ...and nothing ran: no dialog, no element made of the text.
+            page.wait_for_timeout(300)
+            assert page.dialogs == []
+            assert page.evaluate("document.querySelectorAll('img').length") == 0
+            assert page.evaluate("document.scripts.length") == 1
+    finally:
+        assert ex.stop() == 0, ex.output()
+
+
+def test_fleet_lists_executors_of_two_namespaces_and_marks_a_stopped_one_gone(web, page, tmp_path):
+    tree = write_tree(tmp_path, "small.yaml", SMALL_TREE)
+    a = ExecutorProcess(str(tmp_path), tree, "-r", "__ns:=/web_fleet_a")
+    b = ExecutorProcess(str(tmp_path), tree, "-r", "__ns:=/web_fleet_b")
+    try:
+        page.goto(web)
+        names = ("/web_fleet_a/bt_executor", "/web_fleet_b/bt_executor")
+        wait_until(page, lambda: all(listed(page).get(n) == "yes" for n in names), 20, "both executors listed")
+
+        def badges():
+            return page.evaluate("Object.fromEntries([...document.querySelectorAll('#executors li')]"
+                                 ".map(li => [li.dataset.name, li.querySelector('.badge').textContent]))")
+
+        wait_until(page, lambda: badges()[names[0]] == badges()[names[1]] == "RUNNING", 10, "both roots RUNNING")
+        page.locator(f"#executors li[data-name='{names[1]}']").click()
+        wait_until(page, lambda: page.locator("#executor-title").inner_text() == names[1], 10, "the chosen executor")
+        wait_until(page, lambda: statuses(page).get("patrol/pause") == "RUNNING", 10, "its tree")
+        assert b.stop() == 0
+        wait_until(page, lambda: listed(page).get(names[1]) == "no", 15, "the stopped executor marked gone")
+        assert listed(page).get(names[0]) == "yes"
+        assert page.locator(f"#executors li[data-name='{names[1]}'] .badge").inner_text() == "gone"
+    finally:
+        for ex in (a, b):
+            if ex.proc.poll() is None:
+                ex.stop()
+
+
+def test_server_refuses_what_a_read_only_local_view_must(web):
+    """Only GET/HEAD of known paths, its own Host only, with a strict CSP on every answer."""
+    def fetch(path, method="GET", headers=None):
+        request = urllib.request.Request(web.rstrip("/") + path, method=method, headers=headers or {})
+        try:
+            with urllib.request.urlopen(request, timeout=5) as r:
+                return r.status, dict(r.headers), r.read()
+        except urllib.error.HTTPError as exc:
+            return exc.code, dict(exc.headers), exc.read()
+
+    status, headers, body = fetch("/")
+    assert status == 200 and b'<script src="/app.js"' in body
+    assert "script-src 'self'" in headers["Content-Security-Policy"]
+    assert "unsafe-inline" not in headers["Content-Security-Policy"]
+    assert headers["X-Content-Type-Options"] == "nosniff"
+    for path in ("/../setup.py", "/static/../../setup.py", "/%2e%2e/setup.py", "/app.js/../../setup.py", "/etc/passwd"):
+        assert fetch(path)[0] == 404, path
+    assert fetch("/", "POST")[0] == 501
+    assert fetch("/", "DELETE")[0] == 501
+    assert fetch("/", headers={"Host": "evil.example:80"})[0] == 421
+    status, _, body = fetch("/api/config")
+    assert status == 200 and json.loads(body)["mode"] == "live"
