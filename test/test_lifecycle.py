@@ -171,20 +171,31 @@ def test_every_transition_with_a_goal_on_a_real_action_server(tmp_path):
             # activate again: the tree runs again from the start (a new goal).
             assert m.change(Transition.TRANSITION_ACTIVATE) is True
             peer.spin_until(lambda: len(server.goals) == 2)
+            assert server.goals[1].request.order == 2
+
+            # A new tree_file while inactive is loaded at once and runs on activate.
+            assert m.change(Transition.TRANSITION_DEACTIVATE) is True
+            assert m.set_tree_file(second).successful
+            m.diag_saying(f"inactive: {second} loaded, waiting for activate")
+            peer.spin(0.3)
+            assert len(server.goals) == 2
+            assert m.change(Transition.TRANSITION_ACTIVATE) is True
+            peer.spin_until(lambda: len(server.goals) == 3)
+            assert server.goals[2].request.order == 7
 
             # Hot reload while active: the old goal is cancelled, the new tree's goal sent.
-            assert m.set_tree_file(second).successful
-            peer.spin_until(lambda: len(server.goals) == 3, 10.0)
-            assert server.goals[2].request.order == 7
-            assert bytes(server.goals[1].goal_id.uuid) in server.cancels
+            assert m.set_tree_file(tree).successful
+            peer.spin_until(lambda: len(server.goals) == 4, 10.0)
+            assert server.goals[3].request.order == 2
+            assert bytes(server.goals[2].goal_id.uuid) in server.cancels
             assert m.trigger("stop").success  # ~/stop and ~/start keep working while active
-            peer.spin_until(lambda: bytes(server.goals[2].goal_id.uuid) in server.cancels)
+            peer.spin_until(lambda: bytes(server.goals[3].goal_id.uuid) in server.cancels)
             assert m.trigger("start").success
-            peer.spin_until(lambda: len(server.goals) == 4)
+            peer.spin_until(lambda: len(server.goals) == 5)
 
             # deactivate + cleanup: the tree and its ROS entities are gone.
             assert m.change(Transition.TRANSITION_DEACTIVATE) is True
-            peer.spin_until(lambda: bytes(server.goals[3].goal_id.uuid) in server.cancels)
+            peer.spin_until(lambda: bytes(server.goals[4].goal_id.uuid) in server.cancels)
             assert m.change(Transition.TRANSITION_CLEANUP) is True
             assert m.state() == "unconfigured"
             from rclpy.action import get_action_client_names_and_types_by_node
@@ -193,13 +204,14 @@ def test_every_transition_with_a_goal_on_a_real_action_server(tmp_path):
             peer.spin_until(lambda: peer.node.count_publishers("/lc/bt_executor/tree") == 0)
             assert not m.trigger("reload").success
 
-            # configure again (tree_file is now the second tree), activate, shut down from active.
+            # configure again (tree_file kept from the cleanup), activate, shut down from active.
+            assert m.set_tree_file(second).successful
             assert m.change(Transition.TRANSITION_CONFIGURE) is True
             assert m.change(Transition.TRANSITION_ACTIVATE) is True
-            peer.spin_until(lambda: len(server.goals) == 5)
-            assert server.goals[4].request.order == 7
+            peer.spin_until(lambda: len(server.goals) == 6)
+            assert server.goals[5].request.order == 7
             assert m.change(Transition.TRANSITION_ACTIVE_SHUTDOWN) is True
-            peer.spin_until(lambda: bytes(server.goals[4].goal_id.uuid) in server.cancels)
+            peer.spin_until(lambda: bytes(server.goals[5].goal_id.uuid) in server.cancels)
             # Finalized: the program ends by itself.
             process.proc.wait(timeout=10)
             assert process.proc.returncode == 0

@@ -57,6 +57,9 @@ from bt_ros.status import RUNNING
 from bt_ros.tree import Tree
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
+#: The state a report sent during a transition describes: the one being entered.
+ENTERING = {"configuring": "inactive", "activating": "active", "deactivating": "inactive",
+            "cleaningup": "unconfigured", "shuttingdown": "finalized", "errorprocessing": "unconfigured"}
 #: Seconds the program keeps spinning after shutdown halted a running tree.
 SHUTDOWN_GRACE = 1.0
 
@@ -99,6 +102,14 @@ class LifecycleBtExecutor(LifecycleNodeMixin, BtExecutor):
     def lifecycle_state(self) -> str:
         """'unconfigured', 'inactive', 'active', 'finalized' or a transition's label."""
         return str(self._state_machine.current_state[1])
+
+    def _reported_state(self) -> str:
+        """The state /diagnostics describes: during a transition, the one it leads to
+        (a failing configure leads back to unconfigured)."""
+        label = self.lifecycle_state
+        if label == "configuring" and self._configure_error:
+            return "unconfigured"
+        return ENTERING.get(label, label)
 
     def _refusal(self, what: str) -> str | None:
         """Why ``what`` is refused in this lifecycle state (None while active)."""
@@ -205,7 +216,7 @@ class LifecycleBtExecutor(LifecycleNodeMixin, BtExecutor):
 
     def _headline(self, tree: Tree | None) -> tuple[bytes, str]:
         level, message = super()._headline(tree)
-        label = self.lifecycle_state
+        label = self._reported_state()
         if label == "active":
             return level, message
         if label == "unconfigured":
@@ -219,7 +230,7 @@ class LifecycleBtExecutor(LifecycleNodeMixin, BtExecutor):
         return level, f"{label}: {message}"
 
     def _diagnostic_values(self, tree: Tree | None) -> list[tuple[str, str]]:
-        return [("lifecycle_state", self.lifecycle_state), *super()._diagnostic_values(tree)]
+        return [("lifecycle_state", self._reported_state()), *super()._diagnostic_values(tree)]
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Unconfigured: a new tree_file is checked (name, allowed directories, size) and
