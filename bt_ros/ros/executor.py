@@ -252,6 +252,10 @@ class BtExecutor(RosNode):
         self._ticking = False
         self._last_tree_check = -1e9
         self._tree_signature: Any = None
+        #: Whether ~/tree had a subscriber at the last check, and the one-shot timer that
+        #: publishes a change held back by tree_topic_period (only while watched).
+        self._tree_watched = False
+        self._tree_timer: Any = None
         self._retry_timer: Any = None
         self._deadline_timer: Any = None
         self._deadline_armed_for: float | None = None
@@ -757,6 +761,12 @@ class BtExecutor(RosNode):
     def _diagnostic_values(self, tree: Tree | None) -> list[tuple[str, str]]:
         return diagnostic_values(tree, self.state, bool(self._param("diagnostics_node_statuses")))
 
+    def _on_tree_timer(self) -> None:
+        if self._tree_timer is not None:
+            self.destroy_timer(self._tree_timer)
+            self._tree_timer = None
+        self.publish_status()
+
     def _publish_tree(self, force: bool) -> None:
         """Publish ~/tree when something a viewer would see changed, at most every period.
 
@@ -768,7 +778,14 @@ class BtExecutor(RosNode):
             return
         now = self.now_wall()
         if not force:
-            if now - self._last_tree_check < self._tree_period or self._tree_pub.get_subscription_count() == 0:
+            if now - self._last_tree_check < self._tree_period:
+                if self._tree_watched and self._tree_timer is None:
+                    # Someone watches: a change inside the period goes out as it ends, not at a later tick.
+                    self._tree_timer = self.create_timer(self._last_tree_check + self._tree_period - now,
+                                                         self._on_tree_timer, clock=self._steady)
+                return
+            self._tree_watched = self._tree_pub.get_subscription_count() > 0
+            if not self._tree_watched:
                 return
         self._last_tree_check = now
         tree = self.tree
