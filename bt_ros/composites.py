@@ -12,7 +12,7 @@ from typing import Sequence as Seq
 from bt_ros.fields import INTEGER, Field
 from bt_ros.node import Control, Node
 from bt_ros.spec import NodeKind, Problem, specs_of
-from bt_ros.status import FAILURE, RUNNING, SUCCESS, Status
+from bt_ros.status import FAILURE, RUNNING, SKIPPED, SUCCESS, Status, skipped
 
 
 class _Ordered(Control):
@@ -26,6 +26,8 @@ class _Ordered(Control):
     GO_ON: Status = SUCCESS
     #: Resume after a failure or a halt at the child where it stopped (sequence_with_memory).
     KEEP_PLACE = False
+    #: Children SKIPPED in this activation (not counted; all of them: SKIPPED).
+    n_skipped = 0
 
     def tick(self) -> Status:
         go_on = self.GO_ON
@@ -34,15 +36,24 @@ class _Ordered(Control):
             i = 0 if self.status is go_on else max(self.index, 0)
         else:
             i = self.index if self.status is RUNNING else 0
+        if self.status is not RUNNING:
+            self.n_skipped = 0
         n = len(children)
         while i < n:
             status = children[i].tick()
             if status is go_on:
                 i += 1
                 continue
+            if status is SKIPPED:
+                self.n_skipped += 1
+                i += 1
+                continue
             self.index = i
             self.status = status
             return status
+        if self.n_skipped == n:
+            self.index = -1
+            return skipped(self)
         self.index = n - 1
         self.status = go_on
         return go_on
@@ -58,15 +69,22 @@ class _Reactive(Control):
         go_on = self.GO_ON
         children = self.children
         n = len(children)
+        n_skipped = 0
         for i in range(n):
             status = children[i].tick()
             if status is not go_on:
+                if status is SKIPPED:
+                    n_skipped += 1
+                    continue
                 for j in range(i + 1, n):
                     if children[j].status is RUNNING:
                         children[j].halt()
                 self.index = i
                 self.status = status
                 return status
+        if n_skipped == n:
+            self.index = -1
+            return skipped(self)
         self.index = n - 1
         self.status = go_on
         return go_on
@@ -171,6 +189,8 @@ class Parallel(Control):
         f = n - m + 1 if failure_threshold is None else _absolute(failure_threshold, n)
         self.success_threshold = m
         self.failure_threshold = f
+        #: BT.CPP: with "all" (-1) as success threshold, SKIPPED children count as successes.
+        self.skips_succeed = success_threshold is None or success_threshold < 0
         self._done = [False] * n
         self.successes = 0
         self.failures = 0
@@ -187,6 +207,7 @@ class Parallel(Control):
         failures = self.failures
         n = len(children)
         need, fail_at = self.success_threshold, self.failure_threshold
+        n_skipped = 0
         for i in range(n):
             if done[i]:
                 continue
@@ -201,9 +222,15 @@ class Parallel(Control):
                 failures += 1
                 if failures >= fail_at or n - failures < need:
                     return self._decide(FAILURE, i, successes, failures)
+            elif status is SKIPPED:  # not done: ticked again next time
+                n_skipped += 1
+                if self.skips_succeed and successes + n_skipped >= need:
+                    return self._decide(SUCCESS, i, successes, failures)
         self.successes = successes
         self.failures = failures
         self.index = n - 1
+        if n_skipped == n:
+            return skipped(self)
         self.status = RUNNING
         return RUNNING
 

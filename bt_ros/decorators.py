@@ -13,7 +13,7 @@ from bt_ros.expressions import EvaluationError, Expression
 from bt_ros.fields import EXPRESSION, INTEGER, SECONDS, Field
 from bt_ros.node import Context, Decorator, Node
 from bt_ros.spec import NodeKind, specs_of
-from bt_ros.status import FAILURE, RUNNING, SUCCESS, Status
+from bt_ros.status import FAILURE, RUNNING, SKIPPED, SUCCESS, Status, skipped
 
 
 class Inverter(Decorator):
@@ -28,6 +28,8 @@ class Inverter(Decorator):
             status = FAILURE
         elif status is FAILURE:
             status = SUCCESS
+        elif status is SKIPPED:
+            return skipped(self)
         self.status = status
         return status
 
@@ -40,6 +42,8 @@ class ForceSuccess(Decorator):
     def tick(self) -> Status:
         status = self.child.tick()
         if status is not RUNNING:
+            if status is SKIPPED:
+                return skipped(self)
             status = SUCCESS
         self.status = status
         return status
@@ -53,6 +57,8 @@ class ForceFailure(Decorator):
     def tick(self) -> Status:
         status = self.child.tick()
         if status is not RUNNING:
+            if status is SKIPPED:
+                return skipped(self)
             self.reason = f"forced failure after {self.child.name} returned {status.name}"
             status = FAILURE
         self.status = status
@@ -164,6 +170,8 @@ class Timeout(Decorator):
             self.status = FAILURE
             return FAILURE
         status = self.child.tick()
+        if status is SKIPPED:
+            return skipped(self)
         self.status = status
         return status
 
@@ -197,6 +205,8 @@ class Delay(Decorator):
                 return RUNNING
             self.waiting = False
         status = self.child.tick()
+        if status is SKIPPED:
+            return skipped(self)
         self.status = status
         return status
 
@@ -220,6 +230,8 @@ class RunOnce(Decorator):
         result = self.result
         if result is None:
             result = self.child.tick()
+            if result is SKIPPED:  # BT.CPP keeps only a SUCCESS or FAILURE
+                return skipped(self)
             if result is not RUNNING:
                 self.result = result
         self.status = result
@@ -266,6 +278,8 @@ class Guard(Decorator):
         self.blocked = False
         self.reason = None
         status = self.child.tick()
+        if status is SKIPPED:
+            return skipped(self)
         self.status = status
         return status
 

@@ -173,11 +173,15 @@ def _guarded_create(create: CreateFn) -> CreateFn:
 def builtin_kinds() -> list[NodeKind]:
     """The kinds that need nothing installed: controls, the state machine, decorators, leaves."""
     from bt_ros.composites import KINDS as CONTROLS
+    from bt_ros.conditionals import KINDS as CONDITIONALS
+    from bt_ros.conditions import KINDS as CONDITIONS
     from bt_ros.decorators import KINDS as DECORATORS
     from bt_ros.leaves import KINDS as LEAVES
+    from bt_ros.loops import KINDS as LOOPS
+    from bt_ros.scripts import KINDS as SCRIPTS
     from bt_ros.state_machine import KINDS as MACHINES
 
-    return [*CONTROLS, *MACHINES, *DECORATORS, *LEAVES]
+    return [*CONTROLS, *CONDITIONALS, *MACHINES, *DECORATORS, *CONDITIONS, *LOOPS, *LEAVES, *SCRIPTS]
 
 
 #: Older name of :func:`builtin_kinds` (a Registry takes specs and classes alike).

@@ -8,6 +8,7 @@ about five times cheaper than ``Status.SUCCESS`` in a tight loop.
 from __future__ import annotations
 
 from enum import IntEnum
+from typing import Protocol
 
 
 class Status(IntEnum):
@@ -18,6 +19,10 @@ class Status(IntEnum):
     RUNNING = 1
     SUCCESS = 2
     FAILURE = 3
+    SKIPPED = 4
+    """Returned, never kept: a node whose ``skip_if``/``while`` (``pre_post``) skipped it,
+    or a control all of whose children were skipped (BehaviorTree.CPP 4). Parents do not
+    count a skipped child; the skipped node's own status stays IDLE."""
 
     def __str__(self) -> str:
         return self.name
@@ -27,9 +32,22 @@ IDLE = Status.IDLE
 RUNNING = Status.RUNNING
 SUCCESS = Status.SUCCESS
 FAILURE = Status.FAILURE
+SKIPPED = Status.SKIPPED
 
-#: Statuses a tick may return (never IDLE).
+#: Statuses a leaf's tick may return (never IDLE; SKIPPED comes only from ``pre_post``
+#: and passes up through the controls and decorators above it).
 RESULTS = (RUNNING, SUCCESS, FAILURE)
+
+
+def skipped(node: _HasStatus) -> Status:
+    """``return skipped(self)``: keep the node IDLE, tell the parent SKIPPED."""
+    node.status = IDLE
+    return SKIPPED
+
+
+class _HasStatus(Protocol):
+    status: Status
+
 
 #: Accepted spellings in tree files, mapped to members.
 BY_NAME = {s.name: s for s in Status}
