@@ -131,7 +131,7 @@ def test_a_failing_configure_leaves_it_unconfigured_and_says_why_then_a_good_tre
             process.stop()
     out = process.output()
     assert f"{bad}:4" in out and "configure failed" in out
-    assert "shutting down from active" in out
+    assert "shutting down from active: halting 1 running node(s)" in out and "finalized: exiting" in out
 
 
 def test_every_transition_with_a_goal_on_a_real_action_server(tmp_path):
@@ -223,4 +223,16 @@ def test_every_transition_with_a_goal_on_a_real_action_server(tmp_path):
         else:
             process.log.close()
     out = process.output()
-    assert "shutting down from finalized" in out, out
+    assert "shutting down from active: halting 2 running node(s)" in out and "finalized: exiting" in out
+
+
+def test_help_says_how_to_bring_it_up_and_bad_parameters_exit_2(tmp_path):
+    shown = subprocess.run([BT_LIFECYCLE_EXECUTOR, "--help"], capture_output=True, text=True, timeout=30)
+    assert shown.returncode == 0
+    assert shown.stdout.startswith("usage: bt_lifecycle_executor --ros-args -p tree_file:=TREE.yaml")
+    assert "ros2 lifecycle set /bt_executor configure" in shown.stdout
+    bad = subprocess.run([BT_LIFECYCLE_EXECUTOR, "--ros-args", "-p", "tick_rate_hz:=0"],
+                         capture_output=True, text=True, timeout=30, env=os.environ.copy())
+    assert bad.returncode == 2
+    assert (bad.stdout + bad.stderr).strip() == (
+        "bt_lifecycle_executor: bad parameter: tick_rate_hz must be a number from 0.1 to 1000, got 0.0")

@@ -172,6 +172,8 @@ class LifecycleBtExecutor(LifecycleNodeMixin, BtExecutor):
 
     @_transition
     def on_shutdown(self, state: Any) -> Any:
+        running = sum(1 for n in self.tree.nodes if n.status is RUNNING) if self.tree is not None else 0
+        self._log.info(f"shutting down from {state.label}: halting {running} running node(s)")
         self._halt_for_shutdown()
         return super().on_shutdown(state)
 
@@ -336,8 +338,8 @@ def main(args: list[str] | None = None) -> int:
                 spin_until_stopped(executor, _StopOrFinalized(stop, node),  # type: ignore[arg-type]
                                    on_error=_report_callback_error(node))
             finally:
-                node.get_logger().info(f"shutting down from {node.lifecycle_state}")
                 node.shutdown_tree(executor)
+                node.get_logger().info("finalized: exiting")
     finally:
         close(executor, node)
     return 0
