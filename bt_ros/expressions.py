@@ -557,11 +557,14 @@ class _Compiler:
         self.offset = offset  # len(source) - len(text)
         self.names: set[str] = set()
         self.line_starts = [0] + [m.end() for m in re.finditer(r"\r\n|\r|\n", text)]
+        self.ascii = text.isascii()  # then a byte column is a character column
 
     # positions: ast reports UTF-8 byte columns; errors report characters into source
 
     def _position(self, lineno: int, byte_column: int) -> int:
         start = self.line_starts[min(lineno, len(self.line_starts)) - 1]
+        if self.ascii:
+            return min(start + byte_column, len(self.text))
         chunk = self.text[start:start + byte_column].encode("utf-8")[:byte_column]
         return start + len(chunk.decode("utf-8", "ignore"))
 
@@ -608,6 +611,8 @@ class _Compiler:
         comments are skipped so brackets inside them do not count.
         """
         text, depth, index = self.text, 0, 0
+        if text.count("(") + text.count("[") + text.count("{") <= MAX_DEPTH:
+            return  # too few brackets to nest too deeply, in strings or not
         while index < len(text):
             char = text[index]
             if char in "'\"":
@@ -632,6 +637,11 @@ class _Compiler:
 
     def check_size(self, root: ast.expr) -> None:
         """Iterative, since the tree may be far deeper than Python's recursion limit."""
+        if len(self.text) <= min(MAX_DEPTH, MAX_NODES):
+            # every node owns at least one character of the text (a name, a literal, an
+            # operator, a bracket, a comma, a keyword), so n characters hold at most n
+            # nodes, nested at most n deep: nothing to refuse
+            return
         count = 0
         stack: list[tuple[ast.AST, int]] = [(root, 1)]
         while stack:
@@ -915,12 +925,23 @@ class Expression:
         return f"Expression({self.source!r})"
 
 
+#: Compiled expressions by their text. A tree repeats its conditions (``battery < 0.2``
+#: on many nodes) and a reload compiles them all again; an Expression keeps no state,
+#: so one serves every node that writes the same text. Refused texts are not kept.
+_COMPILED: dict[str, Expression] = {}
+_COMPILED_MAX = 4096
+_COMPILED_MAX_LENGTH = 200  # longer texts are rarely repeated; this bounds the memory
+
+
 def compile_expression(source: str) -> Expression:
     """Parse, check and compile ``source``; raises only :class:`ExpressionError`."""
     if not isinstance(source, str):
         raise ExpressionError(
             f"an expression must be a string, not {type(source).__name__}", repr(source)
         )
+    compiled = _COMPILED.get(source)
+    if compiled is not None:
+        return compiled
     if len(source) > MAX_SOURCE_LENGTH:  # before ast.parse, which is the costly part
         raise ExpressionError(
             f"expression is too long ({len(source)} characters, limit {MAX_SOURCE_LENGTH})",
@@ -938,4 +959,9 @@ def compile_expression(source: str) -> Expression:
     root = compiler.parse()
     compiler.check_size(root)
     fn = _as_fn(compiler.visit(root))
-    return Expression(source, fn, frozenset(compiler.names))
+    compiled = Expression(source, fn, frozenset(compiler.names))
+    if len(source) <= _COMPILED_MAX_LENGTH:
+        if len(_COMPILED) >= _COMPILED_MAX:
+            _COMPILED.clear()
+        _COMPILED[source] = compiled
+    return compiled
