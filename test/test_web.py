@@ -84,25 +84,37 @@ def browser():
             b.close()
 
 
+class WebProcess:
+    """``bt_ros web ... --port 0`` as users start it; ``url`` comes from its first line."""
+
+    def __init__(self, *args: str) -> None:
+        self.proc = subprocess.Popen([BT_ROS, "web", "--port", "0", *args], stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True, env=os.environ.copy())
+        ready, _, _ = select.select([self.proc.stdout], [], [], 20.0)
+        self.first_line = self.proc.stdout.readline() if ready else ""
+        match = re.search(r"http://127\.0\.0\.1:(\d+)/", self.first_line)
+        if not (match and "this machine only" in self.first_line):
+            self.stop()
+            raise AssertionError(f"bt_ros web did not say where it serves: {self.first_line!r}")
+        self.url = match.group(0)
+
+    def stop(self) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        try:
+            return self.proc.wait(timeout=10)
+        finally:
+            if self.proc.poll() is None:
+                self.proc.kill()
+
+
 @pytest.fixture(scope="module")
 def web():
-    """``bt_ros web --port 0`` as users start it; yields its address (from its first line)."""
-    proc = subprocess.Popen([BT_ROS, "web", "--port", "0"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, env=os.environ.copy())
+    server = WebProcess()
     try:
-        ready, _, _ = select.select([proc.stdout], [], [], 20.0)
-        assert ready, "bt_ros web printed nothing within 20 s"
-        line = proc.stdout.readline()
-        match = re.search(r"http://127\.0\.0\.1:(\d+)/", line)
-        assert match and "this machine only" in line, line
-        yield match.group(0)
+        yield server.url
     finally:
-        proc.send_signal(signal.SIGINT)
-        try:
-            assert proc.wait(timeout=10) == 0
-        finally:
-            if proc.poll() is None:
-                proc.kill()
+        assert server.stop() == 0
 
 
 @pytest.fixture
@@ -376,3 +388,87 @@ def test_server_refuses_what_a_read_only_local_view_must(web):
     assert fetch("/", headers={"Host": "evil.example:80"})[0] == 421
     status, _, body = fetch("/api/config")
     assert status == 200 and json.loads(body)["mode"] == "live"
+
+
+REPLAYED_TREE = """
+root:
+  sequence:
+    name: mission
+    children:
+      - wait: {name: warmup, seconds: 0.3}
+      - fallback:
+          name: try
+          children:
+            - check: {name: door_open, expr: "1 > 2"}
+            - wait: {name: knock, seconds: 0.2}
+      - check: {name: final_check, expr: "2 > 3"}
+"""
+
+
+def record_run(path: str) -> None:
+    """A run of REPLAYED_TREE recorded as the executor records it (Recorder + Store), on a manual clock."""
+    import logging
+
+    from bt_ros.clock import ManualClock
+    from bt_ros.loader import load_string
+    from bt_ros.recording.recorder import Recorder
+    from bt_ros.recording.store import Store
+
+    clock = ManualClock(100.0)
+    tree = load_string(textwrap.dedent(REPLAYED_TREE))
+    tree.bind(clock=lambda: clock.now, logger=logging.getLogger("bt_ros.test_web"))
+    recorder = Recorder(Store(path, meta={"node": "/replayed"}), lambda: clock.now)
+    recorder.tree_installed(tree, "mission.yaml")
+    while recorder.ticked(tree, tree.tick()) is None and tree.root.status.name == "RUNNING":
+        clock.advance(0.1)
+    recorder.close()
+
+
+def test_replay_timeline_steps_jumps_to_failures_and_plays(page, tmp_path):
+    """``bt_ros web --replay``: the page's timeline lands on the states the recording holds."""
+    from bt_ros.recording.reader import Recording
+
+    path = str(tmp_path / "run.btrec")
+    record_run(path)
+    rec = Recording.open(path)
+    server = WebProcess("--replay", path)
+    try:
+        assert "replay of" in server.first_line
+        page.goto(server.url)
+        page.wait_for_selector("#timeline:not([hidden])")
+        wait_until(page, lambda: statuses(page).get("mission/warmup") == "RUNNING", 10, "the first moment")
+        strip = page.evaluate("[...document.querySelectorAll('#strip rect')].map(r => r.getAttribute('class'))")
+        assert strip[0] == "RUNNING" and strip[-1] == "FAILURE", strip
+
+        def expected(t):
+            out = {}
+
+            def walk(item):
+                out[item["path"]] = item["status"]
+                for child in item.get("children") or []:
+                    walk(child)
+            walk(rec.state_at(t)["root"])
+            return out
+
+        failure = rec.next_transition(rec.span()[0], "FAILURE")
+        assert failure.path == "mission/try/door_open"
+        page.click("#next-failure")
+        wait_until(page, lambda: statuses(page).get("mission/try/door_open") == "FAILURE", 5, "the first FAILURE")
+        assert statuses(page) == expected(failure.t)
+        assert "0.300 s" in page.locator("#time-label").inner_text()
+        assert any("'1 > 2' is false" in t for t in page.locator("#nodes text.reason").all_text_contents())
+        page.click("#next")  # the next transition: the run's end
+        wait_until(page, lambda: statuses(page).get("mission") == "FAILURE", 5, "the run's end")
+        assert statuses(page) == expected(rec.span()[1])
+        page.click("#prev")
+        wait_until(page, lambda: statuses(page).get("mission") == "RUNNING", 5, "back one transition")
+        assert statuses(page) == expected(failure.t)
+        # Play from the start at 10x: the run ends (0.5 s of ROS time) within a second or so.
+        page.evaluate("window.btReplay.seek(window.btReplay.state.span[0])")
+        page.select_option("#speed", "10")
+        page.click("#play")
+        wait_until(page, lambda: page.locator("#root-badge").inner_text() == "FAILURE", 10, "the end, played")
+        wait_until(page, lambda: page.locator("#play").inner_text() == "play", 5, "playing stopped at the end")
+    finally:
+        rec.close()
+        assert server.stop() == 0
