@@ -741,13 +741,14 @@ def _document(imp: _Import, text: str, file: str, top: bool, library: bool) -> M
         imp.report(file, root.value_mark("main_tree_to_execute"),
                    f"main_tree_to_execute names {main!r}, which is no BehaviorTree{did_you_mean(main, imp.trees)} "
                    f"(BehaviorTrees: {', '.join(sorted(imp.trees)) or 'none'})")
-        main = None
+        main = next(iter(imp.trees), None)  # a stand-in (the load fails), so no "missing root" follows
     elif main is None and top:
         if len(own) == 1:
             main = own[0]
         elif len(own) > 1 and not library:
             imp.report(file, root.mark, f"the file has {len(own)} BehaviorTrees ({', '.join(own)}) and no "
                                         "main_tree_to_execute: say which one runs")
+            main = own[0]  # a stand-in (the load fails), so no "missing root" follows
         elif not own and not library:
             imp.report(file, root.mark, "the file has no <BehaviorTree>")
     for tree_id, tree in imp.trees.items():  # each once as written (its keys as they are), so all are checked
