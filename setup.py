@@ -61,7 +61,8 @@ setup(
     license="Apache-2.0",
     python_requires=">=3.10",
     packages=find_packages(include=[PACKAGE, PACKAGE + ".*"]),
-    package_data={PACKAGE: ["tree.schema.json", "py.typed"], PACKAGE + ".web": ["static/*"]},
+    package_data={PACKAGE: ["tree.schema.json", "py.typed"], PACKAGE + ".web": ["static/*"],
+                  PACKAGE + ".btcpp": ["libraries/*.yaml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + PACKAGE]),
         ("share/" + PACKAGE, ["package.xml"]),
