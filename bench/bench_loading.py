@@ -131,8 +131,12 @@ class BtRos:
 
     def __init__(self) -> None:
         from bt_ros import load_string
+        from bt_ros.loader import LoadLimits
 
-        self.load_string = load_string
+        # the default 5 s deadline stays in force, only longer: a slow (older) checkout
+        # on a busy machine must be timed, not refused
+        limits = LoadLimits(timeout_s=300.0)
+        self.load_string = lambda text: load_string(text, limits=limits)
 
     def check(self, tree: TreeText) -> None:
         from bt_ros import SUCCESS
