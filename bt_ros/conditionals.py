@@ -133,10 +133,10 @@ class Switch(Control):
         return f"{self.variable.source}: " + ", ".join(repr(c) for c in self.cases) + ", default"
 
 
-def _two_or_three(kind: str, n_children: int) -> list[Problem]:
+def _two_or_three(kind: str, branch: str, n_children: int) -> list[Problem]:
     if n_children in (2, 3):
         return []
-    return [Problem(f"{kind} takes 2 or 3 children (condition, then, optional else), got {n_children}")]
+    return [Problem(f"{kind} takes 2 or 3 children (condition, {branch}, optional else), got {n_children}")]
 
 
 class IfThenElse(Control):
@@ -150,7 +150,7 @@ class IfThenElse(Control):
 
     @classmethod
     def check(cls, values: dict, n_children: int) -> list[Problem]:
-        return _two_or_three(cls.KIND, n_children)
+        return _two_or_three(cls.KIND, "then", n_children)
 
     def __init__(self, name: str, children: Seq[Node]) -> None:
         super().__init__(name, children)
@@ -203,7 +203,7 @@ class WhileDoElse(Control):
 
     @classmethod
     def check(cls, values: dict, n_children: int) -> list[Problem]:
-        return _two_or_three(cls.KIND, n_children)
+        return _two_or_three(cls.KIND, "do", n_children)
 
     def __init__(self, name: str, children: Seq[Node]) -> None:
         super().__init__(name, children)

@@ -21,7 +21,7 @@ from __future__ import annotations
 from typing import Any
 
 from bt_ros.expressions import EvaluationError, Expression
-from bt_ros.fields import EXPRESSION, STRING, Field
+from bt_ros.fields import BOOLEAN, EXPRESSION, STRING, Field
 from bt_ros.node import Context, Decorator, Node
 from bt_ros.scripts import STEPS, Steps
 from bt_ros.spec import NodeKind, Problem, specs_of
@@ -34,8 +34,9 @@ class Precondition(Decorator):
     """Ticks the child only if ``if`` holds when it starts; else returns ``else``.
 
     As BehaviorTree.CPP's ``Precondition``: once the child runs, later ticks go on
-    with it without checking again until it finishes. (After a halt the condition is
-    checked again; BT.CPP 4.8 would go on without checking, see README.)
+    with it without checking again until it finishes. After a halt the condition is
+    checked again; BT.CPP 4.8 goes on without checking (its flag survives the halt),
+    which ``btcpp: true`` reproduces.
     """
 
     KIND = "precondition"
@@ -43,10 +44,13 @@ class Precondition(Decorator):
         Field("if", EXPRESSION, "Checked before the child starts.", required=True, argument="condition"),
         Field("else", STRING, "Returned when it does not hold.", default="FAILURE", choices=_ELSE,
               argument="otherwise"),
+        Field("btcpp", BOOLEAN, "BehaviorTree.CPP 4.8: after a halt, go on without checking.", default=False),
     )
 
-    def __init__(self, name: str, child: Node, condition: Expression, otherwise: str = "FAILURE") -> None:
+    def __init__(self, name: str, child: Node, condition: Expression, otherwise: str = "FAILURE",
+                 btcpp: bool = False) -> None:
         super().__init__(name, child)
+        self.btcpp = btcpp
         self.condition = condition
         self.otherwise = BY_NAME[otherwise]
         self.started = False  # the child runs: no check until it finishes
@@ -83,7 +87,8 @@ class Precondition(Decorator):
         return status
 
     def on_halt(self) -> None:
-        self.started = False
+        if not self.btcpp:
+            self.started = False
 
     def child_active(self, index: int) -> bool:
         return self.ticked
