@@ -130,7 +130,7 @@ def test_builtins_become_bt_ros_kinds_with_converted_fields_and_tick_like_bt_cpp
     main = tree.root
     assert main.name == "main" and main.path == "main"
     assert [c.KIND for c in main.children] == ["set", "set", "set", "repeat", "timeout", "delay", "parallel",
-                                               "reactive_fallback", "retry", "set", "check"]
+                                               "reactive_fallback", "retry", "script", "check"]
     by_kind = {c.KIND: c for c in main.children}
     assert by_kind["timeout"].seconds == 1.5 and by_kind["delay"].seconds == 0.1
     assert (by_kind["parallel"].success_threshold, by_kind["parallel"].failure_threshold) == (1, 1)
@@ -154,6 +154,46 @@ def test_alternative_spellings_names_and_sibling_names_like_bt_cpp():
     assert run(tree)[-1] is SUCCESS
 
 
+CONDITIONS = """
+  <BehaviorTree ID="Main">
+    <Sequence>
+      <Script code="mode := 2; n := 0; n += 5"/>
+      <Switch2 variable="{mode}" case_1="1" case_2="2">
+        <AlwaysFailure/>
+        <Script code="picked := 'two'"/>
+        <AlwaysFailure/>
+      </Switch2>
+      <IfThenElse><ScriptCondition code="n == 5"/><AlwaysSuccess/><AlwaysFailure/></IfThenElse>
+      <Precondition if="n > 3" else="FAILURE"><Script code="pre := n * 2"/></Precondition>
+      <AlwaysFailure _skipIf="n == 5"/>
+      <AlwaysSuccess name="done" _onSuccess="finished := true" _while="n &gt; 0"/>
+      <WhileDoElse><ScriptCondition code="n &lt; 0"/><AlwaysFailure/><Script code="other := 'else'"/></WhileDoElse>
+      <KeepRunningUntilFailure><Inverter><ScriptCondition code="pre == 10"/></Inverter></KeepRunningUntilFailure>
+    </Sequence>
+  </BehaviorTree>"""
+
+
+def _btcpp_run(text: str):
+    bt = pytest.importorskip("behaviortreepy")
+    tree = bt.BehaviorTreeFactory().create_tree_from_text(text)
+    status = tree.tick_while_running()
+    return status.name, tree.root_blackboard()
+
+
+@pytest.mark.parametrize("body", [CONDITIONS, "REMAP"])
+def test_imported_trees_end_like_behaviortree_cpp_with_the_same_blackboard(body):
+    text = xml(REMAP_BOTH if body == "REMAP" else body)
+    status, board = _btcpp_run(text)
+    tree = load_string(text, filename="t.xml")
+    ours = run(tree)[-1]
+    assert ours.name == status
+    data = {k: v for k, v in tree.blackboard.data.items() if "__" not in k}  # subtree-private keys are not the root's
+    assert sorted(data) == sorted(board.get_keys())
+    for key, value in data.items():
+        getter = {bool: board.get_bool, int: board.get_int, float: board.get_double}.get(type(value), board.get_string)
+        assert getter(key) == value, key
+
+
 # -- subtrees and their blackboards --------------------------------------------------------
 
 REMAP = """
@@ -169,9 +209,13 @@ REMAP = """
     <Sequence>
       <Script code="private := 1"/>
       <Script code="result := goal"/>
-      <SetBlackboard value="{label}" output_key="tag"/>
+      <Script code="tag := label"/>
     </Sequence>
   </BehaviorTree>"""
+
+
+REMAP_BOTH = REMAP.replace('name="again" _autoremap="true"', 'name="again" _autoremap="true" goal="{target}" label="{word}"'
+                           ).replace('<Script code="target := 7"/>', '<Script code="target := 7; word := \'right\'"/>')
 
 
 def test_subtree_ports_remap_keys_literals_become_private_values_and_autoremap_shares():
@@ -179,9 +223,7 @@ def test_subtree_ports_remap_keys_literals_become_private_values_and_autoremap_s
     assert not [p for p in problems if p.severity == "error"]
     assert set(document["subtrees"]) == {"Main", "Work", "Work__2"}
     assert dict(document["blackboard"]) == {"Work_1__label": "left"}
-    tree = load_string(xml(REMAP.replace('name="again" _autoremap="true"',
-                                         'name="again" _autoremap="true" goal="{target}" label="right"')),
-                       filename="r.xml")
+    tree = load_string(xml(REMAP_BOTH), filename="r.xml")
     run(tree)
     data = tree.blackboard.data
     assert data["out"] == 7  # result -> out, goal -> target

@@ -272,13 +272,54 @@ class _Import:
         name = attrs.pop("name", None)
         for attr in mapping.COMMON_ATTRIBUTES:
             attrs.pop(attr, None)
-        conditions = [a for a in attrs if a in mapping.PRECONDITIONS or a in mapping.POSTCONDITIONS]
-        for attr in conditions:
-            self.report(file, el.name_mark(attr), f"{attr} is not yet supported by bt_ros's import "
-                                                  "(BT.CPP pre/post conditions)")
-            attrs.pop(attr)
-        if conditions:
+        conditions = {a: attrs.pop(a) for a in list(attrs) if a in mapping.PRECONDITIONS or a in mapping.POSTCONDITIONS}
+        raw, name = self._bare_node(node_id, el, attrs, name, file, scope, stack)
+        if not conditions:
+            return raw, name
+        wrapper = self._pre_post(conditions, el, file, scope)
+        if raw is None or wrapper is None:
             return None, None
+        if name is not None:  # the node keeps its name; the wrapper takes it too (its path: name/name)
+            _set_name(raw, _clean_name(name), el.mark)
+        _put(wrapper, "child", raw, el.mark, el.mark)
+        return _node_of("pre_post", wrapper, el.mark), name
+
+    def _pre_post(self, conditions: dict[str, str], el: Element, file: str, scope: _Scope) -> MarkedDict | None:
+        """BT.CPP's _skipIf ... _onHalted attributes as the fields of a pre_post decorator."""
+        from bt_ros.btcpp.script import ScriptError, translate_condition, translate_script
+
+        if self.registry.get("pre_post") is None:
+            self.report(file, el.name_mark(next(iter(conditions))), "BT.CPP pre/post conditions are not supported "
+                                                                    "(bt_ros has no 'pre_post' kind)")
+            return None
+        body = MarkedDict()
+        body.mark = el.mark
+        ok = True
+        for attr, code in conditions.items():
+            field_name = _PRE_POST_FIELDS[attr]
+            mark = el.value_mark(attr)
+            key = self._script_keys(scope, file, mark)
+            try:
+                if attr in mapping.PRECONDITIONS:
+                    value: Any = translate_condition(code, key=key)
+                else:
+                    value = _steps(translate_script(code, key=key), mark)
+            except ScriptError as exc:
+                self.report(file, _inside(mark, exc.offset) if "\n" not in code else mark,
+                            f"{attr}: {exc.message} (in its script, at character {exc.offset + 1})")
+                ok = False
+                continue
+            _put(body, field_name, value, el.name_mark(attr), mark)
+        return body if ok else None
+
+    def _script_keys(self, scope: _Scope, file: str, mark: Mark) -> Callable[[str], str]:
+        def key(name: str) -> str:
+            return scope.resolve(name, file, mark) or name.lstrip("@")
+
+        return key
+
+    def _bare_node(self, node_id: str, el: Element, attrs: dict[str, str], name: str | None, file: str,
+                   scope: _Scope, stack: tuple[str, ...]) -> tuple[MarkedDict | None, str | None]:
         if node_id == "SubTree":
             raw = self.subtree_use(el, attrs, file, scope, stack)
             return raw, name or el.attrs.get("ID")
@@ -333,11 +374,17 @@ class _Import:
         kind = builtin.kind
         if builtin.handled_by == "script" and node_id in ("Script", "ScriptCondition"):
             return self._script(node_id, el, attrs, file, scope) if ok else None
-        if builtin.handled_by not in (None, "set_blackboard") or self.registry.get(kind) is None:
+        special = None
+        if builtin.handled_by == "script" and self.registry.get(kind) is not None:  # Precondition, SwitchN
+            special = (self._precondition(el, attrs, file, scope) if node_id == "Precondition"
+                       else self._switch(builtin, el, attrs, file, scope))
+            if special is None:
+                return None
+        elif builtin.handled_by not in (None, "set_blackboard") or self.registry.get(kind) is None:
             self.report(file, el.mark, f"{node_id} is not yet supported by bt_ros's import"
                                        + (f" (bt_ros has no {kind!r} kind yet)" if self.registry.get(kind) is None else ""))
             return None
-        body = MarkedDict()
+        body = special if special is not None else MarkedDict()
         body.mark = el.mark
         for port in builtin.ports:
             if port.field is None:
@@ -414,30 +461,72 @@ class _Import:
             return None
         if not assignments:
             return _node_of("always_success", body, el.mark)
-        if self.registry.get("script") is None and len(assignments) > 1:
-            self.report(file, mark, f"{node_id}: a script of several statements is not yet supported "
-                                    "(bt_ros has no 'script' kind yet)")
-            return None
-        values = MarkedDict()
-        values.mark = mark
-        if len(assignments) == 1:
+        if self.registry.get("script") is None:  # one assignment is a set; several need the script kind
+            if len(assignments) > 1:
+                self.report(file, mark, f"{node_id}: a script of several statements needs bt_ros's 'script' kind")
+                return None
+            values = MarkedDict()
+            values.mark = mark
             _put(values, assignments[0][0], assignments[0][1], mark, mark)
             _put(body, "values", values, el.name_mark("code"), mark)
             return _node_of("set", body, el.mark)
-        return self._script_kind(assignments, body, el, mark)
-
-    def _script_kind(self, assignments: list[tuple[str, str]], body: MarkedDict, el: Element,
-                     mark: Mark) -> MarkedDict:
-        items = MarkedList()
-        items.mark = mark
-        for target, expression in assignments:
-            item = MarkedDict()
-            item.mark = mark
-            _put(item, target, expression, mark, mark)
-            items.append(item)
-            items.item_marks.append(mark)
-        _put(body, "code", items, el.name_mark("code"), mark)
+        _put(body, "steps", _steps(assignments, mark), el.name_mark("code"), mark)
         return _node_of("script", body, el.mark)
+
+    def _precondition(self, el: Element, attrs: dict[str, str], file: str, scope: _Scope) -> MarkedDict | None:
+        """Precondition: its ``if`` is a BT.CPP script condition, ``else`` a status."""
+        from bt_ros.btcpp.script import ScriptError, translate_condition
+
+        code = attrs.get("if")
+        if code is None:
+            self.report(file, el.mark, "Precondition needs port 'if' (a BT.CPP script condition)")
+            return None
+        mark = el.value_mark("if")
+        body = MarkedDict()
+        body.mark = el.mark
+        try:
+            _put(body, "if", translate_condition(code, key=self._script_keys(scope, file, mark)), el.name_mark("if"), mark)
+        except ScriptError as exc:
+            self.report(file, _inside(mark, exc.offset) if "\n" not in code else mark,
+                        f"Precondition: {exc.message} (in its 'if', at character {exc.offset + 1})")
+            return None
+        if "else" in attrs:
+            try:
+                status = mapping.to_field(mapping.Port("else", convert="status"), attrs["else"])
+            except mapping.PortValueError as exc:
+                self.report(file, el.value_mark("else"), exc.message)
+                return None
+            _put(body, "else", status, el.name_mark("else"), el.value_mark("else"))
+        return body
+
+    def _switch(self, builtin: mapping.Builtin, el: Element, attrs: dict[str, str], file: str,
+                scope: _Scope) -> MarkedDict | None:
+        """SwitchN: ``variable`` (a {key}, or a literal) and case_1..case_N (text, compared as BT.CPP does)."""
+        body = MarkedDict()
+        body.mark = el.mark
+        ok = True
+        for port in builtin.ports:
+            if port.name not in attrs:
+                self.report(file, el.mark, f"{builtin.node_id} needs port {port.name!r} ({port.doc})")
+                ok = False
+        if not ok:
+            return None
+        text = attrs["variable"]
+        key = mapping.blackboard_key(text, "variable")
+        if key is not None:
+            variable = scope.resolve(key, file, el.value_mark("variable"))
+            if variable is None:
+                return None
+        else:
+            variable = repr(text)
+        _put(body, "variable", variable, el.name_mark("variable"), el.value_mark("variable"))
+        cases = MarkedList()
+        cases.mark = el.mark
+        for port in builtin.ports[1:]:
+            cases.append(attrs[port.name])
+            cases.item_marks.append(el.value_mark(port.name))
+        _put(body, "cases", cases, el.mark, el.mark)
+        return body
 
     def _check_ports(self, node_id: str, ports: list[str], el: Element, attrs: dict[str, str], file: str) -> bool:
         ok = True
@@ -629,14 +718,15 @@ class _Import:
             return None
         prefix = re.sub(r"\W", "_", tree_id).lstrip("_0123456789") or "subtree"
         prefix = f"{prefix}_{count}"
-        inner = _Scope(self, scope, remaps, autoremap, prefix)
-        for port, value, mark in literals:
-            name = inner.resolve(port, file, mark)
-            if name is None:
+        for port, value, mark in literals:  # the subtree's own entry, autoremapped or not (as BT.CPP)
+            try:
+                check_key(port)
+            except FieldError:
+                self.report(file, el.name_mark(port), f"port {port!r} cannot be a bt_ros blackboard key")
                 return None
-            if name in self.blackboard:
-                continue
-            _put(self.blackboard, name, value, mark, mark)
+            remaps[port] = f"{prefix}__{port}"
+            _put(self.blackboard, remaps[port], value, mark, mark)
+        inner = _Scope(self, scope, remaps, autoremap, prefix)
         raw = self.tree_body(tree_id, inner, stack)
         if raw is None:
             return None
@@ -663,6 +753,23 @@ class _Import:
 
 
 # -- small helpers ---------------------------------------------------------------------
+_PRE_POST_FIELDS = {"_failureIf": "failure_if", "_successIf": "success_if", "_skipIf": "skip_if", "_while": "while",
+                    "_onSuccess": "on_success", "_onFailure": "on_failure", "_post": "post", "_onHalted": "on_halted"}
+
+
+def _steps(assignments: list[tuple[str, str]], mark: Mark) -> MarkedList:
+    """Script assignments as the ``steps`` of a script (or pre_post): [{key: expression}, ...]."""
+    items = MarkedList()
+    items.mark = mark
+    for target, expression in assignments:
+        item = MarkedDict()
+        item.mark = mark
+        _put(item, target, expression, mark, mark)
+        items.append(item)
+        items.item_marks.append(mark)
+    return items
+
+
 def _node_of(kind: str, body: MarkedDict, mark: Mark) -> MarkedDict:
     raw = MarkedDict()
     raw.mark = mark
