@@ -201,7 +201,8 @@ def test_every_transition_with_a_goal_on_a_real_action_server(tmp_path):
             from rclpy.action import get_action_client_names_and_types_by_node
 
             peer.spin_until(lambda: get_action_client_names_and_types_by_node(peer.node, "bt_executor", "/lc") == [])
-            peer.spin_until(lambda: peer.node.count_publishers("/lc/bt_executor/tree") == 0)
+            m.diag_saying("unconfigured: waiting for configure")
+            assert peer.node.count_publishers("/lc/bt_executor/tree") == 1  # status topics stay
             assert not m.trigger("reload").success
 
             # configure again (tree_file kept from the cleanup), activate, shut down from active.

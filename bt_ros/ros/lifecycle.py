@@ -3,22 +3,22 @@ managed (lifecycle) node, brought up the way Nav2 brings up its servers.
 
 It runs the executor's own construction steps, split over the transitions:
 
-- construction (unconfigured): parameters, /diagnostics, ~/start ~/stop ~/reload;
+- construction (unconfigured): parameters, /diagnostics and ~/tree, ~/start ~/stop
+  ~/reload;
 - configure: load and validate tree_file, bind it (the tree's publishers,
-  subscriptions and clients are created), create ~/tree; a tree that fails to load
-  makes configure fail and leaves the node unconfigured, with the errors in the log
-  and on /diagnostics;
+  subscriptions and clients are created); a tree that fails to load makes configure
+  fail and leaves the node unconfigured, with the errors in the log and on /diagnostics;
 - activate: start ticking from the root;
 - deactivate: halt the tree (goals cancelled, requests withdrawn), stop ticking;
-- cleanup: unbind the tree, destroy what it created and ~/tree;
+- cleanup: unbind the tree, destroy every entity it created;
 - shutdown (from any state): halt first; the program then spins a moment so the
   cancels are answered, and exits.
 
-/diagnostics stays an ordinary publisher, so an unconfigured or inactive node still
-says why it does nothing (a failed configure, waiting for activate). ~/tree is a
-lifecycle publisher: it publishes while active, and its latched last snapshot (sent
-just before deactivation) shows the halted tree. The tree's own publishers need no
-lifecycle wrapper: only ticks publish, and nothing ticks unless the node is active.
+/diagnostics and ~/tree stay ordinary publishers: they are how the node reports (and
+how ``bt_ros list/status/watch`` find executors), so an unconfigured or inactive node
+can still be found and says why it does nothing (a failed configure, waiting for
+activate). Nothing else needs a lifecycle publisher: the tree's publishers publish
+only from ticks (and halts), and nothing ticks unless the node is active.
 
 Why a separate executable instead of a parameter of ``bt_executor``: a plain
 ``bt_executor`` keeps its behaviour and cost unchanged (no lifecycle services, no
@@ -39,7 +39,6 @@ from rclpy.lifecycle import LifecycleNodeMixin, TransitionCallbackReturn
 from rclpy.node import Node as RosNode
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
-from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from bt_ros.ros.executor import (
@@ -51,7 +50,6 @@ from bt_ros.ros.executor import (
     safe_text,
 )
 from bt_ros.ros.process import StopOnSignal, close, spin_until_stopped, wants_help
-from bt_ros.ros.qos import latched_profile
 from bt_ros.ros.status_report import ERROR, WARN
 from bt_ros.status import RUNNING
 from bt_ros.tree import Tree
@@ -90,6 +88,7 @@ class LifecycleBtExecutor(LifecycleNodeMixin, BtExecutor):
         self._declare_parameters()
         self._init_state()
         self._create_status()
+        self._create_tree_topic()
         self._create_control()
         #: Why the last configure failed ("" once one succeeded or cleanup ran).
         self._configure_error = ""
@@ -129,7 +128,6 @@ class LifecycleBtExecutor(LifecycleNodeMixin, BtExecutor):
     def on_configure(self, state: Any) -> Any:
         self._configure_error = ""
         self.state.refused = self.state.refused_file = ""
-        self._create_tree_topic()
         if not self._load_start_tree():
             self._configure_error = self.state.refused or "tree_file is not set"
             self._log.error(f"configure failed: {self._configure_error}; {self.get_name()} stays unconfigured "
@@ -142,7 +140,7 @@ class LifecycleBtExecutor(LifecycleNodeMixin, BtExecutor):
 
     @_transition
     def on_activate(self, state: Any) -> Any:
-        result = super().on_activate(state)  # ~/tree publishes from now on
+        result = super().on_activate(state)
         self._say(self._finish_lines.reset(self.now_wall()))
         st = self.state
         st.running = self.tree is not None
@@ -157,7 +155,7 @@ class LifecycleBtExecutor(LifecycleNodeMixin, BtExecutor):
     def on_deactivate(self, state: Any) -> Any:
         self._say(self._finish_lines.reset(self.now_wall()))
         running = sum(1 for n in self.tree.nodes if n.status is RUNNING) if self.tree is not None else 0
-        self.halt("by deactivate")  # the last ~/tree snapshot (latched) shows the halted tree
+        self.halt("by deactivate")
         self._stop_ticking()
         self._log.info(f"inactive: halted {running} running node(s); activate to run the tree again")
         return super().on_deactivate(state)
@@ -195,20 +193,13 @@ class LifecycleBtExecutor(LifecycleNodeMixin, BtExecutor):
         self._stop_ticking()
 
     def _release(self) -> None:
-        """Back to the unconfigured state: no tree, none of its entities, no ~/tree."""
+        """Back to the unconfigured state: no tree, none of its entities."""
         self._stop_ticking()
         self._drop_tree()
-        if self._tree_pub is not None:
-            self.destroy_lifecycle_publisher(self._tree_pub)
-            self._tree_pub = None
         st = self.state
         st.running, st.tree_file, st.loaded_at, st.stopped_by, st.waiting = False, "", 0.0, "", ""
 
     # -- executor steps, as a managed node does them ------------------------------------
-    def _create_tree_topic(self) -> None:
-        if self._tree_pub is None:
-            self._tree_pub = self.create_lifecycle_publisher(String, "~/tree", latched_profile())
-
     def _autostart(self) -> bool:
         # Activate starts the tree; a tree loaded while active follows autostart.
         return self.lifecycle_state == "active" and bool(self._param("autostart"))
