@@ -159,13 +159,29 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from bt_ros.demo import run_demo
 
     return run_demo(headless=args.headless, speed=args.speed, timeout=args.timeout, tree=args.tree,
-                    keep_logs=args.keep_logs)
+                    keep_logs=args.keep_logs, web=args.web)
 
 
 def cmd_watch(args: argparse.Namespace) -> int:
+    if args.replay:
+        from bt_ros.recording.cli import watch_replay
+
+        return watch_replay(args.replay, speed=args.speed, start=args.start, absolute=args.absolute)
     from bt_ros.watch import watch
 
     return watch(args.node, once=args.once, discovery_timeout=args.discovery_timeout)
+
+
+def cmd_log(args: argparse.Namespace) -> int:
+    from bt_ros.recording.cli import cmd_log as log
+
+    return log(args.file)
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from bt_ros.recording.cli import cmd_replay as replay
+
+    return replay(args.file, args.at, absolute=args.absolute, as_json=args.json)
 
 
 def cmd_web(args: argparse.Namespace) -> int:
@@ -277,6 +293,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=180.0, help="give up after this many seconds")
     p.add_argument("--tree", default="package://bt_ros/trees/demo.yaml", help="the tree to run")
     p.add_argument("--keep-logs", action="store_true", help="keep the simulator's and executor's logs (says where)")
+    p.add_argument("--web", action="store_true", help="also serve the live web view (bt_ros web) and print its address")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("watch", help="live view of a running executor (its ~/tree topic)")
@@ -284,7 +301,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--once", action="store_true", help="print one snapshot and exit")
     p.add_argument("--discovery-timeout", type=float, default=8.0, metavar="S",
                    help="how long at most to look for executors when NODE is not given (default 8 s)")
+    p.add_argument("--replay", metavar="FILE", help="step through a recording (bt_executor's record_file) instead")
+    p.add_argument("--speed", type=_positive_float, default=1.0, help="--replay: playback speed (default 1)")
+    p.add_argument("--from", dest="start", type=float, default=None, metavar="T",
+                   help="--replay: start T seconds after the recording's start")
+    p.add_argument("--absolute", action="store_true", help="--replay: T is ROS time, not seconds from the start")
     p.set_defaults(func=cmd_watch)
+
+    p = sub.add_parser("log", help="summarise a recording: runs, failed leaves and reasons, action durations, "
+                       "state transitions", description="Summarise a recording written by bt_executor's record_file.")
+    p.add_argument("file", metavar="FILE")
+    p.set_defaults(func=cmd_log)
+
+    p = sub.add_parser("replay", help="print the tree as it was at time T of a recording",
+                       description="Print the tree of a recording as it was at T seconds after the recording's "
+                       "start (or at ROS time T with --absolute), drawn as bt_ros watch draws it.")
+    p.add_argument("file", metavar="FILE")
+    p.add_argument("--at", type=float, required=True, metavar="T", help="seconds from the start of the recording")
+    p.add_argument("--absolute", action="store_true", help="T is ROS time (seconds), not seconds from the start")
+    p.add_argument("--json", action="store_true", help="print the ~/tree JSON document instead")
+    p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser("web", help="live view of running executors in the browser (or --replay a recording)",
                        description="Serve a page with the running executors' trees, live (Server-Sent Events), "

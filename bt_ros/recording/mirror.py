@@ -70,12 +70,22 @@ class Mirror:
         status, wpos, wtick, fin0, fin1 = self.status, self.wpos, self.wtick, self.fin0, self.fin1
         n = len(status)
         self.tick = tick
-        if kind == RESYNC:  # every node's status, after steps were lost
-            self.pos += 1
-            for i, code in enumerate(codes[:n]):
+        if kind == RESYNC:  # every node's status after steps were lost: status | 4 if shown
+            # Positions as a tick would leave them: children before parents, and a child
+            # its parent's run does not include before that run's start.
+            start = self.pos + 1
+            pos = start
+            for i in range(min(n, len(codes)) - 1, -1, -1):
+                code = codes[i]
                 status[i] = code & 3
-                wpos[i], wtick[i] = self.pos, tick
-                fin0[i] = fin1[i] = self.pos - 1 if code & 3 == RUNNING else self.pos
+                if code & 4:
+                    pos += 1
+                    wpos[i], wtick[i] = pos, tick
+                else:
+                    wpos[i], wtick[i] = start, -1
+                fin0[i] = start
+                fin1[i] = start if code & 3 == RUNNING else wpos[i]
+            self.pos = pos
             self._note_result()
             return
         failures = iter(reasons or ())

@@ -23,11 +23,13 @@ from bt_ros.display import describe
 from bt_ros.node import Node
 from bt_ros.recording.format import BLACKBOARD, DETAILS, DROPPED, EXTRA, HALT, HALTED, RESYNC, STATE, TICK
 from bt_ros.recording.store import REMOVED, Store
-from bt_ros.status import FAILURE, RUNNING, Status
+from bt_ros.status import FAILURE, IDLE, RUNNING, Status
 from bt_ros.tree import Tree
 
 #: Nodes whose ``details()`` is read per tick (round robin).
 DETAILS_PER_TICK = 8
+#: Seconds the last step may wait for room in the queue when the executor shuts down.
+CLOSE_WAIT = 2.0
 _MISSING = object()
 
 
@@ -77,8 +79,8 @@ class Recorder:
 
     def close(self) -> None:
         if self.tree is not None:
-            if self._codes:
-                self._flush(HALT, [(HALTED, "", "executor shutting down")])
+            if self._codes or self._lost:  # the last steps, and the resync after drops, may wait
+                self._flush(HALT, [(HALTED, "", "executor shutting down")], wait=CLOSE_WAIT)
             self._unshadow()
             self.tree = None
         self.store.close()
@@ -111,7 +113,7 @@ class Recorder:
                     own["halt"] = old_halt
         self._shadowed.clear()
 
-    def _flush(self, kind: int, notes: list[tuple[str, str, Any]]) -> None:
+    def _flush(self, kind: int, notes: list[tuple[str, str, Any]], wait: float = 0.0) -> None:
         tree = self.tree
         if tree is None:
             return
@@ -121,7 +123,8 @@ class Recorder:
         self._reasons.clear()
         if self._lost:
             kind = RESYNC
-            codes = [int(n.status) for n in tree.nodes]
+            shown = tree.statuses()  # a walk of the whole tree, once after losing steps
+            codes = [int(n.status) | (4 if shown[n.path] is not IDLE or n.status is IDLE else 0) for n in tree.nodes]
             failures = []
             notes = [(DROPPED, "", self._lost), *notes]
             self._bb_rev = -1
@@ -130,7 +133,7 @@ class Recorder:
         self._watch(notes, full=bool(self._lost))
         item = ("step", self.clock(), tree.tick_count, kind, codes,
                 [r if r is None else str(r) for r in failures] if failures else None, notes)
-        if self.store.put(item):
+        if self.store.put(item, wait):
             self._lost = 0
         else:
             self._lost += 1

@@ -35,8 +35,9 @@ from bt_ros.recording.format import (
 from bt_ros.recording.mirror import Mirror
 from bt_ros.tree import _jsonable
 
-#: Seconds between commits (what a crash can lose).
+#: Seconds between commits (what a crash can lose), and items at most per commit.
 COMMIT_PERIOD = 0.5
+COMMIT_ITEMS = 256
 #: A keyframe after this many events or steps since the last one (bounds a seek's replay).
 KEYFRAME_EVENTS = 20_000
 KEYFRAME_STEPS = 500
@@ -48,6 +49,8 @@ MAX_VALUE_ITEMS = 2000
 #: Bytes of step patterns remembered for de-duplication.
 PATTERN_MEMORY = 16 * 1024 * 1024
 MIN_MB = 0.1
+#: Seconds a write waits for a file another process holds before recording stops.
+LOCK_WAIT = 60.0
 
 
 class StoreError(ValueError):
@@ -131,16 +134,21 @@ class Store:
         self._since_key_events = self._since_key_steps = 0
         self._file_t0: float | None = None
         self._last_t = 0.0
+        self._uncommitted = 0
         self._thread = threading.Thread(target=self._run, name="bt_ros-recorder", daemon=True)
         self._thread.start()
 
     # -- the executor's side ------------------------------------------------------
-    def put(self, item: tuple[Any, ...]) -> bool:
-        """Queue ``item``; False (and counted) when the queue is full or the writer stopped."""
+    def put(self, item: tuple[Any, ...], wait: float = 0.0) -> bool:
+        """Queue ``item``; False (and counted) when the queue is full or the writer stopped.
+        ``wait`` > 0 only when closing: the tick never waits."""
         if self.failed:
             return False
         try:
-            self.queue.put_nowait(item)
+            if wait > 0:
+                self.queue.put(item, timeout=wait)
+            else:
+                self.queue.put_nowait(item)
             return True
         except queue.Full:
             self.dropped += 1
@@ -161,7 +169,9 @@ class Store:
 
     # -- the writer thread --------------------------------------------------------
     def _create(self, path: str) -> sqlite3.Connection:
-        db = sqlite3.connect(path, check_same_thread=False, isolation_level=None)
+        # A reader holding the file (a long query) makes a commit wait, not fail: meanwhile
+        # the queue fills and drops, the tick never waits.
+        db = sqlite3.connect(path, check_same_thread=False, isolation_level=None, timeout=LOCK_WAIT)
         db.execute("PRAGMA synchronous = OFF")
         db.executescript(SCHEMA)
         meta = {**self.meta, "format": FORMAT, "version": str(VERSION), "created": f"{time.time():.3f}"}
@@ -181,8 +191,10 @@ class Store:
                     break
                 if item is not None:
                     self._write(item)
+                    self._uncommitted += 1
                 now = time.monotonic()
-                if now - last_commit >= COMMIT_PERIOD:
+                # Also after many items: the size limit is checked at commits.
+                if now - last_commit >= COMMIT_PERIOD or self._uncommitted >= COMMIT_ITEMS:
                     self._commit()
                     last_commit = now
             self._commit()
@@ -204,6 +216,7 @@ class Store:
                 return
 
     def _commit(self) -> None:
+        self._uncommitted = 0
         self._db.execute("COMMIT")
         too_big = os.path.getsize(self.path) > self.max_bytes / 2
         too_old = (self.max_age_s > 0 and self._file_t0 is not None and self._load is not None
@@ -225,7 +238,8 @@ class Store:
         current = self._load
         if current is not None:
             old_state = self._mirrors[current[0]].state()
-            lid = self._insert_load(current[1])
+            # In the new file the tree is in force from its first moment (it was loaded earlier).
+            lid = self._insert_load((*current[1][:1], self._last_t, *current[1][2:]))
             self._mirrors[lid].restore(old_state)
             self._db.execute("INSERT INTO keyframes (load, step, t, state) VALUES (?, 0, ?, ?)",
                              (lid, self._last_t, pack_state(old_state)))
