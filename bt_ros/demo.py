@@ -194,9 +194,9 @@ def check_tree(tree: str) -> tuple[str | None, int]:
 
 
 def run_demo(headless: bool = False, speed: float = 1.0, timeout: float = 180.0,
-             tree: str = DEFAULT_TREE, out: Any = sys.stdout, keep_logs: bool = False) -> int:
+             tree: str = DEFAULT_TREE, out: Any = sys.stdout, keep_logs: bool = False, web: bool = False) -> int:
     """Run the mission; 0 when it succeeds, 1 when it fails, 2 for a tree that is not there,
-    128 + N when signal N stopped it."""
+    128 + N when signal N stopped it. ``web``: also serve the live page (bt_ros web) and say where."""
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     tree_path, status = check_tree(tree)
     if tree_path is None:
@@ -215,10 +215,17 @@ def run_demo(headless: bool = False, speed: float = 1.0, timeout: float = 180.0,
                                                   "-p", f"tree_file:={tree_path}", "-p", "tick_rate_hz:=10.0",
                                                   "-p", "tree_topic_period:=0.0", "-p", "autostart:=false",
                                                   *EXTRA], log_dir, env))
+            view = None
             try:
+                if web:
+                    from bt_ros.web.server import Background
+
+                    view = Background([f"{namespace}/bt_executor"])
                 status = _watch(children[0], children[1], signals, headless, timeout, out, tree_path,
-                                namespace, log_dir if keep_logs else None)
+                                namespace, log_dir if keep_logs else None, view.url if view is not None else None)
             finally:
+                if view is not None:
+                    view.close()
                 stop_children(children, signals.received or signal.SIGINT)
         if signals.received is not None:
             name = signal.Signals(signals.received).name
@@ -237,7 +244,7 @@ def run_demo(headless: bool = False, speed: float = 1.0, timeout: float = 180.0,
 
 
 def _watch(sim: Child, executor: Child, signals: Signals, headless: bool, timeout: float, out: Any,
-           tree_path: str, namespace: str, kept_logs: str | None) -> int:
+           tree_path: str, namespace: str, kept_logs: str | None, web_url: str | None = None) -> int:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
@@ -286,6 +293,8 @@ def _watch(sim: Child, executor: Child, signals: Signals, headless: bool, timeou
     last_line = ""
     result: dict[str, Any] | None = None
     watch_hint = f"watch it from another terminal: {watch_command(namespace)}"
+    if web_url:
+        watch_hint += f", or in the browser: {web_url}"
     try:
         if headless:
             where = f"; logs in {kept_logs}" if kept_logs else ""

@@ -472,3 +472,31 @@ def test_replay_timeline_steps_jumps_to_failures_and_plays(page, tmp_path):
     finally:
         rec.close()
         assert server.stop() == 0
+
+
+def test_demo_web_prints_the_address_of_a_page_that_shows_the_mission(page, tmp_path):
+    env = os.environ.copy()
+    env["TMPDIR"] = str(tmp_path)
+    proc = subprocess.Popen([BT_ROS, "demo", "--headless", "--web", "--speed", "8", "--timeout", "60"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    try:
+        url, lines = None, []
+        end = time.monotonic() + 20
+        while url is None and time.monotonic() < end:
+            ready, _, _ = select.select([proc.stdout], [], [], 1.0)
+            if ready:
+                line = proc.stdout.readline()
+                lines.append(line)
+                match = re.search(r"in the browser: (http://127\.0\.0\.1:\d+/\?executor=(\S+))", line)
+                url = match.group(1) if match else None
+        assert url, lines
+        page.goto(url)
+        wait_until(page, lambda: statuses(page).get("robot") == "RUNNING", 15, "the demo's tree, running")
+        assert listed(page) == {url.rsplit("=", 1)[1]: "yes"}  # its own executor only
+        out, _ = proc.communicate(timeout=60)
+        assert proc.returncode == 0, "".join(lines) + out
+        assert out.strip().splitlines()[-1].startswith("Mission complete: SUCCESS.")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=5)

@@ -295,3 +295,34 @@ def run_web(targets: list[str] | None = None, port: int = 8080, host: str = "127
             recording.close()
     return 0
 
+
+
+class Background:
+    """The live view served from threads of another command (``bt_ros demo --web``).
+
+    ``port`` taken: a free one is used instead (the address is in ``url``).
+    """
+
+    def __init__(self, targets: list[str], host: str = "127.0.0.1", port: int = 8080) -> None:
+        from bt_ros.ros.web_feed import WebFeed
+
+        hub = Hub(MAX_STREAMS)
+        try:
+            self.server = make_server(host, port, hub, {}, {"mode": "live", "targets": targets})
+        except OSError:
+            self.server = make_server(host, 0, hub, {}, {"mode": "live", "targets": targets})
+        self.feed = WebFeed(hub, targets).start()
+        self.server.apis["fleet"] = lambda query: self.feed.fleet()
+        self._thread = threading.Thread(target=self.server.serve_forever, kwargs={"poll_interval": 0.2},
+                                        name="bt_ros_web", daemon=True)
+        self._thread.start()
+        first = targets[0] if targets else ""
+        self.url = self.server.url + (f"?executor={first}" if first else "")
+
+    def close(self) -> None:
+        self.server.stopping.set()
+        self.server.hub.close()
+        self.server.shutdown()
+        self.server.server_close()
+        self._thread.join(timeout=2.0)
+        self.feed.close()
