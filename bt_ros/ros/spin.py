@@ -1,0 +1,303 @@
+"""A single-threaded rclpy executor that keeps its wait set between wake-ups.
+
+Why: rclpy's ``SingleThreadedExecutor`` (Jazzy) rebuilds its wait set from scratch on
+every wake-up (Python walks every subscription, timer, service, client, QoS event
+handler and action waitable of every node, enters each handle's context, counts
+entities and creates a new ``rcl_wait_set_t`` and a one-shot timeout timer), and each
+callback it runs triggers its own guard condition, so every callback costs a second,
+empty wake-up with the same rebuild. A ``bt_executor`` ticking 4 nodes at 100 Hz spent
+most of its CPU there (about 30 entities per wake-up, 200 wake-ups a second).
+
+``LeanExecutor`` builds the entity lists and the wait set once and reuses them until
+something changes: rclpy calls ``executor.wake()`` whenever a node of the executor
+creates or destroys an entity, and ``add_node``/``remove_node``/``create_task`` trigger
+its guard condition; either marks the cache stale. Each wake-up then only re-adds the
+cached handles (rcl clears the ones that were not ready) and waits with the caller's
+timeout, and the callbacks that are ready run directly, without a guard round trip.
+
+Semantics kept from rclpy: callback groups (``beginning_execution``/``ending_execution``),
+coroutine callbacks (one that awaits is finished as a task, its group held until then),
+tasks and future done-callbacks (``create_task``), a callback's exception raised from
+``spin_once``, ``shutdown`` waiting for work in progress. The cached handles stay
+entered (rclpy's in-use count) until the next rebuild, so an entity destroyed by
+another thread is freed only after the executor has stopped waiting on it.
+"""
+from __future__ import annotations
+
+import inspect
+import time
+from collections.abc import Callable, Coroutine, Generator
+from contextlib import ExitStack
+from typing import Any
+
+from rclpy.event_handler import EventHandler
+from rclpy.exceptions import InvalidHandle
+from rclpy.executors import Executor, ExternalShutdownException, TimeoutObject
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.subscription import Subscription
+from rclpy.task import Future, Task
+from rclpy.utilities import timeout_sec_to_nsec
+from rclpy.waitable import NumberOfEntities
+
+#: Kinds of rcl entity, in rclpy's dispatch order, and the WaitSet method adding each.
+KINDS = ("timer", "subscription", "guard_condition", "client", "service")
+ADD = {"timer": "add_timer", "subscription": "add_subscription", "guard_condition": "add_guard_condition",
+       "client": "add_client", "service": "add_service"}
+#: Seconds between two looks at the QoS event handlers (they only log warnings).
+EVENT_CHECK_PERIOD = 1.0
+#: What runs a ready entity: (runner, entity, node, rclpy's take method for it).
+_Work = tuple[Callable[[Any, Any, Any], None], Any, Any, Callable[[Any], Any]]
+
+
+class _Resume:
+    """Awaitable that drives a coroutine already started by hand to its end (a plain
+    ``await`` would refuse a coroutine suspended in an ``await`` of its own)."""
+
+    def __init__(self, coro: Coroutine[Any, Any, Any]) -> None:
+        self.coro = coro
+
+    def __await__(self) -> Generator[None, None, Any]:
+        while True:
+            try:
+                self.coro.send(None)
+            except StopIteration as stop:
+                return stop.value
+            yield
+
+
+class LeanExecutor(Executor):
+    """Runs every callback on the calling thread, like ``SingleThreadedExecutor``,
+    with the wait set cached between wake-ups (see the module docstring)."""
+
+    def __init__(self, *, context: Any = None) -> None:
+        super().__init__(context=context)
+        self._stale = True
+        self._held = ExitStack()
+        self._wait_set: Any = None
+        #: (WaitSet.add_KIND, handles) for every kind of entity held.
+        self._adds: list[tuple[Callable[[Any], Any], list[Any]]] = []
+        #: (waitable, node): action clients and servers, other waitables; QoS event handlers.
+        self._waitables: list[tuple[Any, Any]] = []
+        self._events: list[tuple[Any, Any]] = []
+        self._next_event_check = 0.0
+        #: Per kind, the work for a ready handle pointer (see _Work).
+        self._by_pointer: dict[str, dict[int, _Work]] = {}
+        self._kinds: tuple[str, ...] = ()
+        #: Times the wait set was rebuilt (a test and the benchmark look at it).
+        self.rebuilds = 0
+
+    # -- what marks the cache stale -------------------------------------------------------
+    def wake(self) -> None:
+        self._stale = True
+        super().wake()
+
+    def add_node(self, node: Any) -> bool:
+        self._stale = True
+        return super().add_node(node)
+
+    def remove_node(self, node: Any) -> None:
+        self._stale = True
+        super().remove_node(node)
+
+    def shutdown(self, timeout_sec: float | None = None) -> bool:
+        done = super().shutdown(timeout_sec)
+        self._release()
+        return done
+
+    def _release(self) -> None:
+        self._wait_set = None
+        held, self._held = self._held, ExitStack()
+        held.close()
+        self._stale = True
+
+    # -- the cache --------------------------------------------------------------------------
+    def _hold(self, handle: Any) -> bool:
+        try:
+            self._held.enter_context(handle)
+        except InvalidHandle:  # destroyed since it was listed
+            return False
+        return True
+
+    def _rebuild(self) -> None:
+        self._release()
+        self._stale = False  # before listing: a change from now on is seen next time
+        self.rebuilds += 1
+        handles: dict[str, list[Any]] = {kind: [] for kind in KINDS}
+        by_pointer: dict[str, dict[int, _Work]] = {kind: {} for kind in KINDS}
+        waitables: list[tuple[Any, Any]] = []
+        events: list[tuple[Any, Any]] = []
+        count = NumberOfEntities()
+        for node in self.get_nodes():
+            table: tuple[tuple[str, Any, Callable[[Any], Any]], ...] = (
+                    ("timer", node.timers, self._take_timer),
+                    ("subscription", node.subscriptions, self._take_subscription),
+                    ("guard_condition", node.guards, self._take_guard_condition),
+                    ("client", node.clients, self._take_client),
+                    ("service", node.services, self._take_service))
+            for kind, entities, take in table:
+                for entity in entities:
+                    if not self._hold(entity.handle):
+                        continue
+                    handles[kind].append(entity.handle)
+                    runner: Callable[[Any, Any, Any], None] = self._run
+                    if kind in ("timer", "subscription") and not inspect.iscoroutinefunction(entity.callback):
+                        runner = self._run_plain_timer if kind == "timer" else self._run_plain_subscription
+                    elif kind == "timer":
+                        runner = self._run_timer
+                    by_pointer[kind][entity.handle.pointer] = (runner, entity, node, take)
+            for waitable in node.waitables:
+                if self._hold(waitable):
+                    (events if isinstance(waitable, EventHandler) else waitables).append((waitable, node))
+                    count += waitable.get_num_entities()
+        for gc in (self._guard, self._sigint_gc):
+            if gc is not None and self._hold(gc.handle):
+                handles["guard_condition"].append(gc.handle)
+        context_handle: Any = self._context.handle
+        self._held.enter_context(context_handle)
+        count.num_subscriptions += len(handles["subscription"])
+        count.num_timers += len(handles["timer"])
+        count.num_clients += len(handles["client"])
+        count.num_services += len(handles["service"])
+        count.num_guard_conditions += len(handles["guard_condition"])
+        self._wait_set = ws = _rclpy.WaitSet(
+            count.num_subscriptions, count.num_guard_conditions, count.num_timers, count.num_clients,
+            count.num_services, count.num_events, self._context.handle)
+        self._adds = [(getattr(ws, ADD[kind]), handles[kind]) for kind in KINDS if handles[kind]]
+        self._kinds = tuple(kind for kind in KINDS if by_pointer[kind])
+        self._waitables, self._events, self._by_pointer = waitables, events, by_pointer
+        self._next_event_check = 0.0  # look at the QoS events in the first wait
+
+    # -- spinning ---------------------------------------------------------------------------
+    def spin_once(self, timeout_sec: float | None = None) -> None:
+        """Wait up to ``timeout_sec`` (None: forever) and run every callback that is ready."""
+        if self._is_shutdown:
+            return
+        if self._tasks:
+            self._run_tasks()
+        if self._stale or self._wait_set is None:
+            self._rebuild()
+        ws = self._wait_set
+        ws.clear_entities()
+        for add, handles in self._adds:
+            for handle in handles:
+                add(handle)
+        waitables = self._waitables
+        # QoS event handlers (incompatible QoS or type, one per publisher and event kind)
+        # only log a warning: they are waited on once per EVENT_CHECK_PERIOD, not at every
+        # wake-up (a DDS status stays set until taken, so none is missed, only later).
+        if self._events and time.monotonic() >= self._next_event_check:
+            self._next_event_check = time.monotonic() + EVENT_CHECK_PERIOD
+            waitables = waitables + self._events
+        for waitable, _node in waitables:
+            waitable.add_to_wait_set(ws)
+        ws.wait(timeout_sec_to_nsec(timeout_sec))
+        if self._is_shutdown:
+            return
+        # A context shut down wakes the executor (rclpy registers wake() for it).
+        if self._stale and not self._context.ok():
+            raise ExternalShutdownException()
+        ready = [(waitable, node) for waitable, node in waitables if waitable.is_ready(ws)]
+        work: list[_Work] = []
+        for kind in self._kinds:
+            pointers = ws.get_ready_entities(kind)
+            if pointers:
+                table = self._by_pointer[kind]
+                work.extend(table[p] for p in pointers if p in table)
+        # rclpy's order: waitables first (taken before the next wait), then timers,
+        # subscriptions, guard conditions, clients, services. An entity created or
+        # destroyed by a callback makes the lists stale: the rest stays ready in rcl and
+        # runs after the next wait, which returns at once (rclpy would skip a destroyed one).
+        with self._work_tracker:
+            for waitable, node in ready:
+                if self._stale:
+                    break
+                self._run(waitable, node, self._take_waitable)
+            for runner, entity, node, take in work:
+                if self._stale:
+                    break
+                runner(entity, node, take)
+        if self._tasks:
+            self._run_tasks()
+
+    def _run_plain_timer(self, timer: Any, node: Any, take: Any) -> None:
+        """A timer with a plain (not async) callback: rclpy's _take_timer without the coroutine."""
+        handle = timer.handle  # held entered since the rebuild: still valid
+        if not handle.is_timer_ready():
+            return  # rclpy's check for a timer cancelled after the wait
+        group = timer.callback_group
+        if not group.beginning_execution(timer):
+            return
+        try:
+            handle.call_timer()
+            timer.callback()
+        finally:
+            group.ending_execution(timer)
+
+    def _run_timer(self, timer: Any, node: Any, take: Any) -> None:
+        if timer.handle.is_timer_ready():
+            self._run(timer, node, take)
+
+    def _run_plain_subscription(self, sub: Any, node: Any, take: Any) -> None:
+        group = sub.callback_group
+        if not group.beginning_execution(sub):
+            return
+        try:
+            taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            if taken is not None:
+                if sub._callback_type is Subscription.CallbackType.MessageOnly:
+                    sub.callback(taken[0])
+                else:
+                    sub.callback(*taken)
+        finally:
+            group.ending_execution(sub)
+
+    def spin_once_until_future_complete(self, future: Future, timeout_sec: float | TimeoutObject | None = None) -> None:
+        future.add_done_callback(lambda _f: self.wake())
+        self.spin_once(timeout_sec.timeout if isinstance(timeout_sec, TimeoutObject) else timeout_sec)
+
+    def _run(self, entity: Any, node: Any, take: Callable[[Any], Any]) -> None:
+        group = entity.callback_group
+        if not group.beginning_execution(entity):
+            return
+        held = False
+        try:
+            call = take(entity)
+            if call is None:
+                return
+            coro = call()
+            try:
+                coro.send(None)
+            except StopIteration:
+                return
+            # It awaits something: finish it as a task, which ends the group's execution.
+            held = True
+            task = Task(self._finish, (coro, group, entity), executor=self)
+            with self._tasks_lock:
+                self._tasks.append((task, entity, node))
+        finally:
+            if not held:
+                group.ending_execution(entity)
+
+    @staticmethod
+    async def _finish(coro: Coroutine[Any, Any, Any], group: Any, entity: Any) -> Any:
+        try:
+            return await _Resume(coro)
+        finally:
+            group.ending_execution(entity)
+
+    def _run_tasks(self) -> None:
+        """Run or resume every pending task once (rclpy's order: newest first); the first
+        exception one raised is raised here, as ``SingleThreadedExecutor`` does."""
+        with self._tasks_lock:
+            tasks = list(self._tasks)
+        error: BaseException | None = None
+        for task, _entity, _node in reversed(tasks):
+            if not task.executing() and not task.done():
+                task()
+                exc = task.exception()
+                if exc is not None and error is None:
+                    error = exc
+        with self._tasks_lock:
+            self._tasks = [t for t in self._tasks if not t[0].done()]
+        if error is not None:
+            raise error
