@@ -336,6 +336,21 @@ def test_only_format_4_and_only_plain_safe_xml():
     assert "passwd" not in " ".join(errors_of(external)) and secret not in " ".join(errors)
 
 
+def test_hostile_xml_is_bounded_subtree_copies_and_nesting():
+    trees = [f'<BehaviorTree ID="T{i}"><Sequence><SubTree ID="T{i + 1}" x="{{y}}"/><SubTree ID="T{i + 1}" x="{{z}}"/>'
+             f'</Sequence></BehaviorTree>' for i in range(12)]
+    text = xml("".join(trees) + '<BehaviorTree ID="T12"><Script code="x := 1"/></BehaviorTree>', main="T0")
+    started = time.monotonic()
+    errors = errors_of(text)
+    assert time.monotonic() - started < 3
+    assert len(errors) == 1 and "more than 2000 subtree instances" in errors[0]
+    deep = xml('<BehaviorTree ID="Main">' + "<Inverter>" * 300 + "<AlwaysSuccess/>" + "</Inverter>" * 300
+               + "</BehaviorTree>")
+    errors = errors_of(deep)
+    column = len('<BehaviorTree ID="Main">') + 198 * len("<Inverter>") + 1  # the 201st element, root counted
+    assert errors == [f"t.xml:2:{column}: error: elements nested deeper than 200 levels"]
+
+
 def test_nodes_bt_ros_lacks_are_refused_at_their_element():
     text, error = _one_error('<BehaviorTree ID="Main"><LoopInt queue="1;2" value="{v}"><AlwaysSuccess/></LoopInt>'
                              '</BehaviorTree>')

@@ -41,7 +41,7 @@ from bt_ros.yaml_source import Mark, MarkedDict, MarkedList
 ROOT_CHILDREN = ("BehaviorTree", "include", "TreeNodesModel")
 MAX_INCLUDE_DEPTH = 32
 #: Subtree instances one import may create (each is a renamed copy of a tree).
-MAX_INSTANCES = 10_000
+MAX_INSTANCES = 2_000
 _CONSTANT_NAMES = frozenset({"true", "false", "null", "True", "False", "None"})
 _MODEL_PORTS = {"input_port": "input", "output_port": "output", "inout_port": "inout"}
 
@@ -115,6 +115,7 @@ class _Import:
     counters: dict[str, int] = field(default_factory=dict)
     files_seen: set[str] = field(default_factory=set)
     errors: int = 0
+    capped: bool = False  # MAX_INSTANCES was reached
 
     def report(self, file: str, mark: Mark, message: str, severity: str = "error") -> None:
         if severity == "error":
@@ -714,7 +715,9 @@ class _Import:
         count = self.counters.get(tree_id, 0) + 1
         self.counters[tree_id] = count
         if sum(self.counters.values()) > MAX_INSTANCES:
-            self.report(file, el.mark, f"the tree uses more than {MAX_INSTANCES} subtree instances")
+            self.capped = True
+            if sum(self.counters.values()) == MAX_INSTANCES + 1:
+                self.report(file, el.mark, f"the tree uses more than {MAX_INSTANCES} subtree instances")
             return None
         prefix = re.sub(r"\W", "_", tree_id).lstrip("_0123456789") or "subtree"
         prefix = f"{prefix}_{count}"
@@ -894,7 +897,10 @@ def loader_document(loader: Any, text: str, file: str) -> Any:
                                loader.registry, read_text, loader.refusal)
     imp = _Import(loader.registry, report, loader.resolve, loader.refusal, read_text, libraries,
                   loader.budget.deadline)
-    return _document(imp, text, file, top, loader.library)
+    document = _document(imp, text, file, top, loader.library)
+    if imp.capped:  # refused already: building thousands of subtree copies would only spend the deadline
+        return None
+    return document
 
 
 def xml_document(source: str, filename: str | None = None, registry: Any = None,

@@ -20,7 +20,6 @@ from __future__ import annotations
 import bisect
 import re
 import time
-from dataclasses import dataclass, field
 from xml.parsers import expat
 
 from bt_ros.yaml_source import MAX_BYTES, Mark
@@ -42,17 +41,17 @@ class XmlProblem(Exception):
         self.mark = mark
 
 
-@dataclass
 class Element:
     """One XML element: its tag, attributes (in file order) and where each one is."""
 
-    tag: str
-    attrs: dict[str, str]
-    mark: Mark  # the '<' of the start tag
-    name_marks: dict[str, Mark] = field(default_factory=dict)  # each attribute's name
-    value_marks: dict[str, Mark] = field(default_factory=dict)  # each value's opening quote (style '"')
-    children: list[Element] = field(default_factory=list)
-    has_text: bool = False  # non-blank character data directly inside
+    __slots__ = ("tag", "attrs", "mark", "name_marks", "value_marks", "children", "has_text")
+
+    def __init__(self, tag: str, attrs: dict[str, str], mark: Mark) -> None:
+        self.tag, self.attrs, self.mark = tag, attrs, mark  # mark: the '<' of the start tag
+        self.name_marks: dict[str, Mark] = {}  # each attribute's name
+        self.value_marks: dict[str, Mark] = {}  # each value's opening quote (style '"')
+        self.children: list[Element] = []
+        self.has_text = False  # non-blank character data directly inside
 
     def name_mark(self, attr: str) -> Mark:
         return self.name_marks.get(attr, self.mark)
@@ -73,10 +72,16 @@ class _Positions:
             self.starts.append(at + 1)
             at = find(b"\n", at + 1)
 
+        self._last = (-1, 0, 0)  # (line, byte offset, column) of the last mark: marks mostly move forward
+
     def mark(self, offset: int, style: str | None = None) -> Mark:
         line = bisect.bisect_right(self.starts, offset) - 1
-        start = self.starts[line]
-        column = len(self.data[start:offset].decode("utf-8", "replace")) + 1
+        last_line, last_offset, last_column = self._last
+        if line == last_line and offset >= last_offset:  # count only the characters since then
+            column = last_column + len(self.data[last_offset:offset].decode("utf-8", "replace"))
+        else:
+            column = len(self.data[self.starts[line]:offset].decode("utf-8", "replace")) + 1
+        self._last = (line, offset, column)
         return Mark(line + 1, column, style)
 
 
@@ -125,7 +130,7 @@ def parse(text: str, deadline: float | None = None) -> Element:
             raise XmlProblem(f"an element with more than {MAX_ATTRIBUTES} attributes", positions.mark(offset))
         if deadline is not None and count[0] % _CLOCK_EVERY == 0 and time.monotonic() > deadline:
             raise XmlProblem("reading the XML took too long", positions.mark(offset))
-        element = Element(tag, dict(attrs), positions.mark(offset))
+        element = Element(tag, attrs, positions.mark(offset))
         if attrs:
             _attribute_marks(element, data, offset + 1 + len(tag.encode("utf-8")), positions)
         if stack:
