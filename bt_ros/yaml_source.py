@@ -283,6 +283,7 @@ class _Loader(_Parser, SafeConstructor, yaml.resolver.Resolver):
         stack: list[list[Any]] = []
         value: Any = None
         mark: Mark = NOWHERE
+        new_mark, new_dict, new_list = tuple.__new__, dict.__new__, list.__new__  # no __init__ frames
         while True:
             event = get_event()
             kind = type(event)
@@ -303,7 +304,7 @@ class _Loader(_Parser, SafeConstructor, yaml.resolver.Resolver):
                 else:
                     tag = _STR
                 start = event.start_mark
-                mark = Mark(start.line + 1, start.column + 1, event.style or None)
+                mark = new_mark(Mark, (start.line + 1, start.column + 1, event.style or None))
                 if tag == _STR:
                     value = text
                 elif tag == _NULL:
@@ -332,9 +333,15 @@ class _Loader(_Parser, SafeConstructor, yaml.resolver.Resolver):
                 if anchor is not None and anchor in anchors:
                     raise _Unusual
                 start = event.start_mark
-                container = MarkedDict() if kind is MappingStartEvent else MarkedList()
-                container.mark = Mark(start.line + 1, start.column + 1)
-                stack.append([container, anchor, expanded - 1, None, None, container.mark])
+                if kind is MappingStartEvent:
+                    container = new_dict(MarkedDict)
+                    container.key_marks = {}
+                    container.value_marks = {}
+                else:
+                    container = new_list(MarkedList)
+                    container.item_marks = []
+                container.mark = mark = new_mark(Mark, (start.line + 1, start.column + 1, None))
+                stack.append([container, anchor, expanded - 1, None, None, mark])
                 continue
             elif kind is MappingEndEvent or kind is SequenceEndEvent:
                 entry = stack.pop()
