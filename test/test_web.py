@@ -64,6 +64,21 @@ root:
       - log: "<script>alert(2)</script>"
       - wait: {name: "<script>alert(3)<script>", seconds: 1000}
 """
+
+
+def big_tree(groups: int = 30, fallbacks: int = 8) -> str:
+    """A reactive tree of 1 + groups * (1 + fallbacks * 5) + 1 nodes (1232 by default), all ticked every tick."""
+    lines = ["root:", "  reactive_sequence:", "    name: big", "    children:"]
+    for g in range(groups):
+        lines += ["      - sequence:", f"          name: group_{g}", "          children:"]
+        for f in range(fallbacks):
+            lines += ["            - fallback:", f"                name: try_{g}_{f}", "                children:"]
+            lines += [f"                  - check: {{name: leaf_{g}_{f}_{i}, expr: '1 > 2'}}" for i in range(3)]
+            lines += [f"                  - check: {{name: leaf_{g}_{f}_3, expr: '1 < 2'}}"]
+    lines += ["      - wait: {name: forever, seconds: 1000000}"]
+    return "\n".join(lines) + "\n"
+
+
 SMALL_TREE = """
 root:
   sequence:
@@ -340,9 +355,10 @@ def test_update_latency_hot_reload_and_hostile_names(web, page, tmp_path):
 
 
 def test_fleet_lists_executors_of_two_namespaces_and_marks_a_stopped_one_gone(web, page, tmp_path):
-    tree = write_tree(tmp_path, "small.yaml", SMALL_TREE)
-    a = ExecutorProcess(str(tmp_path), tree, "-r", "__ns:=/web_fleet_a")
-    b = ExecutorProcess(str(tmp_path), tree, "-r", "__ns:=/web_fleet_b")
+    """...and the second one runs a tree of 1232 nodes: it opens collapsed, search finds and
+    opens a deep node, expand all draws every node."""
+    a = ExecutorProcess(str(tmp_path), write_tree(tmp_path, "small.yaml", SMALL_TREE), "-r", "__ns:=/web_fleet_a")
+    b = ExecutorProcess(str(tmp_path), write_tree(tmp_path, "big.yaml", big_tree()), "-r", "__ns:=/web_fleet_b")
     try:
         page.goto(web)
         names = ("/web_fleet_a/bt_executor", "/web_fleet_b/bt_executor")
@@ -355,7 +371,22 @@ def test_fleet_lists_executors_of_two_namespaces_and_marks_a_stopped_one_gone(we
         wait_until(page, lambda: badges()[names[0]] == badges()[names[1]] == "RUNNING", 10, "both roots RUNNING")
         page.locator(f"#executors li[data-name='{names[1]}']").click()
         wait_until(page, lambda: page.locator("#executor-title").inner_text() == names[1], 10, "the chosen executor")
-        wait_until(page, lambda: statuses(page).get("patrol/pause") == "RUNNING", 10, "its tree")
+        wait_until(page, lambda: statuses(page).get("big/forever") == "RUNNING", 10, "its tree")
+        total = 1232
+        drawn = page.locator("#nodes g.node").count()
+        assert drawn <= 300 and f"{total} nodes ({total - drawn} collapsed)" == page.locator("#node-count").inner_text()
+        assert statuses(page)["big"] == "RUNNING" and "big/forever" in statuses(page)  # the running path stays open
+        page.fill("#search", "leaf_29_7_2")
+        page.press("#search", "Enter")
+        wait_until(page, lambda: statuses(page).get("big/group_29/try_29_7/leaf_29_7_2") == "FAILURE", 5, "the match")
+        assert page.locator("#nodes g.node.match").count() == 1
+        started = time.monotonic()
+        page.click("#expand")
+        assert page.locator("#nodes g.node").count() == total
+        drew_ms = (time.monotonic() - started) * 1000
+        print(f"\nweb view: expand all on {total} nodes: {drew_ms:.0f} ms from the click to the count "
+              f"(building the drawing: {page.evaluate('window.btView.drawMs'):.0f} ms)")
+        assert statuses(page)["big/group_3/try_3_3/leaf_3_3_3"] == "SUCCESS"
         assert b.stop() == 0
         wait_until(page, lambda: listed(page).get(names[1]) == "no", 15, "the stopped executor marked gone")
         assert listed(page).get(names[0]) == "yes"

@@ -13,7 +13,7 @@
   const CONTROLS = new Set(["sequence", "reactive_sequence", "sequence_with_memory", "fallback",
     "reactive_fallback", "parallel", "state_machine", "subtree"]);
   const NODE_W = 200, NODE_H = 44, GAP_X = 10, GAP_Y = 46, REASON_H = 14;
-  const MAX_VALUE = 300, MAX_BOARD = 200, MAX_UPDATES = 2000;
+  const LARGE = 300, MAX_VALUE = 300, MAX_BOARD = 200, MAX_UPDATES = 2000;
 
   const $ = (id) => document.getElementById(id);
   const state = {
@@ -116,6 +116,10 @@
 
   // -- drawing -------------------------------------------------------------------------
   function draw(doc) {
+    const began = performance.now();
+    try { drawNow(doc); } finally { probe.drawMs = performance.now() - began; }
+  }
+  function drawNow(doc) {
     const nodes = $("nodes"), edges = $("edges");
     clear(nodes); clear(edges);
     state.items.clear(); state.edges.clear();
@@ -156,7 +160,6 @@
       nodes.appendChild(g);
       state.items.set(item.path, { g: g, rect: rect, reason: reason, label: t1 });
       if (!state.collapsed.has(item.path)) for (const c of item.children || []) visit(c, item);
-      else walk(item, () => { count += 0; });
     }
     visit(doc.root, null);
     let total = 0; walk(doc.root, () => { total += 1; });
@@ -182,6 +185,22 @@
       if (edge) edge.classList.toggle("onpath", onPath.has(item.path));
     });
     // A collapsed node shows the most telling status beneath it on its border.
+  }
+
+  // A big tree opens showing its top levels (at most LARGE nodes) and the running path.
+  function autoCollapse(doc) {
+    state.collapsed.clear();
+    if (!doc.root) return;
+    const byDepth = [];
+    walk(doc.root, (item, depth) => { (byDepth[depth] = byDepth[depth] || []).push(item); });
+    let shown = 0, depth = 0;
+    while (depth < byDepth.length && shown + byDepth[depth].length <= LARGE) { shown += byDepth[depth].length; depth += 1; }
+    if (depth >= byDepth.length) return;  // small enough to show whole
+    const onPath = onPathSet(doc);
+    const last = Math.max(0, depth - 1);
+    walk(doc.root, (item, d) => {
+      if (d >= last && item.children && item.children.length && !onPath.has(item.path)) state.collapsed.add(item.path);
+    });
   }
 
   function toggleCollapse(path) {
@@ -280,8 +299,10 @@
     if (sig !== state.signature) {
       state.signature = sig;
       probe.lastSignature = sig.length + ":" + str(doc.loaded_at);
+      const fresh = state.fittedFor !== str(doc.node) + "|" + str(doc.tree_file) + "|" + str(doc.loaded_at);
+      if (fresh) autoCollapse(doc);
       draw(doc);
-      if (state.fittedFor !== str(doc.node) + "|" + str(doc.tree_file) + "|" + str(doc.loaded_at)) {
+      if (fresh) {
         state.fittedFor = str(doc.node) + "|" + str(doc.tree_file) + "|" + str(doc.loaded_at);
         fit();
       }
@@ -302,13 +323,13 @@
     const box = g.getBBox();
     const w = svg.clientWidth || 800, h = svg.clientHeight || 600;
     if (!box.width || !box.height) return;
-    const k = Math.min(2, Math.max(0.02, Math.min((w - 40) / box.width, (h - 40) / box.height)));
+    const k = Math.min(2, Math.max(0.005, Math.min((w - 40) / box.width, (h - 40) / box.height)));
     state.view = { k: k, x: (w - box.width * k) / 2 - box.x * k, y: 20 - box.y * k };
     applyView();
   }
   function zoomAt(factor, cx, cy) {
     const v = state.view;
-    const k = Math.min(4, Math.max(0.02, v.k * factor));
+    const k = Math.min(4, Math.max(0.005, v.k * factor));
     v.x = cx - (cx - v.x) * (k / v.k); v.y = cy - (cy - v.y) * (k / v.k); v.k = k;
     applyView();
   }
