@@ -173,6 +173,9 @@ class _Parser:
         self.tokens = _tokens(text)
         self.at = 0
         self.depth = 0
+        #: Per nesting level (an expression, a parenthesis, a '?' branch): the operator
+        #: groups used at that level and where each was first used.
+        self.families: list[dict[str, int]] = []
 
     @property
     def tok(self) -> _Token:
@@ -211,6 +214,7 @@ class _Parser:
 
     def expression(self) -> _Node:
         self.nest()
+        self.families.append({})
         left = self.conditional()
         if self.is_op(*_ASSIGN):
             op = self.take()
@@ -218,6 +222,7 @@ class _Parser:
             if self.is_op(*_ASSIGN):
                 raise self.fail(f"operator {self.tok.text!r} cannot be chained")
             left = _Node("assign", op.offset, op.text, (left, right))
+        self.families.pop()
         self.depth -= 1
         return left
 
@@ -243,20 +248,21 @@ class _Parser:
         return left
 
     def comparison(self) -> _Node:
-        families: dict[str, int] = {}
-        first = self.group(families)
+        first = self.group()
         if not self.is_op(*_COMPARE):
             return first
         ops: list[str] = []
         operands = [first]
         while self.is_op(*_COMPARE):
             ops.append(self.take().text)
-            operands.append(self.group(families))
+            operands.append(self.group())
         return _Node("compare", first.offset, tuple(ops), tuple(operands))
 
-    # One operand of a comparison: arithmetic, string concatenation or bitwise, one
-    # group only (BT.CPP: "operator cannot be mixed with previous operators").
-    def mark(self, families: dict[str, int], token: _Token) -> None:
+    # Arithmetic, string concatenation or bitwise operators: one group per nesting
+    # level, across its comparisons, '&&', '||' and '?' (BT.CPP's lexy grammar, "operator
+    # cannot be mixed with previous operators"); parentheses start a new level.
+    def mark(self, token: _Token) -> None:
+        families = self.families[-1]
         family = _FAMILY[token.text]
         families.setdefault(family, token.offset)
         if len(families) > 1:
@@ -265,8 +271,8 @@ class _Parser:
                 f"{family} operator {token.text!r} cannot be mixed with {other} operators "
                 "without parentheses (BT.CPP refuses it too)", token.offset)
 
-    def group(self, families: dict[str, int]) -> _Node:
-        return self.binary(families, 0)
+    def group(self) -> _Node:
+        return self.binary(0)
 
     # Binding levels (higher binds tighter); the groups never mix, so their relative order
     # does not matter. Arithmetic chains fold to the right as BT.CPP 4.8 evaluates them.
@@ -275,17 +281,17 @@ class _Parser:
         (("+", "-"), True), (("*", "/"), True),
     )
 
-    def binary(self, families: dict[str, int], level: int) -> _Node:
+    def binary(self, level: int) -> _Node:
         if level == len(self._LEVELS):
-            return self.unary(families)
+            return self.unary()
         ops, right_to_left = self._LEVELS[level]
-        operands = [self.binary(families, level + 1)]
+        operands = [self.binary(level + 1)]
         marks: list[_Token] = []
         while self.is_op(*ops):
             token = self.take()
-            self.mark(families, token)
+            self.mark(token)
             marks.append(token)
-            operands.append(self.binary(families, level + 1))
+            operands.append(self.binary(level + 1))
         if right_to_left:
             node = operands[-1]
             for token, left in zip(reversed(marks), reversed(operands[:-1])):
@@ -296,12 +302,12 @@ class _Parser:
             node = _Node("binary", token.offset, token.text, (node, right))
         return node
 
-    def unary(self, families: dict[str, int]) -> _Node:
+    def unary(self) -> _Node:
         if self.is_op("-", "~", "!"):
             token = self.take()
-            self.mark(families, token)
+            self.mark(token)
             self.nest()
-            operand = self.unary(families)
+            operand = self.unary()
             self.depth -= 1
             return _Node("unary", token.offset, token.text, (operand,))
         return self.atom()
