@@ -16,8 +16,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from bt_ros.btcpp.script import (MAX_NESTING, MAX_SCRIPT_LENGTH, MAX_STATEMENTS, ScriptError,
-                                 translate_condition, translate_script)
+from bt_ros.btcpp.script import MAX_NESTING, MAX_SCRIPT_LENGTH, MAX_STATEMENTS, ScriptError, translate_condition, translate_script
 from bt_ros.expressions import EvaluationError, compile_expression
 
 needs_btcpp = pytest.mark.skipif(
