@@ -3,13 +3,15 @@
 Semantics follow BehaviorTree.CPP v4 (which Nav2 users know); the docstring of each
 class gives its row of the README's semantics table. The loops are written for
 speed: statuses are compared with ``is`` against module globals and every tick
-touches only the children it needs.
+touches only the children it needs. ``sequence_with_memory`` takes ``btcpp: true``
+for BehaviorTree.CPP's timing (RUNNING after each child that succeeds at once; the
+XML importer sets it; :mod:`bt_ros.decorators` says the same for repeat and retry).
 """
 from __future__ import annotations
 
 from typing import Sequence as Seq
 
-from bt_ros.fields import INTEGER, Field
+from bt_ros.fields import BOOLEAN, INTEGER, Field
 from bt_ros.node import Control, Node
 from bt_ros.spec import NodeKind, Problem, specs_of
 from bt_ros.status import FAILURE, RUNNING, SKIPPED, SUCCESS, Status, skipped
@@ -113,6 +115,58 @@ class SequenceWithMemory(_Ordered):
 
     KIND = "sequence_with_memory"
     KEEP_PLACE = True
+    FIELDS = (
+        Field(
+            "btcpp", BOOLEAN,
+            "BehaviorTree.CPP timing: RUNNING after each child that succeeded on its first tick.",
+            default=False,
+        ),
+    )
+
+    def __init__(self, name: str, children: Seq[Node], btcpp: bool = False) -> None:
+        super().__init__(name, children)
+        self.btcpp = btcpp
+        #: With ``btcpp``: the child the next tick starts at, after a RUNNING pause.
+        self.resume: int | None = None
+
+    def tick(self) -> Status:
+        if not self.btcpp:
+            return _Ordered.tick(self)
+        # BehaviorTree.CPP 4: a child that succeeds on its first tick ends the tick
+        # with RUNNING when more children follow; the next tick starts at the next one.
+        children = self.children
+        n = len(children)
+        if self.status is not RUNNING:
+            self.n_skipped = 0
+        if self.resume is not None:
+            i, self.resume = self.resume, None
+        else:
+            i = 0 if self.status is SUCCESS else max(self.index, 0)
+        while i < n:
+            child = children[i]
+            was_running = child.status is RUNNING
+            status = child.tick()
+            if status is SUCCESS:
+                i += 1
+                if not was_running and i < n:
+                    self.index = i - 1
+                    self.resume = i
+                    self.status = RUNNING
+                    return RUNNING
+                continue
+            if status is SKIPPED:
+                self.n_skipped += 1
+                i += 1
+                continue
+            self.index = i
+            self.status = status
+            return status
+        if self.n_skipped == n:
+            self.index = -1
+            return skipped(self)
+        self.index = n - 1
+        self.status = SUCCESS
+        return SUCCESS
 
 
 class ReactiveSequence(_Reactive):

@@ -5,15 +5,29 @@ system clock. Repeat and retry start each new run of their child on a later tick
 than the one in which the previous run ended: the work of one tick stays bounded
 even around a child that finishes at once, and reactive ancestors get to re-check
 their conditions between runs (BehaviorTree.CPP loops inside one tick instead).
+
+BehaviorTree.CPP-compatible timing: ``repeat`` and ``retry`` take ``btcpp: true``
+(the XML importer sets it on every node whose kind has a ``btcpp`` field; composites
+have one too). Then, as in BehaviorTree.CPP 4, a run that ended after being RUNNING is
+followed by the next run in the same tick; a run that ended on its first tick still
+gives one RUNNING tick before the next run. The differential tests
+(test/test_btcpp_differential.py) pin both timings against BehaviorTree.CPP 4.8.
 """
 from __future__ import annotations
 
 from bt_ros.clock import EPSILON
 from bt_ros.expressions import EvaluationError, Expression
-from bt_ros.fields import EXPRESSION, INTEGER, SECONDS, Field
+from bt_ros.fields import BOOLEAN, EXPRESSION, INTEGER, SECONDS, Field
 from bt_ros.node import Context, Decorator, Node
 from bt_ros.spec import NodeKind, specs_of
 from bt_ros.status import FAILURE, RUNNING, SKIPPED, SUCCESS, Status, skipped
+
+#: The BehaviorTree.CPP-compatible timing option (see the module docstring).
+BTCPP = Field(
+    "btcpp", BOOLEAN,
+    "BehaviorTree.CPP timing: a run that ended after RUNNING is followed by the next in the same tick.",
+    default=False,
+)
 
 
 class Inverter(Decorator):
@@ -75,23 +89,34 @@ class Repeat(Decorator):
     KIND = "repeat"
     FIELDS = (
         Field("count", INTEGER, "Successful runs to complete (-1: forever).", required=True, minimum=1, special=(-1,)),
+        BTCPP,
     )
 
-    def __init__(self, name: str, child: Node, count: int = -1) -> None:
+    def __init__(self, name: str, child: Node, count: int = -1, btcpp: bool = False) -> None:
         super().__init__(name, child)
         self.count = count
+        self.btcpp = btcpp
         self.completed = 0
 
     def tick(self) -> Status:
         if self.status is not RUNNING:
             self.completed = 0
             self.reason = None
-        status = self.child.tick()
-        if status is SUCCESS:
+        child = self.child
+        was_running = child.status is RUNNING
+        status = child.tick()
+        while status is SUCCESS:
             self.completed += 1
-            if self.count < 0 or self.completed < self.count:
+            if 0 <= self.count <= self.completed:
+                break
+            if not (self.btcpp and was_running):
                 status = RUNNING  # the next run starts on the next tick
-        elif status is FAILURE:
+                break
+            was_running = False  # BT.CPP: the next run now (at most one more in this tick)
+            status = child.tick()
+        if status is SKIPPED:
+            return skipped(self)
+        if status is FAILURE:
             self.reason = f"run {self.completed + 1} of {self._of()} failed"
         self.status = status
         return status
@@ -114,24 +139,34 @@ class Retry(Decorator):
     KIND = "retry"
     FIELDS = (
         Field("attempts", INTEGER, "Runs in all before giving up (-1: forever).", required=True, minimum=1, special=(-1,)),
+        BTCPP,
     )
 
-    def __init__(self, name: str, child: Node, attempts: int = -1) -> None:
+    def __init__(self, name: str, child: Node, attempts: int = -1, btcpp: bool = False) -> None:
         super().__init__(name, child)
         self.attempts = attempts
+        self.btcpp = btcpp
         self.failed = 0
 
     def tick(self) -> Status:
         if self.status is not RUNNING:
             self.failed = 0
             self.reason = None
-        status = self.child.tick()
-        if status is FAILURE:
+        child = self.child
+        was_running = child.status is RUNNING
+        status = child.tick()
+        while status is FAILURE:
             self.failed += 1
-            if self.attempts >= 0 and self.failed >= self.attempts:
+            if 0 <= self.attempts <= self.failed:
                 self.reason = f"all {self.attempts} attempts failed"
-            else:
+                break
+            if not (self.btcpp and was_running):
                 status = RUNNING  # the next attempt starts on the next tick
+                break
+            was_running = False  # BT.CPP: the next attempt now (at most one more in this tick)
+            status = child.tick()
+        if status is SKIPPED:
+            return skipped(self)
         self.status = status
         return status
 
