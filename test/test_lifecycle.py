@@ -237,3 +237,91 @@ def test_help_says_how_to_bring_it_up_and_bad_parameters_exit_2(tmp_path):
     assert bad.returncode == 2
     assert (bad.stdout + bad.stderr).strip() == (
         "bt_lifecycle_executor: bad parameter: tick_rate_hz must be a number from 0.1 to 1000, got 0.0")
+
+
+class SlowAcceptingServer:
+    """A Fibonacci server in its own Context and thread that takes ``delay`` seconds
+    to accept each goal (a busy server), then runs it until cancelled."""
+
+    def __init__(self, name: str, delay: float) -> None:
+        import threading
+
+        import rclpy
+        from rclpy.action import ActionServer, CancelResponse, GoalResponse
+        from rclpy.context import Context
+        from rclpy.executors import MultiThreadedExecutor
+        from test_msgs.action import Fibonacci
+
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("slow_server", context=self.context)
+        self.accepted: list[bytes] = []
+        self.cancels: list[bytes] = []
+        self._done: dict = {}
+
+        def on_goal(request):
+            time.sleep(delay)  # this server's own thread: the executor under test is another process
+            return GoalResponse.ACCEPT
+
+        async def execute(handle):
+            from rclpy.task import Future
+
+            done = self._done[bytes(handle.goal_id.uuid)] = Future()
+            self.accepted.append(bytes(handle.goal_id.uuid))
+            await done
+            handle.canceled()
+            return Fibonacci.Result()
+
+        def on_cancel(handle):
+            self.cancels.append(bytes(handle.goal_id.uuid))
+            waiting = self._done.pop(bytes(handle.goal_id.uuid), None)
+            if waiting is not None:
+                waiting.set_result(True)
+            return CancelResponse.ACCEPT
+
+        self.server = ActionServer(self.node, Fibonacci, name, execute, goal_callback=on_goal, cancel_callback=on_cancel)
+        self.executor = MultiThreadedExecutor(num_threads=3, context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        import rclpy
+
+        for waiting in list(self._done.values()):
+            waiting.set_result(True)
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self.executor.shutdown(timeout_sec=1.0)
+        self.server.destroy()
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+
+def test_a_cleanup_right_after_deactivate_still_cancels_a_goal_accepted_after_the_halt(tmp_path):
+    """Nav2's lifecycle manager deactivates and cleans up back to back: a goal sent just
+    before, whose acceptance arrives after both, must still be cancelled."""
+    tree = write(tmp_path, "goal.yaml", GOAL_TREE)
+    process = LifecycleProcess(str(tmp_path), tree, "-r", "__ns:=/lc_slow")
+    server = SlowAcceptingServer("/lc_slow/work", delay=1.0)
+    try:
+        with Peer("lc_manager") as peer:
+            m = Manager(peer, "/lc_slow/bt_executor")
+            assert m.change(Transition.TRANSITION_CONFIGURE) is True
+            peer.spin(0.5)  # the action server is discovered: activate sends the goal at once
+            assert m.change(Transition.TRANSITION_ACTIVATE) is True
+            assert m.change(Transition.TRANSITION_DEACTIVATE) is True
+            assert m.change(Transition.TRANSITION_CLEANUP) is True
+            assert server.accepted == []  # still deciding: both transitions came first
+            peer.spin_until(lambda: len(server.accepted) == 1, 5.0)
+            peer.spin_until(lambda: server.accepted[0] in server.cancels, 5.0)
+            assert m.state() == "unconfigured"
+    finally:
+        server.close()
+        if process.proc.poll() is None:
+            process.stop()

@@ -195,7 +195,7 @@ class LifecycleBtExecutor(LifecycleNodeMixin, BtExecutor):
     def _release(self) -> None:
         """Back to the unconfigured state: no tree, none of its entities."""
         self._stop_ticking()
-        self._drop_tree()
+        self._drop_tree(linger=True)  # a goal acknowledged after the halt still gets its cancel
         st = self.state
         st.running, st.tree_file, st.loaded_at, st.stopped_by, st.waiting = False, "", 0.0, "", ""
 
