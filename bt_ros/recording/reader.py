@@ -9,6 +9,8 @@ Stable API (h7-web and the Groot2 bridge build on it)::
     rec.transitions(t0, t1, status=None) -> [Transition(t, tick, path, old, new, reason)]
     rec.next_transition(t, status=None) / rec.prev_transition(t, status=None) -> Transition | None
     rec.root_strip(n_buckets) -> [(t, status)]      # the root's status over time, for a timeline
+    rec.time_of_tick(k) -> t | None     # when tick k (a ~/tree document's "tick") ran
+    rec.notes(kind) -> [(t, key, value)]            # "state": state-machine transitions, "dropped", ...
     rec.close()                         # also: with Recording.open(path) as rec: ...
 
 Statuses are names ("RUNNING", "SUCCESS", "FAILURE", "IDLE"). A transition is one call
@@ -145,6 +147,13 @@ class Recording:
         rows = self._db.execute("SELECT t, key, value FROM notes WHERE kind = ? AND t >= ? AND t <= ? ORDER BY id",
                                 (kind, lo, hi))
         return [(t, key, None if value is None else json.loads(value)) for t, key, value in rows]
+
+    def time_of_tick(self, tick: int) -> float | None:
+        """ROS time of tick ``tick`` (the ``tick`` of a ~/tree document) of the last tree
+        that had one, or None: ``state_at(time_of_tick(k))`` is the tree after tick k."""
+        row = self._db.execute("SELECT t FROM steps WHERE tick = ? AND kind = 0 ORDER BY id DESC LIMIT 1",
+                               (int(tick),)).fetchone()
+        return None if row is None else float(row[0])
 
     # -- state --------------------------------------------------------------------
     def state_at(self, t: float) -> dict[str, Any]:

@@ -44,6 +44,8 @@ from bt_ros.ros.binding import RosBinding
 from bt_ros.ros.observers import Observers
 from bt_ros.ros.process import StopOnSignal, close, spin_until_stopped, wants_help
 from bt_ros.ros.qos import latched_profile
+from bt_ros.ros.recording_observer import PARAMETERS as RECORDING_PARAMETERS
+from bt_ros.ros.recording_observer import start_recording
 from bt_ros.ros.status_report import (
     ExecutorState,
     RepeatFilter,
@@ -166,6 +168,7 @@ PARAMETERS: tuple[tuple[str, Any, str, Any, bool], ...] = (
      "on every topic a condition reads (DDS discovery takes a moment); 0 disables.", (0.0, 3600.0), False),
     ("executor", "single", "rclpy executor: 'single' (SingleThreadedExecutor) or 'events' "
      "(rclpy.experimental.EventsExecutor, less CPU per callback; experimental in Jazzy). Read at start.", EXECUTORS, True),
+    *((name, default, text, limits, True) for name, default, text, limits in RECORDING_PARAMETERS),
 )
 _DOUBLES = frozenset(name for name, default, *_ in PARAMETERS if isinstance(default, float))
 _TYPE_WORDS = {bool: "true or false", float: "a number", str: "a string"}
@@ -224,6 +227,7 @@ class BtExecutor(RosNode):
         self._create_control()
         self._create_tree_topic()
         self._start_ticking()
+        start_recording(self)
         self._load_start_tree()
         self.publish_status(force=True)
 
@@ -315,13 +319,8 @@ class BtExecutor(RosNode):
             self._log.error("no tree to run: set the tree_file parameter (--ros-args -p tree_file:=/path/tree.yaml)")
         return self.tree is not None
 
-    def _drop_tree(self, linger: bool = False) -> None:
-        """Unbind the tree and destroy every entity it used (shutdown, lifecycle cleanup).
-
-        ``linger``: destroy them CLEANUP_DELAY later, as after a hot reload, so a goal
-        acknowledged after the halt still gets its cancel (a cleanup right after a
-        deactivate); shutdown destroys them at once, after its own grace spin.
-        """
+    def _drop_tree(self) -> None:
+        """Unbind the tree and destroy every entity it used (shutdown, lifecycle cleanup)."""
         self.slot.abandon_all()
         if self.tree is not None:
             self.tree.unbind()
@@ -330,11 +329,7 @@ class BtExecutor(RosNode):
             self.destroy_timer(self._poll_timer)
             self._poll_timer = None
         self.state.loading = ""
-        if linger:
-            self.binding.begin()  # the next tree uses nothing yet: the status timer destroys it all
-            self._cleanup_at = self.now_wall() + CLEANUP_DELAY
-        else:
-            self.binding.destroy_all()
+        self.binding.destroy_all()
 
     # -- parameters ---------------------------------------------------------------------
     def _declare_parameters(self) -> None:
@@ -890,7 +885,8 @@ TREE may be a path or package://PKG/path. Parameters (ros2 param describe shows 
   shares; ['/'] = any), node_libraries (node library files for .xml trees),
   tick_rate_hz (10), autostart (true), on_finish (stop|restart), status_period (1.0),
   early_ticks (true), early_tick_min_interval (0.002), tree_topic_period (0.1),
-  diagnostics_node_statuses (true), startup_timeout (5.0), executor (single|events), use_sim_time
+  diagnostics_node_statuses (true), startup_timeout (5.0), executor (single|events), use_sim_time,
+  record_file ('' = off), record_max_mb (100), record_max_age_s (0 = none)
 Publishes /diagnostics and ~/tree; services ~/start, ~/stop, ~/reload (std_srvs/Trigger).
 Watch and control it with: bt_ros status / bt_ros watch / bt_ros stop|start|reload|load (or ros2 topic echo /diagnostics)"""
 
