@@ -319,8 +319,13 @@ class BtExecutor(RosNode):
             self._log.error("no tree to run: set the tree_file parameter (--ros-args -p tree_file:=/path/tree.yaml)")
         return self.tree is not None
 
-    def _drop_tree(self) -> None:
-        """Unbind the tree and destroy every entity it used (shutdown, lifecycle cleanup)."""
+    def _drop_tree(self, linger: bool = False) -> None:
+        """Unbind the tree and destroy every entity it used (shutdown, lifecycle cleanup).
+
+        ``linger``: destroy them CLEANUP_DELAY later, as after a hot reload, so a goal
+        acknowledged after the halt still gets its cancel (a cleanup right after a
+        deactivate); shutdown destroys them at once, after its own grace spin.
+        """
         self.slot.abandon_all()
         if self.tree is not None:
             self.tree.unbind()
@@ -329,7 +334,11 @@ class BtExecutor(RosNode):
             self.destroy_timer(self._poll_timer)
             self._poll_timer = None
         self.state.loading = ""
-        self.binding.destroy_all()
+        if linger:
+            self.binding.begin()  # the next tree uses nothing yet: the status timer destroys it all
+            self._cleanup_at = self.now_wall() + CLEANUP_DELAY
+        else:
+            self.binding.destroy_all()
 
     # -- parameters ---------------------------------------------------------------------
     def _declare_parameters(self) -> None:
