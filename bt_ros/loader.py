@@ -140,6 +140,8 @@ class _Loader:
         #: Each file's sections by realpath, collected once however often it is included.
         self._files: dict[str, _Collected] = {}
         self._files_read = 0
+        #: Each kind's fields by name (by id of its spec, which the registry keeps alive).
+        self._fields_of: dict[int, dict[str, Any]] = {}
 
     # -- reporting ---------------------------------------------------------------
     def error(self, file: str, mark: Mark, message: str, path: str = "", severity: str = "error") -> None:
@@ -536,7 +538,9 @@ class _Loader:
                 kmark: Mark) -> tuple[dict[str, Any], bool]:
         values: dict[str, Any] = {}
         ok = True
-        by_name = {f.name: f for f in kind_spec.fields}
+        by_name = self._fields_of.get(id(kind_spec))
+        if by_name is None:
+            by_name = self._fields_of[id(kind_spec)] = {f.name: f for f in kind_spec.fields}
         for key in options:
             if key == "name":
                 continue
@@ -817,6 +821,8 @@ def _sibling_names(children_raw: list[Any], subtrees: dict[str, _Subtree]) -> di
     no sibling's explicit ``name:`` takes. Uses whose subtree root names itself keep
     that name (and two of them are refused, like any two children named alike).
     """
+    if not any(isinstance(raw, MarkedDict) and "subtree" in raw for raw in children_raw):
+        return {}  # no use of a subtree among them: nothing to name (the common case)
     targets: list[tuple[int, str]] = []
     taken: set[str] = set()
     for i, raw in enumerate(children_raw):
