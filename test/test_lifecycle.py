@@ -92,7 +92,8 @@ def write(tmp_path, name: str, text: str) -> str:
 def test_a_failing_configure_leaves_it_unconfigured_and_says_why_then_a_good_tree_file_configures(tmp_path):
     bad = write(tmp_path, "bad.yaml", "root:\n  sequence:\n    children:\n      - wiat: 1\n")
     good = write(tmp_path, "good.yaml", "root: {wait: 100}\n")
-    process = LifecycleProcess(str(tmp_path), bad, "-r", "__ns:=/lc_bad")
+    recording = tmp_path / "runs.sqlite"
+    process = LifecycleProcess(str(tmp_path), bad, "-r", "__ns:=/lc_bad", "-p", f"record_file:={recording}")
     try:
         with Peer("lc_manager") as peer:
             m = Manager(peer, "/lc_bad/bt_executor")
@@ -132,6 +133,10 @@ def test_a_failing_configure_leaves_it_unconfigured_and_says_why_then_a_good_tre
     out = process.output()
     assert f"{bad}:4" in out and "configure failed" in out
     assert "shutting down from active: halting 1 running node(s)" in out and "finalized: exiting" in out
+    from bt_ros.recording.reader import Recording
+
+    with Recording.open(str(recording)) as runs:  # record_file works as in bt_executor: the configured tree is in it
+        assert [load.tree_file for load in runs.runs()] == [good]
 
 
 def test_every_transition_with_a_goal_on_a_real_action_server(tmp_path):
