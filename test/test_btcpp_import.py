@@ -180,14 +180,31 @@ def _btcpp_run(text: str):
     return status.name, tree.root_blackboard()
 
 
-@pytest.mark.parametrize("body", [CONDITIONS, "REMAP"])
+RUN_ONCE = """
+  <BehaviorTree ID="Main">
+    <Sequence>
+      <Script code="a := 0; b := 0"/>
+      <Repeat num_cycles="3">
+        <Fallback>
+          <Sequence><RunOnce><AlwaysFailure/></RunOnce><Script code="a += 1"/></Sequence>
+          <Script code="b += 1"/>
+        </Fallback>
+      </Repeat>
+      <Repeat num_cycles="2"><RunOnce then_skip="false"><Script code="c := a * 10"/></RunOnce></Repeat>
+    </Sequence>
+  </BehaviorTree>"""
+
+
+@pytest.mark.parametrize("body", [CONDITIONS, "REMAP", RUN_ONCE])
 def test_imported_trees_end_like_behaviortree_cpp_with_the_same_blackboard(body):
     text = xml(REMAP_BOTH if body == "REMAP" else body)
     status, board = _btcpp_run(text)
     tree = load_string(text, filename="t.xml")
     ours = run(tree)[-1]
     assert ours.name == status
-    data = {k: v for k, v in tree.blackboard.data.items() if "__" not in k}  # subtree-private keys are not the root's
+    data = {k: v for k, v in tree.blackboard.data.items() if "__" not in k}  # instance-private keys are not the root's
+    if body is RUN_ONCE:  # then_skip="true": the first run, then SKIPPED (not a repeat of the failure)
+        assert (data["a"], data["b"], data["c"]) == (2, 1, 20)
     assert sorted(data) == sorted(board.get_keys())
     for key, value in data.items():
         getter = {bool: board.get_bool, int: board.get_int, float: board.get_double}.get(type(value), board.get_string)

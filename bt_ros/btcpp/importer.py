@@ -143,8 +143,9 @@ class _Import:
             return None
         for attr in root.attrs:
             if attr not in ("BTCPP_format", "main_tree_to_execute"):
-                self.report(file, root.name_mark(attr), f"<root> has no attribute {attr!r}"
-                                                        f"{did_you_mean(attr, ('BTCPP_format', 'main_tree_to_execute'))}")
+                self.report(file, root.name_mark(attr), f"<root> attribute {attr!r} is ignored"
+                                                        f"{did_you_mean(attr, ('BTCPP_format', 'main_tree_to_execute'))}",
+                            "warning")
         return root
 
     def collect(self, root: Element, file: str, stack: tuple[str, ...]) -> list[str]:
@@ -376,6 +377,14 @@ class _Import:
         if builtin.handled_by == "script" and node_id in ("Script", "ScriptCondition"):
             return self._script(node_id, el, attrs, file, scope) if ok else None
         special = None
+        if node_id == "RunOnce" and ok:
+            try:
+                then_skip = mapping.to_field(mapping.Port("then_skip", convert="bool"), attrs.get("then_skip", "true"))
+            except mapping.PortValueError as exc:
+                self.report(file, el.value_mark("then_skip"), exc.message)
+                return None
+            if then_skip:
+                return self._run_once_then_skip(el, file, scope, stack)
         if builtin.handled_by == "script" and self.registry.get(kind) is not None:  # Precondition, SwitchN
             special = (self._precondition(el, attrs, file, scope) if node_id == "Precondition"
                        else self._switch(builtin, el, attrs, file, scope))
@@ -528,6 +537,38 @@ class _Import:
             cases.item_marks.append(el.value_mark(port.name))
         _put(body, "cases", cases, el.mark, el.mark)
         return body
+
+    def _run_once_then_skip(self, el: Element, file: str, scope: _Scope, stack: tuple[str, ...]) -> MarkedDict | None:
+        """RunOnce with then_skip="true" (BT.CPP's default): the child's first run, then SKIPPED.
+
+        bt_ros's run_once repeats the first result instead, so it is written as a pre_post
+        around the child with a flag of its own: skipped once the child has finished."""
+        if self.registry.get("pre_post") is None:
+            self.report(file, el.mark, 'RunOnce with then_skip="true" needs bt_ros\'s pre_post kind; '
+                                       'write then_skip="false" for run_once')
+            return None
+        if len(el.children) != 1:
+            self.report(file, el.mark, f"RunOnce is a decorator: it takes exactly one child, it has {len(el.children)}")
+            return None
+        kids, ok = self.children(el, file, scope, stack)
+        if not ok:
+            return None
+        self.counters["RunOnce"] = self.counters.get("RunOnce", 0) + 1
+        flag = f"RunOnce_{self.counters['RunOnce']}__done"
+        _put(self.blackboard, flag, False, el.mark, el.mark)
+        body = MarkedDict()
+        body.mark = el.mark
+        _put(body, "skip_if", flag, el.mark, el.mark)
+        done = MarkedDict()
+        done.mark = el.mark
+        _put(done, flag, "true", el.mark, el.mark)
+        steps = MarkedList()
+        steps.mark = el.mark
+        steps.append(done)
+        steps.item_marks.append(el.mark)
+        _put(body, "post", steps, el.mark, el.mark)
+        _put(body, "child", kids[0], el.mark, el.children[0].mark)
+        return _node_of("pre_post", body, el.mark)
 
     def _check_ports(self, node_id: str, ports: list[str], el: Element, attrs: dict[str, str], file: str) -> bool:
         ok = True

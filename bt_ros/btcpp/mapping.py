@@ -151,8 +151,9 @@ _BUILTIN_LIST: tuple[Builtin, ...] = (
     Builtin("RunOnce", _DECORATOR, "run_once", (
         Port("then_skip", type="bool", default="true",
              doc="true: later activations are SKIPPED; false: they return the first result"),
-    ), note="bt_ros's run_once returns the first result again (BT.CPP's then_skip=false); with "
-            "then_skip=true BT.CPP returns SKIPPED, which a parent treats as not there"),
+    ), note="then_skip=false is bt_ros's run_once (the first result again); then_skip=true (BT.CPP's "
+            "default, SKIPPED after the first run) is imported as a pre_post around the child with a "
+            "flag of its own"),
     Builtin("Precondition", _DECORATOR, "precondition", (
         Port("if", doc="a BT.CPP script condition"),
         Port("else", type="NodeStatus", default="FAILURE", doc="returned when the condition is false"),
