@@ -163,7 +163,8 @@ def node(xml_kind: str, yaml_kind: str, *children: tuple[str, str], xml_attrs: s
     return xml, "{" + yaml_kind + ": {" + body + "}}"
 
 
-DECORATORS = {"keep_running_until_failure", "precondition", "inverter", "force_success", "retry", "repeat"}
+DECORATORS = {"keep_running_until_failure", "precondition", "inverter", "force_success", "force_failure", "retry",
+              "repeat"}
 STATUS_NAMES = {"S": "SUCCESS", "F": "FAILURE", "R": "RUNNING"}
 
 
@@ -258,11 +259,12 @@ def test_precondition_btcpp_mode_goes_on_after_a_halt_without_checking_like_btcp
 @needs_btcpp
 @pytest.mark.parametrize("control", [("Sequence", "sequence"), ("Fallback", "fallback"),
                                      ("ReactiveSequence", "reactive_sequence"),
-                                     ("ReactiveFallback", "reactive_fallback")])
+                                     ("ReactiveFallback", "reactive_fallback"),
+                                     ("SequenceWithMemory", "sequence_with_memory", "btcpp: true")])
 @pytest.mark.parametrize("skips", [(1, 1, 1), (1, 0, 1), (0, 1, 0), (1, 1, 0)])
 def test_skipped_children_are_not_counted_and_all_skipped_is_skipped(control, skips):
     leaves = [q(n, _skipIf=f"s{n} == 1") for n in "abc"]
-    tree = node(*control, *leaves)
+    tree = node(*control[:2], *leaves, yaml_fields=control[2] if len(control) > 2 else "")
     blackboard = {f"s{n}": flag for n, flag in zip("abc", skips)}
     plan = ["tick", "tick", ("sa", 0), "tick", ("sb", 0), "tick", ("sc", 0), "tick", "tick"]
     compare(tree, {"a": "S F", "b": "R F S", "c": "R S"}, plan, blackboard)
@@ -280,10 +282,15 @@ def test_parallel_skipped_children_count_as_successes_only_for_success_all(thres
 
 
 @needs_btcpp
-@pytest.mark.parametrize("decorator", [("Inverter", "inverter"), ("ForceSuccess", "force_success"),
-                                       ("KeepRunningUntilFailure", "keep_running_until_failure")])
+@pytest.mark.parametrize("decorator", [
+    ("Inverter", "inverter"), ("ForceSuccess", "force_success"), ("ForceFailure", "force_failure"),
+    ("KeepRunningUntilFailure", "keep_running_until_failure"),
+    ("Repeat", "repeat", ' num_cycles="2"', "count: 2, btcpp: true"),
+    ("RetryUntilSuccessful", "retry", ' num_attempts="2"', "attempts: 2, btcpp: true"),
+])
 def test_decorators_pass_a_skipped_child_up(decorator):
-    inner = node(*decorator, q("a", _skipIf="x == 1"))
+    xml_attrs, yaml_fields = decorator[2:] if len(decorator) > 2 else ("", "")
+    inner = node(*decorator[:2], q("a", _skipIf="x == 1"), xml_attrs=xml_attrs, yaml_fields=yaml_fields)
     tree = node("Sequence", "sequence", inner, q("b"))
     compare(tree, {"a": "S", "b": "S"}, ["tick", ("x", 0), "tick", "tick"], {"x": 1})
 
