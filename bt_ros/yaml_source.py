@@ -333,6 +333,7 @@ class _Loader(_Parser, SafeConstructor, yaml.resolver.Resolver):
                 if anchor is not None and anchor in anchors:
                     raise _Unusual
                 start = event.start_mark
+                container: Any
                 if kind is MappingStartEvent:
                     container = new_dict(MarkedDict)
                     container.key_marks = {}
