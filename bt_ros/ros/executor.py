@@ -46,6 +46,7 @@ from bt_ros.ros.process import StopOnSignal, close, spin_until_stopped, wants_he
 from bt_ros.ros.qos import latched_profile
 from bt_ros.ros.recording_observer import PARAMETERS as RECORDING_PARAMETERS
 from bt_ros.ros.recording_observer import start_recording
+from bt_ros.ros.spin import LeanExecutor
 from bt_ros.ros.status_report import (
     ExecutorState,
     RepeatFilter,
@@ -61,7 +62,7 @@ from bt_ros.status import FAILURE, RUNNING, SUCCESS
 from bt_ros.tree import Tree
 
 ON_FINISH = ("stop", "restart")
-EXECUTORS = ("single", "events")
+EXECUTORS = ("lean", "single", "events")
 #: Seconds after a swap before entities the new tree does not use are destroyed, so
 #: the cancel requests the old tree just sent are on the wire first.
 CLEANUP_DELAY = 2.0
@@ -166,8 +167,9 @@ PARAMETERS: tuple[tuple[str, Any, str, Any, bool], ...] = (
     ("diagnostics_node_statuses", True, "List every node's status by path in the /diagnostics values.", None, False),
     ("startup_timeout", 5.0, "Before the first tick of a new tree, wait up to this many seconds for the first message "
      "on every topic a condition reads (DDS discovery takes a moment); 0 disables.", (0.0, 3600.0), False),
-    ("executor", "single", "rclpy executor: 'single' (SingleThreadedExecutor) or 'events' "
-     "(rclpy.experimental.EventsExecutor, less CPU per callback; experimental in Jazzy). Read at start.", EXECUTORS, True),
+    ("executor", "lean", "Executor: 'lean' (bt_ros.ros.spin.LeanExecutor: single-threaded, its wait set kept between "
+     "wake-ups), 'single' (rclpy's SingleThreadedExecutor) or 'events' (rclpy.experimental.EventsExecutor, "
+     "experimental in Jazzy). Read at start.", EXECUTORS, True),
     *((name, default, text, limits, True) for name, default, text, limits in RECORDING_PARAMETERS),
 )
 _DOUBLES = frozenset(name for name, default, *_ in PARAMETERS if isinstance(default, float))
@@ -894,19 +896,22 @@ TREE may be a path or package://PKG/path. Parameters (ros2 param describe shows 
   shares; ['/'] = any), node_libraries (node library files for .xml trees),
   tick_rate_hz (10), autostart (true), on_finish (stop|restart), status_period (1.0),
   early_ticks (true), early_tick_min_interval (0.002), tree_topic_period (0.1),
-  diagnostics_node_statuses (true), startup_timeout (5.0), executor (single|events), use_sim_time,
+  diagnostics_node_statuses (true), startup_timeout (5.0), executor (lean|single|events), use_sim_time,
   record_file ('' = off), record_max_mb (100), record_max_age_s (0 = none)
 Publishes /diagnostics and ~/tree; services ~/start, ~/stop, ~/reload (std_srvs/Trigger).
 Watch and control it with: bt_ros status / bt_ros watch / bt_ros stop|start|reload|load (or ros2 topic echo /diagnostics)"""
 
 
 def make_executor(node: BtExecutor) -> Any:
-    """The executor the ``executor`` parameter names (both run every callback on one thread)."""
-    if node.get_parameter("executor").value == "events":
+    """The executor the ``executor`` parameter names (each runs every callback on one thread)."""
+    kind = node.get_parameter("executor").value
+    if kind == "events":
         from rclpy.experimental import EventsExecutor
 
         return EventsExecutor()
-    return SingleThreadedExecutor()
+    if kind == "single":
+        return SingleThreadedExecutor()
+    return LeanExecutor()
 
 
 def _missing_params_file(argv: list[str]) -> str | None:
