@@ -94,8 +94,9 @@ sys.path.insert(0, str(ROOT))
 from machine import cpu_model  # noqa: E402  bench/machine.py, beside this script
 
 # Targets of the brief.
-TARGET_REACTION_P99_MS = 5.0
-TARGET_CPU_PCT = 10.0
+TARGET_REACTION_P99_MS = 2.0
+TARGET_CPU_PCT = 5.0  # a 1000-node tree at 100 Hz, all of it
+TARGET_FIXED_CPU_PCT = 2.5  # the 4-node tree at 100 Hz, with 100.0 Hz achieved and no tick lost
 TARGET_RSS_MIB = 90.0
 PERIODIC_REFERENCE_MS = 50.0  # mean latency expected from 10 Hz ticking alone
 
@@ -106,8 +107,9 @@ PERIODIC_REFERENCE_MS = 50.0  # mean latency expected from 10 Hz ticking alone
 NAMESPACE = f"/bt_bench_{os.getpid()}"
 EXECUTOR_NAME = f"{NAMESPACE}/bt_executor"
 FIXED_DIAG_KEYS = {
-    "tree_file", "state", "root", "running", "last_result", "runs", "ticks", "early_ticks",
-    "tick_rate_hz", "achieved_rate_hz", "tick_ms_last", "tick_ms_worst", "overruns", "refused",
+    "tree_file", "loaded_at", "state", "root", "running", "last_result", "runs", "ticks", "early_ticks",
+    "tick_rate_hz", "achieved_rate_hz", "tick_ms_last", "tick_ms_worst", "overruns", "refused", "error",
+    "loading", "waiting", "clock",
 }
 
 
@@ -178,18 +180,22 @@ def _param_text(value: Any) -> str:
 CHILDREN: list[ExecutorProc] = []
 
 
-#: The bt_executor `executor` parameter for every run (set from --executor-type).
-EXECUTOR_TYPE = ["single"]
+#: The bt_executor `executor` parameter values to run, in rotation (from --executor-type);
+#: the first is the one the targets are checked on.
+EXECUTOR_TYPES = ["lean"]
 
 
 class ExecutorProc:
     """One bt_executor subprocess with its log file; stop() is idempotent."""
 
-    def __init__(self, label: str, tree_path: str, params: dict[str, Any], log_dir: str) -> None:
+    def __init__(self, label: str, tree_path: str, params: dict[str, Any], log_dir: str,
+                 executor_type: str | None = None, namespace: str = NAMESPACE) -> None:
         self.label = label
-        self.log_path = os.path.join(log_dir, f"executor-{label}.log")
-        self.args = [executor_command(), "--ros-args", "-r", f"__ns:={NAMESPACE}", "-p", f"tree_file:={tree_path}"]
-        for key, value in {**params, "executor": EXECUTOR_TYPE[0]}.items():
+        self.executor_type = executor_type or EXECUTOR_TYPES[0]
+        self.namespace = namespace
+        self.log_path = os.path.join(log_dir, f"executor-{label}-{self.executor_type}.log")
+        self.args = [executor_command(), "--ros-args", "-r", f"__ns:={namespace}", "-p", f"tree_file:={tree_path}"]
+        for key, value in {**params, "executor": self.executor_type}.items():
             self.args += ["-p", f"{key}:={_param_text(value)}"]
         self._log = open(self.log_path, "w", encoding="utf-8")
         self.proc = subprocess.Popen(self.args, stdin=subprocess.DEVNULL, stdout=self._log,
@@ -336,7 +342,7 @@ REACTION_CONFIGS = [
 ]
 
 
-SERVER_MODES = ("single", "multi")
+SERVER_MODES = ("single", "lean", "multi")
 
 
 class ReactionDriver:
@@ -347,6 +353,7 @@ class ReactionDriver:
         (``handle_accepted_callback`` does not execute it yet); the cancel callback
         stamps the time and triggers a guard condition, whose callback then executes
         the goal, which ends CANCELED at once. Nothing ever blocks the one thread.
+      * ``lean``: the same on bt_ros's LeanExecutor (less dispatch time in the driver).
       * ``multi``: a MultiThreadedExecutor (4 threads) with a ReentrantCallbackGroup;
         the goal executes at once and its execute callback waits (in a pool thread)
         until cancel is requested.
@@ -384,7 +391,12 @@ class ReactionDriver:
         )
         self.finisher = self.node.create_guard_condition(self._finish_held, callback_group=group)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10, callback_group=group)
-        executor = MultiThreadedExecutor(num_threads=4) if mode == "multi" else SingleThreadedExecutor()
+        if mode == "lean":
+            from bt_ros.ros.spin import LeanExecutor
+
+            executor = LeanExecutor()
+        else:
+            executor = MultiThreadedExecutor(num_threads=4) if mode == "multi" else SingleThreadedExecutor()
         self.spinner = Spinner(executor, [self.node])
 
     def _on_diag(self, msg: Any) -> None:
@@ -512,15 +524,17 @@ class ReactionDriver:
         self.node.destroy_node()
 
 
-def run_reaction(cfg: ReactionConfig, reps: int, warmup_reps: int, tmp: str, server: str = "single") -> dict[str, Any]:
+def run_reaction(cfg: ReactionConfig, reps: int, warmup_reps: int, tmp: str, server: str = "single",
+                 executor_type: str | None = None) -> dict[str, Any]:
+    executor_type = executor_type or EXECUTOR_TYPES[0]
     tree_path = os.path.join(tmp, "reaction.yaml")
     Path(tree_path).write_text(REACTION_TREE, encoding="utf-8")
     params = {"tick_rate_hz": cfg.tick_rate_hz, "early_ticks": cfg.early_ticks}
-    log(f"reaction {cfg.label}: starting bt_executor, {warmup_reps} warm-up + {reps} repetitions")
+    log(f"reaction {cfg.label}, executor:={executor_type}: starting bt_executor, {warmup_reps} warm-up + {reps} repetitions")
     driver = ReactionDriver(server)
     proc = None
     try:
-        proc = ExecutorProc(f"reaction-{cfg.key}", tree_path, params, tmp)
+        proc = ExecutorProc(f"reaction-{cfg.key}", tree_path, params, tmp, executor_type)
         latencies: list[float] = []
         rearm: list[float] = []
         stamps: list[tuple[int, int | None]] = []  # (publish ns, cancel ns), CLOCK_MONOTONIC
@@ -553,7 +567,8 @@ def run_reaction(cfg: ReactionConfig, reps: int, warmup_reps: int, tmp: str, ser
     if not latencies:
         raise BenchError(f"reaction {cfg.label}: no latency sample")
     res = {
-        "kind": "reaction", "config": cfg.key, "label": cfg.label, "tick_rate_hz": cfg.tick_rate_hz,
+        "kind": "reaction", "config": cfg.key, "label": cfg.label, "executor_type": executor_type,
+        "tick_rate_hz": cfg.tick_rate_hz,
         "early_ticks": cfg.early_ticks, "reps": reps, "lost": lost, "samples_ms": latencies,
         "p50_ms": pct(latencies, 50), "p90_ms": pct(latencies, 90), "p99_ms": pct(latencies, 99),
         "max_ms": max(latencies), "mean_ms": statistics.fmean(latencies), "min_ms": min(latencies),
@@ -631,7 +646,7 @@ class TickProbe:
 
 
 def run_cpu(label: str, n_nodes: int, shape: str, rate_hz: float, warmup_s: float, duration_s: float,
-            tmp: str) -> dict[str, Any]:
+            tmp: str, executor_type: str | None = None) -> dict[str, Any]:
     from bt_ros.loader import load_file
 
     tree_path = os.path.join(tmp, f"cpu-{shape}-{n_nodes}.yaml")
@@ -639,11 +654,13 @@ def run_cpu(label: str, n_nodes: int, shape: str, rate_hz: float, warmup_s: floa
     loaded = load_file(tree_path)  # checks the file here, and counts its nodes
     nodes = len(loaded.nodes)
     del loaded
-    log(f"cpu {label}: {nodes}-node tree at {rate_hz:g} Hz, warm-up {warmup_s:g} s, window {duration_s:g} s")
+    executor_type = executor_type or EXECUTOR_TYPES[0]
+    log(f"cpu {label}, executor:={executor_type}: {nodes}-node tree at {rate_hz:g} Hz, warm-up {warmup_s:g} s, "
+        f"window {duration_s:g} s")
     probe = TickProbe()
     proc = None
     try:
-        proc = ExecutorProc(f"cpu-{shape}-{n_nodes}", tree_path, {"tick_rate_hz": rate_hz}, tmp)
+        proc = ExecutorProc(f"cpu-{shape}-{n_nodes}", tree_path, {"tick_rate_hz": rate_hz}, tmp, executor_type)
         wait_for(lambda: probe.receipts, 30.0, "the first /tick message", proc)
         time.sleep(warmup_s)
         proc.check_alive()
@@ -671,11 +688,17 @@ def run_cpu(label: str, n_nodes: int, shape: str, rate_hz: float, warmup_s: floa
     nominal = 1000.0 / rate_hz
     errors = [p - nominal for p in periods]
     abs_err = [abs(e) for e in errors]
-    node_statuses = {k: v for k, v in diag1.items() if k not in FIXED_DIAG_KEYS}
+    # Per-node statuses (node extras such as "forever.runs" are other keys with other values).
+    node_statuses = {k: v for k, v in diag1.items() if k not in FIXED_DIAG_KEYS
+                     and v.split(":")[0] in ("IDLE", "RUNNING", "SUCCESS", "FAILURE")}
     visited = sum(1 for v in node_statuses.values() if not v.startswith("IDLE"))
     diag_span = (diag1_ns - diag0_ns) / 1e9
+    # Ticks lost: the /tick messages the span between the first and the last receipt
+    # should hold at the nominal rate, minus those received (a late tick is not lost).
+    span_ticks = round((stamps[-1] - stamps[0]) / 1e9 * rate_hz) + 1 if len(stamps) > 1 else 0
     res = {
-        "kind": "cpu", "label": label, "shape": shape, "nodes": nodes, "tick_rate_hz": rate_hz,
+        "kind": "cpu", "label": label, "executor_type": executor_type, "shape": shape,
+        "ticks_lost": max(0, span_ticks - len(stamps)), "nodes": nodes, "tick_rate_hz": rate_hz,
         "warmup_s": warmup_s, "window_s": wall,
         "cpu_pct": 100.0 * (cpu1 - cpu0) / wall, "driver_cpu_pct": 100.0 * (self1 - self0) / wall,
         "ticks_received": len(stamps),
@@ -698,6 +721,104 @@ def run_cpu(label: str, n_nodes: int, shape: str, rate_hz: float, warmup_s: floa
     log(f"  CPU {res['cpu_pct']:.1f}% of a core, {res['achieved_hz_topic']:.2f} Hz on /tick, "
         f"tick_ms_last {res['tick_ms_last']:.3f}, RSS {res['rss_mib']:.1f} MiB")
     return res
+
+
+# --------------------------------------------------------------------------------------
+# 4. Many robots: one executor per namespace, as separate processes
+# --------------------------------------------------------------------------------------
+def pss_kib(pid: int) -> int:
+    """Proportional set size (shared pages split between the processes that map them)."""
+    try:
+        with open(f"/proc/{pid}/smaps_rollup", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("Pss:"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
+
+
+class FleetProbe:
+    """Timestamps the /tick messages of every robot's namespace."""
+
+    def __init__(self, namespaces: list[str]) -> None:
+        self.node = rclpy.create_node("bench_fleet_probe", namespace=NAMESPACE)
+        self.receipts: dict[str, list[int]] = {ns: [] for ns in namespaces}
+        for ns in namespaces:
+            self.node.create_subscription(Empty, f"{ns}/tick", lambda _m, ns=ns: self.receipts[ns].append(
+                time.monotonic_ns()), 100)
+        self.spinner = Spinner(SingleThreadedExecutor(), [self.node])
+
+    def close(self) -> None:
+        self.spinner.close()
+        self.node.destroy_node()
+
+
+def _fleet_window(procs: list[ExecutorProc], probe: FleetProbe, warmup_s: float, duration_s: float,
+                  rate_hz: float) -> dict[str, Any]:
+    namespaces = [p.namespace for p in procs]
+    for proc in procs:
+        wait_for(lambda ns=proc.namespace: probe.receipts[ns], 120.0, f"the first /tick of {proc.namespace}", proc)
+    time.sleep(warmup_s)
+    counts0 = {ns: len(probe.receipts[ns]) for ns in namespaces}
+    cpu0, wall0 = sum(p.cpu_seconds() for p in procs), time.monotonic()
+    end = wall0 + duration_s
+    while time.monotonic() < end:
+        time.sleep(min(0.2, max(0.0, end - time.monotonic())))
+        for proc in procs:
+            proc.check_alive()
+    cpu1, wall1 = sum(p.cpu_seconds() for p in procs), time.monotonic()
+    rates, lost = [], 0
+    for ns in namespaces:
+        stamps = probe.receipts[ns][counts0[ns]:]
+        if len(stamps) > 1:
+            span = (stamps[-1] - stamps[0]) / 1e9
+            rates.append((len(stamps) - 1) / span)
+            lost += max(0, round(span * rate_hz) + 1 - len(stamps))
+        else:
+            rates.append(0.0)
+    wall = wall1 - wall0
+    return {
+        "robots": len(procs), "window_s": wall, "cpu_pct": 100.0 * (cpu1 - cpu0) / wall,
+        "rss_mib": sum(p.status_kib("VmRSS") for p in procs) / 1024.0,
+        "pss_mib": sum(pss_kib(p.pid) for p in procs) / 1024.0,
+        "min_hz": min(rates), "max_hz": max(rates), "ticks_lost": lost,
+    }
+
+
+def run_fleet(robots: int, n_nodes: int, rate_hz: float, warmup_s: float, duration_s: float, tmp: str,
+              executor_type: str | None = None) -> dict[str, Any]:
+    """One robot, then ``robots`` at once (each its own bt_executor process and namespace,
+    the same generated tree): total CPU and memory of both, and what one more robot adds."""
+    executor_type = executor_type or EXECUTOR_TYPES[0]
+    tree_path = os.path.join(tmp, f"fleet-{n_nodes}.yaml")
+    Path(tree_path).write_text(generated_tree(n_nodes, "repeat"), encoding="utf-8")
+    namespaces = [f"{NAMESPACE}/robot_{i}" for i in range(robots)]
+    log(f"fleet, executor:={executor_type}: 1 then {robots} executors, {n_nodes}-node tree at {rate_hz:g} Hz, "
+        f"warm-up {warmup_s:g} s, window {duration_s:g} s")
+    probe = FleetProbe(namespaces)
+    procs: list[ExecutorProc] = []
+    try:
+        params = {"tick_rate_hz": rate_hz}
+        procs.append(ExecutorProc("fleet-0", tree_path, params, tmp, executor_type, namespaces[0]))
+        one = _fleet_window(procs, probe, warmup_s, duration_s, rate_hz)
+        log(f"  1 robot: CPU {one['cpu_pct']:.1f}% of a core, PSS {one['pss_mib']:.1f} MiB, "
+            f"RSS {one['rss_mib']:.1f} MiB, {one['min_hz']:.2f} Hz")
+        for i in range(1, robots):
+            procs.append(ExecutorProc(f"fleet-{i}", tree_path, params, tmp, executor_type, namespaces[i]))
+        many = _fleet_window(procs, probe, warmup_s, duration_s, rate_hz)
+        log(f"  {robots} robots: CPU {many['cpu_pct']:.1f}% of a core, PSS {many['pss_mib']:.1f} MiB, "
+            f"RSS {many['rss_mib']:.1f} MiB, {many['min_hz']:.2f}..{many['max_hz']:.2f} Hz, {many['ticks_lost']} lost")
+    finally:
+        for proc in procs:
+            proc.stop()
+        probe.close()
+    extra = max(1, robots - 1)
+    return {
+        "kind": "fleet", "executor_type": executor_type, "nodes": n_nodes, "tick_rate_hz": rate_hz,
+        "one": one, "many": many,
+        "per_more_robot": {key: (many[key] - one[key]) / extra for key in ("cpu_pct", "rss_mib", "pss_mib")},
+    }
 
 
 def foreign_nodes(wait_s: float = 1.5) -> list[str]:
@@ -767,61 +888,95 @@ def verdict(ok: bool) -> str:
     return "**PASS**" if ok else "**FAIL**"
 
 
+def fleet_table(fleets: list[dict]) -> list[str]:
+    out = ["", f"**4. Many robots**: one bt_executor process per namespace, the {fleets[0]['nodes']}-node repeat tree "
+           f"at {fleets[0]['tick_rate_hz']:g} Hz each (window {fleets[0]['many']['window_s']:.0f} s after the warm-up)", "",
+           "| executor | robots | CPU % of a core, all | CPU per robot | VmRSS sum MiB | PSS sum MiB | "
+           "achieved Hz min / max | ticks lost |", "|---|---|---|---|---|---|---|---|"]
+    for f in fleets:
+        for w in (f["one"], f["many"]):
+            out.append(f"| {f['executor_type']} | {w['robots']} | {w['cpu_pct']:.1f} | {w['cpu_pct'] / w['robots']:.2f} | "
+                       f"{w['rss_mib']:.0f} | {w['pss_mib']:.0f} | {w['min_hz']:.2f} / {w['max_hz']:.2f} | "
+                       f"{w['ticks_lost']} |")
+        more = f["per_more_robot"]
+        out.append(f"| {f['executor_type']} | one more robot | +{more['cpu_pct']:.2f} | | +{more['rss_mib']:.1f} | "
+                   f"+{more['pss_mib']:.1f} | | |")
+    return out
+
+
 def report(meta: dict[str, Any], reactions: list[dict], cpus: list[dict], args: argparse.Namespace,
-           wall_s: float, errors: list[str]) -> tuple[str, dict[str, Any]]:
+           wall_s: float, errors: list[str], fleets: list[dict] | None = None) -> tuple[str, dict[str, Any]]:
     out: list[str] = []
     out.append(f"Machine: {meta['cpu']} ({meta['cpus']} CPUs), {meta['mem_gib']} GiB, kernel {meta['kernel']} | "
                f"{meta['python']} | rclpy {meta['rclpy']}, {meta['rmw']} | bt_ros HEAD {meta['bt_ros_head']} | "
                f"ROS_DOMAIN_ID {meta['domain_id']}, discovery LOCALHOST | 1-min load avg at start / end "
                f"{meta['loadavg_start'][0]:.2f} / {os.getloadavg()[0]:.2f} | "
                f"other nodes on the domain: {len(meta.get('foreign_nodes', []))} | {'--quick' if args.quick else 'full run'}, {wall_s:.0f} s")
-    out.append("")
-    out.append("**1. Reaction latency**: estop_ok=False published → cancel request at the action server "
-               f"(ms; {reactions[0]['reps'] if reactions else 0} repetitions per row after 3 warm-up ones)")
-    out.append("")
-    out.append("| config | p50 | p90 | p99 | max | mean | lost | re-arm p50 / p99 | executor ticks (early) | target | result |")
-    out.append("|---|---|---|---|---|---|---|---|---|---|---|")
     summary: list[dict[str, Any]] = []
-    for r in reactions:
-        if r["config"] == "a":
-            target = f"p99 < {TARGET_REACTION_P99_MS:g} ms"
-            ok = r["p99_ms"] < TARGET_REACTION_P99_MS and r["lost"] == 0
-            result = verdict(ok)
-            summary.append({"target": f"reaction p99 < {TARGET_REACTION_P99_MS:g} ms (10 Hz, early ticks)",
-                            "measured": f"{r['p99_ms']:.2f} ms", "pass": ok})
-        elif r["config"] == "b":
-            target = f"reference: ~{PERIODIC_REFERENCE_MS:g} ms mean"
-            ok = 0.7 * PERIODIC_REFERENCE_MS <= r["mean_ms"] <= 1.3 * PERIODIC_REFERENCE_MS
-            result = "as expected" if ok else "differs"
+    if reactions:
+        out.append("")
+        out.append("**1. Reaction latency**: estop_ok=False published → cancel request at the action server "
+                   f"(ms; {reactions[0]['reps'] if reactions else 0} repetitions per row after 3 warm-up ones)")
+        out.append("")
+        out.append("| config | executor | p50 | p90 | p99 | max | mean | lost | re-arm p50 / p99 | executor ticks (early) | "
+                   "target | result |")
+        out.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
+        for r in reactions:
+            if r["executor_type"] != EXECUTOR_TYPES[0]:
+                target, result = "–", "–"
+            elif r["config"] == "a":
+                target = f"p99 < {TARGET_REACTION_P99_MS:g} ms"
+                ok = r["p99_ms"] < TARGET_REACTION_P99_MS and r["lost"] == 0
+                result = verdict(ok)
+                summary.append({"target": f"reaction p99 < {TARGET_REACTION_P99_MS:g} ms (10 Hz, early ticks, "
+                                          f"executor:={r['executor_type']})",
+                                "measured": f"{r['p99_ms']:.2f} ms", "pass": ok})
+            elif r["config"] == "b":
+                target = f"reference: ~{PERIODIC_REFERENCE_MS:g} ms mean"
+                ok = 0.7 * PERIODIC_REFERENCE_MS <= r["mean_ms"] <= 1.3 * PERIODIC_REFERENCE_MS
+                result = "as expected" if ok else "differs"
+            else:
+                target, result = "–", "–"
+            out.append(f"| {r['label']} | {r['executor_type']} | {_f(r['p50_ms'])} | {_f(r['p90_ms'])} | {_f(r['p99_ms'])} | "
+                       f"{_f(r['max_ms'])} | {_f(r['mean_ms'])} | {r['lost']} | {_f(r['rearm_p50_ms'])} / "
+                       f"{_f(r['rearm_p99_ms'])} | {r['executor_ticks']} ({r['executor_early_ticks']}) | "
+                       f"{target} | {result} |")
+    if cpus:
+        out.append("")
+        out.append("**2–3. CPU, tick period and memory of the executor at 100 Hz** "
+                   f"(window {cpus[0]['window_s']:.0f} s after a {cpus[0]['warmup_s']:g} s warm-up)" if cpus else
+                   "**2–3. CPU and memory**: not measured")
+        out.append("")
+        out.append("| tree | executor | nodes visited / nodes | CPU % of a core | achieved Hz: /tick receipts / diag "
+                   "achieved_rate_hz | ticks lost | period err p50 / abs p99 / abs max ms | tick_ms last / worst | "
+                   "overruns window / total | VmRSS (VmHWM) MiB | driver CPU % |")
+        out.append("|---|---|---|---|---|---|---|---|---|---|---|")
+        for c in cpus:
+            out.append(f"| {c['label']} | {c['executor_type']} | {c['nodes_not_idle']} / {c['nodes']} | "
+                       f"{_f(c['cpu_pct'], 1)} | {_f(c['achieved_hz_topic'])} / {_f(c['diag_achieved_rate_hz'])} | "
+                       f"{c['ticks_lost']} | "
+                       f"{_f(c['period_err_p50_ms'], 3)} / {_f(c['period_abs_err_p99_ms'])} / {_f(c['period_abs_err_max_ms'])} | "
+                       f"{_f(c['tick_ms_last'], 3)} / {_f(c['tick_ms_worst'], 3)} | "
+                       f"{c['overruns_window']} / {c['overruns_total']} | {_f(c['rss_mib'], 1)} ({_f(c['hwm_mib'], 1)}) | "
+                       f"{_f(c['driver_cpu_pct'], 1)} |")
+    checked = [c for c in cpus if c["executor_type"] == EXECUTOR_TYPES[0]]
+    for c in checked:
+        if c["nodes"] >= 100:
+            summary.append({"target": f"CPU ≤ {TARGET_CPU_PCT:g}% of one core at 100 Hz ({c['label']}, "
+                                      f"executor:={c['executor_type']})",
+                            "measured": f"{c['cpu_pct']:.1f}%", "pass": c["cpu_pct"] <= TARGET_CPU_PCT})
         else:
-            target, result = "–", "–"
-        out.append(f"| {r['label']} | {_f(r['p50_ms'])} | {_f(r['p90_ms'])} | {_f(r['p99_ms'])} | "
-                   f"{_f(r['max_ms'])} | {_f(r['mean_ms'])} | {r['lost']} | {_f(r['rearm_p50_ms'])} / "
-                   f"{_f(r['rearm_p99_ms'])} | {r['executor_ticks']} ({r['executor_early_ticks']}) | "
-                   f"{target} | {result} |")
-    out.append("")
-    out.append("**2–3. CPU, tick period and memory of the executor at 100 Hz** "
-               f"(window {cpus[0]['window_s']:.0f} s after a {cpus[0]['warmup_s']:g} s warm-up)" if cpus else
-               "**2–3. CPU and memory**: not measured")
-    out.append("")
-    out.append("| tree | nodes visited / nodes | CPU % of a core | achieved Hz: /tick receipts / diag achieved_rate_hz | "
-               "period err p50 / abs p99 / abs max ms | tick_ms last / worst | overruns window / total | "
-               "VmRSS (VmHWM) MiB | driver CPU % |")
-    out.append("|---|---|---|---|---|---|---|---|---|")
-    for c in cpus:
-        out.append(f"| {c['label']} | {c['nodes_not_idle']} / {c['nodes']} | {_f(c['cpu_pct'], 1)} | "
-                   f"{_f(c['achieved_hz_topic'])} / {_f(c['diag_achieved_rate_hz'])} | "
-                   f"{_f(c['period_err_p50_ms'], 3)} / {_f(c['period_abs_err_p99_ms'])} / {_f(c['period_abs_err_max_ms'])} | "
-                   f"{_f(c['tick_ms_last'], 3)} / {_f(c['tick_ms_worst'], 3)} | "
-                   f"{c['overruns_window']} / {c['overruns_total']} | {_f(c['rss_mib'], 1)} ({_f(c['hwm_mib'], 1)}) | "
-                   f"{_f(c['driver_cpu_pct'], 1)} |")
-    big = [c for c in cpus if c["nodes"] >= 100]
-    for c in big:
-        summary.append({"target": f"CPU < {TARGET_CPU_PCT:g}% of one core at 100 Hz ({c['label']})",
-                        "measured": f"{c['cpu_pct']:.1f}%", "pass": c["cpu_pct"] < TARGET_CPU_PCT})
-    for c in cpus:
+            ok = (c["cpu_pct"] <= TARGET_FIXED_CPU_PCT and c["ticks_lost"] == 0
+                  and round(c["achieved_hz_topic"], 1) == c["tick_rate_hz"])
+            summary.append({"target": f"CPU ≤ {TARGET_FIXED_CPU_PCT:g}% of one core at 100 Hz, 100.0 Hz, no tick lost "
+                                      f"({c['label']}, executor:={c['executor_type']})",
+                            "measured": f"{c['cpu_pct']:.1f}%, {c['achieved_hz_topic']:.2f} Hz, "
+                                        f"{c['ticks_lost']} lost", "pass": ok})
+    for c in checked:
         summary.append({"target": f"VmRSS < {TARGET_RSS_MIB:g} MiB ({c['label']})",
                         "measured": f"{c['rss_mib']:.1f} MiB", "pass": c["rss_mib"] < TARGET_RSS_MIB})
+    if fleets:
+        out.extend(fleet_table(fleets))
     out.append("")
     out.append("**Targets**")
     out.append("")
@@ -851,14 +1006,23 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--nodes", type=int, default=1000, help="size of the generated CPU tree (1000)")
     ap.add_argument("--server", choices=SERVER_MODES, default="single",
                     help="design of the driver's action server (see ReactionDriver; default single)")
-    ap.add_argument("--only", choices=("reaction", "cpu"), help="run one part only")
+    ap.add_argument("--only", choices=("reaction", "cpu", "fleet"),
+                    help="run one part only; 'fleet' (many robots) runs only when asked for")
+    ap.add_argument("--configs", default="abc", help="reaction configurations to run (default abc)")
+    ap.add_argument("--robots", type=int, default=10, help="--only fleet: executors at once (10)")
+    ap.add_argument("--fleet-rate", type=float, default=10.0, help="--only fleet: tick rate of each (10 Hz)")
     ap.add_argument("--executor", metavar="PATH", help="executable to run instead of the venv's bt_executor "
                     "(e.g. an instrumented wrapper; it gets the same --ros-args)")
     ap.add_argument("--keep-logs", action="store_true", help="keep the executor logs and tree files")
-    ap.add_argument("--executor-type", choices=("single", "events"), default="single",
-                    help="bt_executor's `executor` parameter: rclpy SingleThreadedExecutor or EventsExecutor")
+    ap.add_argument("--executor-type", default="lean", metavar="TYPE[,TYPE...]",
+                    help="bt_executor's `executor` parameter (lean, single, events); a comma list runs every "
+                    "row on each in turn, interleaved, and checks the targets on the first (default lean)")
+    ap.add_argument("--rounds", type=int, default=1, help="repeat the CPU rows this many times (interleaved)")
     args = ap.parse_args(argv)
-    EXECUTOR_TYPE[0] = args.executor_type
+    kinds = [k.strip() for k in args.executor_type.split(",") if k.strip()]
+    if not kinds or any(k not in ("lean", "single", "events") for k in kinds):
+        ap.error("--executor-type takes lean, single or events (comma-separated)")
+    EXECUTOR_TYPES[:] = kinds
     if args.domain is not None and not 0 <= args.domain <= 101:
         ap.error("--domain must be 0..101")
     if args.reps is None:
@@ -867,6 +1031,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         args.cpu_seconds = 5.0 if args.quick else 20.0
     if args.nodes < 4:
         ap.error("--nodes must be at least 4")
+    if not 2 <= args.robots <= 30:
+        ap.error("--robots must be 2..30")
     return args
 
 
@@ -895,32 +1061,44 @@ def main(argv: list[str] | None = None) -> int:
     started = time.monotonic()
     reactions: list[dict] = []
     cpus: list[dict] = []
+    fleets: list[dict] = []
     errors: list[str] = []
     ok = False
     try:
         if args.only in (None, "reaction"):
-            for cfg in REACTION_CONFIGS:
-                try:
-                    reactions.append(run_reaction(cfg, args.reps, 3, tmp, args.server))
-                except BenchError as exc:
-                    log(f"reaction {cfg.label} failed: {exc}")
-                    errors.append(f"reaction {cfg.label}: {exc}")
+            for cfg in [c for c in REACTION_CONFIGS if c.key in args.configs]:
+                for kind in EXECUTOR_TYPES:  # interleaved: each configuration runs on every type in turn
+                    try:
+                        reactions.append(run_reaction(cfg, args.reps, 3, tmp, args.server, kind))
+                    except BenchError as exc:
+                        log(f"reaction {cfg.label} ({kind}) failed: {exc}")
+                        errors.append(f"reaction {cfg.label} ({kind}): {exc}")
         if args.only in (None, "cpu"):
             runs = [(f"repeat root, {args.nodes} nodes", args.nodes, "repeat"),
                     (f"reactive root, {args.nodes} nodes", args.nodes, "reactive"),
                     ("repeat root, 4 nodes", 4, "repeat")]
-            for label, n, shape in runs:
+            for _round in range(args.rounds):
+                for label, n, shape in runs:
+                    for kind in EXECUTOR_TYPES:
+                        try:
+                            cpus.append(run_cpu(label, n, shape, 100.0, args.warmup, args.cpu_seconds, tmp, kind))
+                        except BenchError as exc:
+                            log(f"cpu {label} ({kind}) failed: {exc}")
+                            errors.append(f"cpu {label} ({kind}): {exc}")
+        if args.only == "fleet":
+            for kind in EXECUTOR_TYPES:
                 try:
-                    cpus.append(run_cpu(label, n, shape, 100.0, args.warmup, args.cpu_seconds, tmp))
+                    fleets.append(run_fleet(args.robots, args.nodes, args.fleet_rate, args.warmup,
+                                            args.cpu_seconds, tmp, kind))
                 except BenchError as exc:
-                    log(f"cpu {label} failed: {exc}")
-                    errors.append(f"cpu {label}: {exc}")
+                    log(f"fleet ({kind}) failed: {exc}")
+                    errors.append(f"fleet ({kind}): {exc}")
         wall = time.monotonic() - started
-        text, summary = report(meta, reactions, cpus, args, wall, errors)
+        text, summary = report(meta, reactions, cpus, args, wall, errors, fleets)
         print(text, flush=True)
         if args.json:
             with open(args.json, "a", encoding="utf-8") as f:
-                for record in [meta, *reactions, *cpus, summary]:
+                for record in [meta, *reactions, *cpus, *fleets, summary]:
                     f.write(json.dumps(record) + "\n")
         ok = not errors and all(s["pass"] for s in summary["targets"])
         log(f"done in {wall:.0f} s")
