@@ -9,7 +9,6 @@ README's screenshot as docs/img/web_view.png.
 """
 from __future__ import annotations
 
-import json
 import os
 import re
 import select
@@ -20,7 +19,6 @@ import subprocess
 import sys
 import textwrap
 import time
-import urllib.request
 import zlib
 
 import pytest
@@ -134,7 +132,7 @@ def web():
 
 @pytest.fixture
 def page(browser):
-    context = browser.new_context(viewport={"width": 1500, "height": 900})
+    context = browser.new_context(viewport={"width": 1600, "height": 900})
     pg = context.new_page()
     pg.dialogs = []  # alert() from injected text would land here
     pg.errors = []
@@ -397,66 +395,10 @@ def test_fleet_lists_executors_of_two_namespaces_and_marks_a_stopped_one_gone(we
                 ex.stop()
 
 
-def test_server_refuses_what_a_read_only_local_view_must(web):
-    """Only GET/HEAD of known paths, its own Host only, with a strict CSP on every answer."""
-    def fetch(path, method="GET", headers=None):
-        request = urllib.request.Request(web.rstrip("/") + path, method=method, headers=headers or {})
-        try:
-            with urllib.request.urlopen(request, timeout=5) as r:
-                return r.status, dict(r.headers), r.read()
-        except urllib.error.HTTPError as exc:
-            return exc.code, dict(exc.headers), exc.read()
-
-    status, headers, body = fetch("/")
-    assert status == 200 and b'<script src="/app.js"' in body
-    assert "script-src 'self'" in headers["Content-Security-Policy"]
-    assert "unsafe-inline" not in headers["Content-Security-Policy"]
-    assert headers["X-Content-Type-Options"] == "nosniff"
-    for path in ("/../setup.py", "/static/../../setup.py", "/%2e%2e/setup.py", "/app.js/../../setup.py", "/etc/passwd"):
-        assert fetch(path)[0] == 404, path
-    assert fetch("/", "POST")[0] == 501
-    assert fetch("/", "DELETE")[0] == 501
-    assert fetch("/", headers={"Host": "evil.example:80"})[0] == 421
-    status, _, body = fetch("/api/config")
-    assert status == 200 and json.loads(body)["mode"] == "live"
-
-
-REPLAYED_TREE = """
-root:
-  sequence:
-    name: mission
-    children:
-      - wait: {name: warmup, seconds: 0.3}
-      - fallback:
-          name: try
-          children:
-            - check: {name: door_open, expr: "1 > 2"}
-            - wait: {name: knock, seconds: 0.2}
-      - check: {name: final_check, expr: "2 > 3"}
-"""
-
-
-def record_run(path: str) -> None:
-    """A run of REPLAYED_TREE recorded as the executor records it (Recorder + Store), on a manual clock."""
-    import logging
-
-    from bt_ros.clock import ManualClock
-    from bt_ros.loader import load_string
-    from bt_ros.recording.recorder import Recorder
-    from bt_ros.recording.store import Store
-
-    clock = ManualClock(100.0)
-    tree = load_string(textwrap.dedent(REPLAYED_TREE))
-    tree.bind(clock=lambda: clock.now, logger=logging.getLogger("bt_ros.test_web"))
-    recorder = Recorder(Store(path, meta={"node": "/replayed"}), lambda: clock.now)
-    recorder.tree_installed(tree, "mission.yaml")
-    while recorder.ticked(tree, tree.tick()) is None and tree.root.status.name == "RUNNING":
-        clock.advance(0.1)
-    recorder.close()
-
-
 def test_replay_timeline_steps_jumps_to_failures_and_plays(page, tmp_path):
     """``bt_ros web --replay``: the page's timeline lands on the states the recording holds."""
+    from test_web_server import record_run
+
     from bt_ros.recording.reader import Recording
 
     path = str(tmp_path / "run.btrec")

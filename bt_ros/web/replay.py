@@ -20,8 +20,10 @@ def _time(query: dict[str, str], key: str = "t") -> float:
     text = query.get(key)
     if text is None:
         raise ValueError(f"missing {key}=SECONDS")
+    if len(text) > 40:
+        raise ValueError(f"{key} must be a number of seconds")
     try:
-        value = float(text[:40])
+        value = float(text)
     except ValueError:
         raise ValueError(f"{key} must be a number of seconds") from None
     if not math.isfinite(value):

@@ -26,7 +26,7 @@ import sys
 import threading
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any, Callable
-from urllib.parse import parse_qs, urlsplit
+from urllib.parse import parse_qs
 
 from bt_ros.web.hub import Hub
 
@@ -149,14 +149,14 @@ class Handler(BaseHTTPRequestHandler):
         if not self._host_ok():
             self._send(421, b"wrong Host header (bt_ros web answers to its own address only)\n")
             return
-        parts = urlsplit(self.path)
-        path = parts.path
+        path, _, query_text = self.path.partition("?")  # the request target as sent: no URL resolution at all
+        query_text = query_text.partition("#")[0]
         if path in self.server.files:
             body, ctype = self.server.files[path]
             self._send(200, body, ctype)
             return
         try:
-            query = {k: v[0] for k, v in parse_qs(parts.query, max_num_fields=20).items()}
+            query = {k: v[0] for k, v in parse_qs(query_text, max_num_fields=20).items()}
         except ValueError:
             self._send(400, b"bad query\n")
             return

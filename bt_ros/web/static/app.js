@@ -12,7 +12,7 @@
   };
   const CONTROLS = new Set(["sequence", "reactive_sequence", "sequence_with_memory", "fallback",
     "reactive_fallback", "parallel", "state_machine", "subtree"]);
-  const NODE_W = 200, NODE_H = 44, GAP_X = 10, GAP_Y = 46, REASON_H = 14;
+  const MIN_W = 56, MAX_W = 230, NODE_H = 40, GAP_X = 12, GAP_Y = 46, REASON_H = 14;
   const LARGE = 300, MAX_VALUE = 300, MAX_BOARD = 200, MAX_UPDATES = 2000;
 
   const $ = (id) => document.getElementById(id);
@@ -95,20 +95,43 @@
     return set;
   }
 
-  // -- layout: leaves in order, parents centred over their children --------------------
+  // -- layout: leaves left to right, each parent centred over its children ------------
+  const measure = (() => {
+    const ctx = document.createElement("canvas").getContext("2d");
+    return (text, px) => { ctx.font = px + "px system-ui, -apple-system, 'Segoe UI', Roboto, sans-serif"; return ctx.measureText(text).width; };
+  })();
+  function nodeWidth(item) {
+    const [first, second] = labelLines(item);
+    const kids = item.children && item.children.length ? 12 : 0;
+    const w = Math.max(measure(cut(first, 32), 11), measure(cut(second, 36), 10)) + 16 + kids;
+    return Math.min(MAX_W, Math.max(MIN_W, Math.ceil(w)));
+  }
   function layout(root) {
     const pos = new Map();
-    let slot = 0;
+    let cursor = 0;
+    function shift(item, dx) {
+      const p = pos.get(item.path);
+      if (!p) return;
+      p.x += dx;
+      if (!state.collapsed.has(item.path)) for (const c of item.children || []) shift(c, dx);
+    }
     function place(item, depth) {
       const kids = state.collapsed.has(item.path) ? [] : (item.children || []);
+      const w = nodeWidth(item), start = cursor;
       let x;
-      if (!kids.length) { x = slot * (NODE_W + GAP_X); slot += 1; }
+      if (!kids.length) { x = cursor; cursor += w + GAP_X; }
       else {
-        const xs = kids.map((c) => place(c, depth + 1));
-        x = (xs[0] + xs[xs.length - 1]) / 2;
+        for (const c of kids) place(c, depth + 1);
+        const a = pos.get(kids[0].path), b = pos.get(kids[kids.length - 1].path);
+        x = (a.x + a.w / 2 + b.x + b.w / 2) / 2 - w / 2;
+        if (x < start) {  // wider than its children: move them under it
+          const dx = start - x;
+          for (const c of kids) shift(c, dx);
+          cursor += dx; x = start;
+        }
+        cursor = Math.max(cursor, x + w + GAP_X);
       }
-      pos.set(item.path, { x: x, y: depth * (NODE_H + REASON_H + GAP_Y) });
-      return x;
+      pos.set(item.path, { x: x, y: depth * (NODE_H + REASON_H + GAP_Y), w: w });
     }
     place(root, 0);
     return pos;
@@ -134,7 +157,7 @@
       if (!p) return;
       if (parent) {
         const q = pos.get(parent.path);
-        const x1 = q.x + NODE_W / 2, y1 = q.y + NODE_H, x2 = p.x + NODE_W / 2, y2 = p.y, my = (y1 + y2) / 2;
+        const x1 = q.x + q.w / 2, y1 = q.y + NODE_H, x2 = p.x + p.w / 2, y2 = p.y, my = (y1 + y2) / 2;
         const e = sv("path", { class: "edge", d: `M${x1},${y1} C${x1},${my} ${x2},${my} ${x2},${y2}` });
         edges.appendChild(e);
         state.edges.set(item.path, e);
@@ -143,22 +166,22 @@
       const g = sv("g", { class: "node kind-" + cat, transform: `translate(${p.x},${p.y})` });
       g.dataset.path = str(item.path);
       const title = sv("title", null, str(item.path) + " (" + str(item.kind) + ")");
-      const rect = sv("rect", { class: "box", width: NODE_W, height: NODE_H, rx: cat === "leaf" ? 2 : (cat === "decorator" ? 12 : 6) });
+      const rect = sv("rect", { class: "box", width: p.w, height: NODE_H, rx: cat === "leaf" ? 2 : (cat === "decorator" ? 12 : 6) });
       const [first, second] = labelLines(item);
-      const t1 = sv("text", { class: "label", x: 8, y: 17 }, cut(first, 32));
-      const t2 = sv("text", { class: "sub", x: 8, y: 33 }, cut(second, 36));
+      const t1 = sv("text", { class: "label", x: 8, y: 16 }, cut(first, 32));
+      const t2 = sv("text", { class: "sub", x: 8, y: 31 }, cut(second, 36));
       const reason = sv("text", { class: "reason", x: 2, y: NODE_H + 12 });
       g.append(title, rect, t1, t2, reason);
       const hasKids = item.children && item.children.length;
       if (hasKids) {
-        const toggle = sv("g", { class: "toggle", transform: `translate(${NODE_W - 10},${NODE_H})` });
+        const toggle = sv("g", { class: "toggle", transform: `translate(${p.w - 10},${NODE_H})` });
         toggle.append(sv("circle", { r: 7 }), sv("text", { y: 4 }, state.collapsed.has(item.path) ? "+" : "−"));
         toggle.addEventListener("click", (ev) => { ev.stopPropagation(); toggleCollapse(item.path); });
         g.appendChild(toggle);
         if (state.collapsed.has(item.path)) g.classList.add("collapsed");
       }
       nodes.appendChild(g);
-      state.items.set(item.path, { g: g, rect: rect, reason: reason, label: t1 });
+      state.items.set(item.path, { g: g, rect: rect, reason: reason, label: t1, sub: t2, title: title, w: p.w });
       if (!state.collapsed.has(item.path)) for (const c of item.children || []) visit(c, item);
     }
     visit(doc.root, null);
@@ -170,21 +193,27 @@
   function paint(doc) {
     // Statuses, reasons and the running path on the existing drawing.
     const onPath = onPathSet(doc);
-    const hidden = [];
     walk(doc.root, (item) => {
       const entry = state.items.get(item.path);
-      if (!entry) { hidden.push(item); return; }
+      if (!entry) return;  // inside a collapsed subtree
       const status = str(item.status) || "IDLE";
       const g = entry.g;
       g.dataset.status = status;
       for (const s of ["RUNNING", "SUCCESS", "FAILURE", "IDLE"]) g.classList.toggle("st-" + s, s === status);
       g.classList.toggle("onpath", onPath.has(item.path));
-      const reason = status === "FAILURE" && item.reason ? "✗ " + cut(str(item.reason), 60) : "";
-      if (entry.reason.textContent !== reason) entry.reason.textContent = reason;
+      const [first, second] = labelLines(item);  // details and a machine's state change as it runs
+      const firstText = cut(first, 32), secondText = cut(second, 36);
+      if (entry.label.textContent !== firstText) entry.label.textContent = firstText;
+      if (entry.sub.textContent !== secondText) entry.sub.textContent = secondText;
+      const full = status === "FAILURE" && item.reason ? str(item.reason) : "";
+      const reason = full ? "✗ " + cut(full, Math.max(36, Math.floor(entry.w / 5.5))) : "";
+      if (entry.reason.textContent !== reason) {
+        entry.reason.textContent = reason;
+        entry.title.textContent = str(item.path) + " (" + str(item.kind) + ")" + (full ? "\nfailed: " + cut(full, 2000) : "");
+      }
       const edge = state.edges.get(item.path);
       if (edge) edge.classList.toggle("onpath", onPath.has(item.path));
     });
-    // A collapsed node shows the most telling status beneath it on its border.
   }
 
   // A big tree opens showing its top levels (at most LARGE nodes) and the running path.
@@ -340,7 +369,7 @@
     if (!m) return;
     const svg = $("canvas"), v = state.view;
     v.k = Math.max(v.k, 0.8);
-    v.x = svg.clientWidth / 2 - (Number(m[1]) + NODE_W / 2) * v.k;
+    v.x = svg.clientWidth / 2 - (Number(m[1]) + p.w / 2) * v.k;
     v.y = svg.clientHeight / 2 - (Number(m[2]) + NODE_H / 2) * v.k;
     applyView();
   }
