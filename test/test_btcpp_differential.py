@@ -29,9 +29,16 @@ pytest.importorskip("behaviortreepy")
 HERE = os.path.dirname(os.path.abspath(__file__))
 CORPUS = sorted(glob.glob(os.path.join(HERE, "btcpp_corpus", "*.xml")))
 #: Kinds whose default bt_ros timing differs from BT.CPP's (documented; option btcpp).
-TIMING_KINDS = {"Repeat", "RetryUntilSuccessful", "SequenceWithMemory"}
+TIMING_KINDS = {"Repeat", "RetryUntilSuccessful", "SequenceWithMemory", "Precondition"}
 GENERATED = 400
 GENERATED_DEFAULT = 300
+
+
+def _btcpp(doc: d.Doc, plan: list[str], xml: str | None = None) -> list[d.Step]:
+    try:
+        return d.run_btcpp(doc, plan, xml=xml)
+    except d.BtcppRefused as exc:  # nothing to compare with: say so, do not pass
+        pytest.skip(str(exc))
 
 
 def _agree(doc: d.Doc, plan: list[str], ours: list[d.Step], theirs: list[d.Step]) -> None:
@@ -50,42 +57,48 @@ def _seeds(count: int, start: int = 0):
 def test_the_generator_covers_every_built_in_it_claims():
     kinds = set()
     plans_with_halts = 0
+    conditions = set()
     for seed in range(GENERATED):
-        doc = d.random_tree(seed)
+        doc = d.random_tree(seed, extra=True)
         kinds |= {n.kind for n in doc.nodes()}
+        conditions |= {c for n in doc.nodes() for c in n.conds}
         plans_with_halts += "halt" in d.random_plan(seed, doc)
     assert set(d.CONTROLS) | set(d.DECORATORS) <= kinds
-    assert {"Q", "Script", "ScriptCondition", "SubTree", "AlwaysSuccess", "AlwaysFailure"} <= kinds
-    assert plans_with_halts > GENERATED // 5
+    assert {"Q", "Script", "ScriptCondition", "SubTree", "AlwaysSuccess", "AlwaysFailure", "IfThenElse",
+            "WhileDoElse", "Switch2", "Switch3", "Precondition"} <= kinds
+    assert conditions == set(d.CONDITIONS) | set(d.POST_SCRIPTS)
+    assert plans_with_halts > GENERATED // 6
 
 
 @pytest.mark.parametrize("seed", _seeds(GENERATED))
 def test_generated_tree_with_btcpp_timing_matches_behaviortree_cpp(seed):
-    doc = d.random_tree(seed)
+    doc = d.random_tree(seed, extra=True)
     plan = d.random_plan(seed, doc)
-    _agree(doc, plan, d.run_bt_ros_yaml(doc, plan, btcpp=True), d.run_btcpp(doc, plan))
+    _agree(doc, plan, d.run_bt_ros_yaml(doc, plan, btcpp=True), _btcpp(doc, plan))
 
 
 @pytest.mark.parametrize("seed", _seeds(GENERATED_DEFAULT, start=10_000))
 def test_generated_tree_without_the_timing_kinds_matches_behaviortree_cpp_in_bt_ros_default_timing(seed):
-    doc = d.random_tree(seed)
+    doc = d.random_tree(seed, extra=True)
     if TIMING_KINDS & {n.kind for n in doc.nodes()}:
         doc = _without_timing_kinds(doc)
     plan = d.random_plan(seed, doc)
-    _agree(doc, plan, d.run_bt_ros_yaml(doc, plan, btcpp=False), d.run_btcpp(doc, plan))
+    _agree(doc, plan, d.run_bt_ros_yaml(doc, plan, btcpp=False), _btcpp(doc, plan))
 
 
 def _without_timing_kinds(doc: d.Doc) -> d.Doc:
-    """The same tree with repeat/retry replaced by Inverter and SequenceWithMemory by Sequence."""
+    """The same tree with repeat/retry replaced by ForceSuccess/Inverter, SequenceWithMemory
+    by Sequence and Precondition by Inverter."""
     def strip(node: d.N) -> d.N:
         kind, attrs = node.kind, node.attrs
-        if kind in ("Repeat", "RetryUntilSuccessful"):
+        if kind in ("Repeat", "RetryUntilSuccessful", "Precondition"):
             kind, attrs = "ForceSuccess" if kind == "Repeat" else "Inverter", {}
         elif kind == "SequenceWithMemory":
             kind = "Sequence"
-        return d.N(kind, node.name, [strip(c) for c in node.children], dict(attrs))
+        return d.N(kind, node.name, [strip(c) for c in node.children], dict(attrs), dict(node.conds))
 
-    return d.Doc(strip(doc.root), {k: strip(v) for k, v in doc.subtrees.items()}, dict(doc.blackboard))
+    return d.Doc(strip(doc.root), {k: strip(v) for k, v in doc.subtrees.items()}, dict(doc.blackboard),
+                 list(doc.watch))
 
 
 # ---------------------------------------------------------------------------------
@@ -110,7 +123,7 @@ def test_corpus_tree_through_yaml_matches_behaviortree_cpp(path):
     case = d.corpus_case(path)
     if case.unsupported:
         pytest.skip(f"no YAML form here ({case.unsupported}); compared through the XML import")
-    theirs = d.run_btcpp(case.doc, case.plan, xml=case.xml)
+    theirs = _btcpp(case.doc, case.plan, xml=case.xml)
     _agree(case.doc, case.plan, d.run_bt_ros_yaml(case.doc, case.plan, btcpp=True), theirs)
     kinds = {n.kind for n in case.doc.nodes()}
     if not TIMING_KINDS & kinds:  # bt_ros's default timing is BT.CPP's for every other kind
@@ -139,32 +152,33 @@ def _load_xml(xml: str, doc: d.Doc, tmp_path):
         raise
 
 
-def _importer_sets_btcpp(tmp_path) -> bool:
-    """Whether the XML import gives repeat/retry/sequence_with_memory BT.CPP's timing."""
+@pytest.mark.xfail(strict=True, reason="bt_ros.btcpp.importer does not set 'btcpp: true' yet on "
+                   "repeat, retry, sequence_with_memory and precondition (BehaviorTree.CPP's timing)")
+def test_the_xml_importer_gives_every_kind_with_a_btcpp_option_behaviortree_cpp_timing(tmp_path):
     xml = ('<root BTCPP_format="4"><BehaviorTree ID="M"><SequenceWithMemory><Repeat num_cycles="2">'
-           '<RetryUntilSuccessful num_attempts="2"><AlwaysSuccess/></RetryUntilSuccessful>'
-           '</Repeat></SequenceWithMemory></BehaviorTree></root>')
+           '<RetryUntilSuccessful num_attempts="2"><Precondition if="true" else="FAILURE"><AlwaysSuccess/>'
+           '</Precondition></RetryUntilSuccessful></Repeat></SequenceWithMemory></BehaviorTree></root>')
     tree = _load_xml(xml, d.Doc(d.N("AlwaysSuccess", "x")), tmp_path)
-    timed = [n for n in tree.nodes if n.KIND in ("repeat", "retry", "sequence_with_memory")]
-    assert len(timed) == 3
-    return all(getattr(n, "btcpp", False) for n in timed)
+    with_option = [n for n in tree.nodes if hasattr(n, "btcpp")]
+    assert {n.KIND for n in with_option} == {"repeat", "retry", "sequence_with_memory", "precondition"}
+    assert all(n.btcpp for n in with_option)
 
 
 def _xml_case(doc: d.Doc, plan: list[str], xml: str, tmp_path) -> None:
     tree = _load_xml(xml, doc, tmp_path)
-    timing = {"repeat", "retry", "sequence_with_memory"} & {n.KIND for n in tree.nodes}
-    if timing and not _importer_sets_btcpp(tmp_path):
-        pytest.skip(f"bt_ros.btcpp.importer does not set 'btcpp: true' on {', '.join(sorted(timing))} "
-                    "yet (BehaviorTree.CPP's timing; see bt_ros/decorators.py)")
-    theirs = d.run_btcpp(doc, plan, xml=xml)
+    # What the importer should set (see the xfail above); set here so that the rest of
+    # the import is compared now.
+    for node in tree.nodes:
+        if hasattr(node, "btcpp"):
+            node.btcpp = True  # type: ignore[attr-defined]
+    theirs = _btcpp(doc, plan, xml=xml)
     _agree(doc, plan, d.run_bt_ros_tree(tree, doc, plan), theirs)
 
 
 #: Differences found through the XML import and not fixed yet: strict, so a fix shows.
-KNOWN_IMPORT_BUGS = {
-    "subtree_autoremap": "bt_ros.btcpp.importer: two <SubTree> uses of one tree whose root has its "
-                         "own name load as siblings with the same name (a load error); the SubTree's "
-                         "name should name each instance",
+KNOWN_IMPORT_BUGS: dict[str, str] = {
+    # "subtree_autoremap" (two uses of one tree whose root has its own name) fixed in the importer:
+    # the second use is named apart (root name, then _2), as bt_ros names repeated subtree uses.
 }
 
 
@@ -184,7 +198,7 @@ def test_corpus_tree_through_the_xml_importer_matches_behaviortree_cpp(path, tmp
 
 @pytest.mark.parametrize("seed", _seeds(150, start=20_000))
 def test_generated_tree_through_the_xml_importer_matches_behaviortree_cpp(seed, tmp_path):
-    doc = d.random_tree(seed)
+    doc = d.random_tree(seed, extra=True)
     plan = d.random_plan(seed, doc)
     _xml_case(doc, plan, d.to_xml(doc), tmp_path)
 

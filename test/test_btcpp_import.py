@@ -211,6 +211,21 @@ def test_imported_trees_end_like_behaviortree_cpp_with_the_same_blackboard(body)
         assert getter(key) == value, key
 
 
+def test_repeated_subtree_uses_are_named_apart_and_bt_cpp_timing_is_asked_for():
+    tree = tree_of("""
+  <BehaviorTree ID="Main">
+    <Sequence>
+      <SubTree ID="Work" _autoremap="true"/><SubTree ID="Work" _autoremap="true"/><SubTree ID="Leaf"/>
+      <Repeat num_cycles="2"><SequenceWithMemory><AlwaysSuccess/></SequenceWithMemory></Repeat>
+    </Sequence>
+  </BehaviorTree>
+  <BehaviorTree ID="Work"><Sequence name="work"><AlwaysSuccess/></Sequence></BehaviorTree>
+  <BehaviorTree ID="Leaf"><AlwaysSuccess/></BehaviorTree>""")
+    assert [c.name for c in tree.root.children] == ["work", "work_2", "Leaf", "repeat_3"]
+    timed = [n for n in tree.nodes if n.KIND in ("repeat", "sequence_with_memory")]
+    assert len(timed) == 2 and all(n.btcpp for n in timed)  # BehaviorTree.CPP's timing (see bt_ros/decorators.py)
+
+
 # -- subtrees and their blackboards --------------------------------------------------------
 
 REMAP = """

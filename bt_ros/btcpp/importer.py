@@ -116,6 +116,8 @@ class _Import:
     files_seen: set[str] = field(default_factory=set)
     errors: int = 0
     capped: bool = False  # MAX_INSTANCES was reached
+    bodies: dict[str, Any] = field(default_factory=dict)  # definition name -> its root node
+    renamed: dict[tuple[str, str], str] = field(default_factory=dict)  # (definition, instance name) -> copy
 
     def report(self, file: str, mark: Mark, message: str, severity: str = "error") -> None:
         if severity == "error":
@@ -255,8 +257,38 @@ class _Import:
             return None
         raw, name = self.node(kids[0], file, scope, (*stack, tree_id))
         if raw is not None and name is not None:
-            _set_name(raw, name, kids[0].mark)
+            _set_name(raw, _clean_name(name), kids[0].mark)
+            self._name_instance(raw, _clean_name(name))
         return raw
+
+    def _name_instance(self, use: MarkedDict, name: str) -> None:
+        """Give a subtree instance the name its parent chose (``_2`` for a second use among
+        siblings), also when the tree's root has a name of its own (bt_ros has no node for the
+        SubTree itself): that root is renamed in a copy."""
+        body = use.get("subtree")
+        if not isinstance(body, MarkedDict) or not isinstance(body.get("tree"), str):
+            return
+        definition = body["tree"]
+        tree_raw = self.bodies.get(definition)
+        inner = next(iter(tree_raw.values()), None) if tree_raw is not None else None
+        if not isinstance(inner, MarkedDict) or inner.get("name") in (None, name):
+            return
+        renamed = self.renamed.get((definition, name))
+        if renamed is None:
+            renamed = f"{definition}__{name}"
+            while renamed in self.trees or renamed in self.subtrees:
+                renamed += "_"
+            inner_copy = MarkedDict()
+            inner_copy.mark = inner.mark
+            for key, value in inner.items():
+                _put(inner_copy, key, value, inner.key_mark(key), inner.value_mark(key))
+            _put(inner_copy, "name", name, inner.key_mark("name"), inner.value_mark("name"))
+            kind = next(iter(tree_raw))  # type: ignore[arg-type]
+            copy = _node_of(kind, inner_copy, tree_raw.mark)  # type: ignore[union-attr]
+            _put(self.subtrees, renamed, copy, use.mark, tree_raw.mark)  # type: ignore[union-attr]
+            self.bodies[renamed] = copy
+            self.renamed[(definition, name)] = renamed
+        body["tree"] = renamed
 
     def node(self, el: Element, file: str, scope: _Scope, stack: tuple[str, ...]) -> tuple[MarkedDict | None, str | None]:
         """One element as a document node, and the name it asks for (None: the kind's default)."""
@@ -322,9 +354,11 @@ class _Import:
 
     def _bare_node(self, node_id: str, el: Element, attrs: dict[str, str], name: str | None, file: str,
                    scope: _Scope, stack: tuple[str, ...]) -> tuple[MarkedDict | None, str | None]:
-        if node_id == "SubTree":
+        if node_id == "SubTree":  # named like bt_ros subtrees: the tree root's own name, else the SubTree's
             raw = self.subtree_use(el, attrs, file, scope, stack)
-            return raw, name or el.attrs.get("ID")
+            tree = self.trees.get(el.attrs.get("ID", ""))
+            own = tree.element.children[0].attrs.get("name") if tree is not None and tree.element.children else None
+            return raw, own or name or el.attrs.get("ID")
         builtin = mapping.builtin(node_id)
         if builtin is not None:
             return self.builtin(builtin, el, attrs, file, scope, stack), name
@@ -362,6 +396,7 @@ class _Import:
                     unique = f"{base}_{n}"
                 taken.add(unique)
                 _set_name(raw, unique, child.mark)
+                self._name_instance(raw, unique)
             out.append(raw)
             out.item_marks.append(child.mark)
         return out, ok
@@ -437,6 +472,9 @@ class _Import:
         elif el.children:
             self.report(file, el.children[0].mark, f"{node_id} is a leaf and takes no child elements")
             ok = False
+        spec = self.registry.get(kind)
+        if ok and spec is not None and any(f.name == "btcpp" for f in spec.fields):
+            _put(body, "btcpp", True, el.mark, el.mark)  # BehaviorTree.CPP's timing for trees written for it
         return _node_of(kind, body, el.mark) if ok else None
 
     def _script(self, node_id: str, el: Element, attrs: dict[str, str], file: str, scope: _Scope) -> MarkedDict | None:
@@ -780,6 +818,7 @@ class _Import:
                                                       "does nothing", "warning")
         if inner.identity and not literals:
             definition = tree_id
+            self.bodies.setdefault(tree_id, raw)
         else:
             signature = (tree_id, tuple(sorted(inner.used.items())))
             found = self.instances.get(signature)
@@ -789,6 +828,7 @@ class _Import:
                     found += "_"
                 self.instances[signature] = found
                 _put(self.subtrees, found, raw, el.mark, self.trees[tree_id].element.mark)
+                self.bodies[found] = raw
             definition = found
         body = MarkedDict()
         body.mark = el.mark
