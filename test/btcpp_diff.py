@@ -55,6 +55,8 @@ class N:
     name: str
     children: list[N] = field(default_factory=list)
     attrs: dict[str, Any] = field(default_factory=dict)
+    #: BT.CPP pre/post conditions (``_skipIf``: code ...), in attribute order.
+    conds: dict[str, str] = field(default_factory=dict)
 
     def iterate(self):
         yield self
@@ -68,7 +70,7 @@ class Doc:
 
     root: N
     subtrees: dict[str, N] = field(default_factory=dict)
-    blackboard: dict[str, int] = field(default_factory=dict)
+    blackboard: dict[str, Any] = field(default_factory=dict)
     #: Blackboard keys compared after every step (default: the initial ones).
     watch: list[str] = field(default_factory=list)
 
@@ -149,12 +151,17 @@ def _xml_node(node: N, indent: int, out: list[str]) -> None:
     kind = node.kind
     attrs = dict(node.attrs)
     if kind == "Q":
-        tag = leaf_id(attrs.pop("script"))
+        tag = leaf_id(attrs.pop("script"), attrs.pop("sync", False))
     elif kind == "SubTree":
         tag = "SubTree"
         attrs = {"ID": attrs["ID"], "_autoremap": "true"}
+    elif kind.startswith("Switch"):
+        tag = kind
+        attrs = {"variable": "{" + attrs["variable"] + "}",
+                 **{f"case_{i + 1}": case for i, case in enumerate(attrs["cases"])}}
     else:
         tag = kind
+    attrs.update(node.conds)
     text = " ".join([f'name="{node.name}"'] + [f'{k}="{_xml_attr(v)}"' for k, v in attrs.items()])
     if not node.children:
         out.append(f"{pad}<{tag} {text}/>")
@@ -177,31 +184,34 @@ def to_xml(doc: Doc) -> str:
     return "\n".join(out) + "\n"
 
 
-def leaf_id(script: str) -> str:
-    """The BT.CPP node ID of a scripted leaf: ``"R R S"`` -> ``Q_RRS``."""
-    return "Q_" + "".join(script.split())
+def leaf_id(script: str, sync: bool = False) -> str:
+    """The BT.CPP node ID of a scripted leaf: ``"R R S"`` -> ``Q_RRS`` (a stateful
+    action); ``sync``: ``"S F"`` -> ``C_SF`` (a condition: ticked every time, never RUNNING)."""
+    return ("C_" if sync else "Q_") + "".join(script.split())
 
 
 def script_of(node_id: str) -> str | None:
     """``Q_RRS`` -> ``"R R S"``; None for any other ID."""
-    body = node_id[2:] if node_id.startswith("Q_") else ""
+    body = node_id[2:] if node_id[:2] in ("Q_", "C_") else ""
+    if node_id.startswith("C_") and "R" in body:
+        return None
     return " ".join(body) if body and set(body) <= set(LETTERS) else None
 
 
-def scripts_in(doc: Doc, xml: str | None = None) -> set[str]:
-    """The scripts of the tree's scripted leaves (also those only named in ``xml``)."""
-    scripts = {leaf.attrs["script"] for leaf in doc.leaves()}
+def leaf_ids(doc: Doc, xml: str | None = None) -> set[str]:
+    """The IDs of the tree's scripted leaves (also those only named in ``xml``)."""
+    ids = {leaf_id(leaf.attrs["script"], leaf.attrs.get("sync", False)) for leaf in doc.leaves()}
     if xml is not None:
-        scripts |= {" ".join(body) for body in re.findall(r"<Q_([RSF]+)\b", xml)}
-    return scripts
+        ids |= set(re.findall(r"<([QC]_[RSF]+)\b", xml))
+    return ids
 
 
 def library(doc: Doc, xml: str | None = None) -> dict[str, Any]:
     """The node library (bt_ros.btcpp.library format) that makes each scripted leaf ID a
     ``status_queue``: ``{nodes: {Q_RRS: {kind: status_queue, queue: [RUNNING, ...]}}}``."""
     return {"nodes": {
-        leaf_id(script): {"kind": "status_queue", "queue": [LETTERS[c] for c in script.split()]}
-        for script in sorted(scripts_in(doc, xml))
+        node_id: {"kind": "status_queue", "queue": [LETTERS[c] for c in node_id[2:]]}
+        for node_id in sorted(leaf_ids(doc, xml))
     }}
 
 
@@ -215,7 +225,31 @@ def _has_kind(kind: str) -> bool:
     return default_registry().get(kind) is not None
 
 
+#: BT.CPP's pre/post-condition attributes and bt_ros's ``pre_post`` fields.
+CONDITIONS = {"_failureIf": "failure_if", "_successIf": "success_if", "_skipIf": "skip_if",
+              "_while": "while"}
+POST_SCRIPTS = {"_onSuccess": "on_success", "_onFailure": "on_failure", "_post": "post",
+                "_onHalted": "on_halted"}
+
+
+def _steps(code: str) -> list[dict[str, str]]:
+    return [{key: expr} for key, expr in assignments_of(code)]
+
+
 def _yaml_node(node: N, btcpp: bool) -> dict[str, Any]:
+    inner = _yaml_plain(node, btcpp)
+    if not node.conds:
+        return inner
+    wrapper: dict[str, Any] = {"name": f"{node.name}__pp"}
+    for attr, code in node.conds.items():
+        if attr in CONDITIONS:
+            wrapper[CONDITIONS[attr]] = expression_of(code)
+        else:
+            wrapper[POST_SCRIPTS[attr]] = _steps(code)
+    return {"pre_post": {**wrapper, "child": inner}}
+
+
+def _yaml_plain(node: N, btcpp: bool) -> dict[str, Any]:
     kind, a, name = node.kind, node.attrs, node.name
     kids = [_yaml_node(c, btcpp) for c in node.children]
     timing = {"btcpp": True} if btcpp else {}
@@ -230,6 +264,13 @@ def _yaml_node(node: N, btcpp: bool) -> dict[str, Any]:
         return {"sequence_with_memory": {"name": name, **timing, "children": kids}}
     if kind in simple:
         return {simple[kind]: {"name": name, "children": kids}}
+    if kind in ("IfThenElse", "WhileDoElse"):
+        return {"if_then_else" if kind == "IfThenElse" else "while_do_else": {"name": name, "children": kids}}
+    if kind.startswith("Switch"):
+        return {"switch": {"name": name, "variable": a["variable"], "cases": list(a["cases"]), "children": kids}}
+    if kind == "Precondition":
+        return {"precondition": {"name": name, "if": expression_of(a["if"]), "else": a["else"],
+                                 **timing, "child": kids[0]}}
     if kind == "Parallel":
         return {"parallel": {"name": name, "success_threshold": a["success_count"],
                              "failure_threshold": a["failure_count"], "children": kids}}
@@ -257,6 +298,8 @@ def _yaml_node(node: N, btcpp: bool) -> dict[str, Any]:
         return {"always_failure": {"name": name}}
     if kind == "Q":
         return {"status_queue": {"name": name, "queue": [LETTERS[c] for c in a["script"].split()]}}
+    if kind == "Script" and _has_kind("script"):
+        return {"script": {"name": name, "steps": _steps(a["code"])}}
     if kind == "Script":
         # one set per statement, in order: later statements see earlier results
         sets = [{"set": {"name": f"{name}_{i}", "values": {key: expr}}}
@@ -298,8 +341,9 @@ KEYS = ("n", "m")
 
 
 class _Gen:
-    def __init__(self, rng: random.Random, scripts: bool, subtrees: bool) -> None:
+    def __init__(self, rng: random.Random, scripts: bool, subtrees: bool, extra: bool = False) -> None:
         self.rng = rng
+        self.extra = extra
         self.count = 0
         self.scripts = scripts
         self.subtrees_allowed = subtrees
@@ -312,22 +356,34 @@ class _Gen:
     def leaf(self) -> N:
         r = self.rng.random()
         if self.scripts and r < 0.12:
-            code = "; ".join(
-                f"{key} := {key} {self.rng.choice('+-*')} {self.rng.randint(1, 3)}"
-                for key in (self.rng.choice(KEYS) for _ in range(self.rng.randint(1, 2))))
-            return N("Script", self.name("s"), attrs={"code": code})
+            return N("Script", self.name("s"), attrs={"code": self.script()})
         if self.scripts and r < 0.22:
-            code = f"{self.rng.choice(KEYS)} {self.rng.choice(['<', '>=', '==', '!='])} {self.rng.randint(0, 4)}"
-            if self.rng.random() < 0.3:
-                code = f"!({code}) || {self.rng.choice(KEYS)} > 1"
-            return N("ScriptCondition", self.name("c"), attrs={"code": code})
+            return N("ScriptCondition", self.name("c"), attrs={"code": self.condition()})
         if r < 0.27:
             return N(self.rng.choice(["AlwaysSuccess", "AlwaysFailure"]), self.name("k"))
         length = self.rng.randint(1, 4)
         script = " ".join(self.rng.choice("SFRRS") for _ in range(length))
         return N("Q", self.name("a"), attrs={"script": script})
 
+    def script(self) -> str:
+        return "; ".join(
+            f"{key} := {key} {self.rng.choice('+-*')} {self.rng.randint(1, 3)}"
+            for key in (self.rng.choice(KEYS) for _ in range(self.rng.randint(1, 2))))
+
+    def condition(self) -> str:
+        code = f"{self.rng.choice(KEYS)} {self.rng.choice(['<', '>=', '==', '!='])} {self.rng.randint(0, 4)}"
+        if self.rng.random() < 0.3:
+            code = f"!({code}) || {self.rng.choice(KEYS)} > 1"
+        return code
+
     def node(self, depth: int) -> N:
+        node = self._node(depth)
+        if self.extra and node.kind != "SubTree" and self.rng.random() < 0.15:
+            for attr in self.rng.sample(sorted(CONDITIONS) + sorted(POST_SCRIPTS), self.rng.randint(1, 2)):
+                node.conds[attr] = self.condition() if attr in CONDITIONS else self.script()
+        return node
+
+    def _node(self, depth: int) -> N:
         rng = self.rng
         r = rng.random()
         if depth <= 0 or r < 0.3:
@@ -335,8 +391,25 @@ class _Gen:
         if self.subtrees_allowed and r < 0.36 and len(self.subtrees) < 2:
             tree_id = f"T{len(self.subtrees) + 1}"
             self.subtrees[tree_id] = N("AlwaysSuccess", "reserved")  # no nested use of itself
-            self.subtrees[tree_id] = self.node(depth - 1)
+            root = self.node(depth - 1)
+            if root.kind == "Q":  # reported by name: a subtree use would rename a bare leaf root
+                root = N("Sequence", self.name("x"), [root])
+            self.subtrees[tree_id] = root
             return N("SubTree", self.name("t"), attrs={"ID": tree_id})
+        if self.extra and r < 0.42:
+            kind = rng.choice(["IfThenElse", "WhileDoElse", "Switch2", "Switch3"])
+            if kind.startswith("Switch"):
+                cases = [str(c) for c in rng.sample(range(4), int(kind[-1]))]
+                return N(kind, self.name("w"), [self.node(depth - 1) for _ in range(len(cases) + 1)],
+                         {"variable": "mode", "cases": cases})
+            children = [self.node(depth - 1) for _ in range(rng.randint(2, 3))]
+            if children[0].kind == "Q":  # a condition in BT.CPP style: see STALE_ACTIONS
+                children[0].attrs = {"script": " ".join(rng.choice("SF") for _ in range(3)), "sync": True}
+            children[0].conds = {}
+            return N(kind, self.name("i"), children)
+        if self.extra and r < 0.46:
+            return N("Precondition", self.name("q"), [self.node(depth - 1)],
+                     {"if": self.condition(), "else": rng.choice(["FAILURE", "SUCCESS", "RUNNING"])})
         if r < 0.7:
             kind = rng.choice(CONTROLS)
             children = [self.node(depth - 1) for _ in range(rng.randint(1, 4))]
@@ -361,12 +434,27 @@ class _Gen:
         return node
 
 
-def random_tree(seed: int, depth: int = 4, scripts: bool = True, subtrees: bool = True) -> Doc:
-    """A reproducible random tree over the built-in nodes and scripted leaves."""
-    gen = _Gen(random.Random(seed), scripts, subtrees)
+def random_tree(seed: int, depth: int = 4, scripts: bool = True, subtrees: bool = True,
+                extra: bool = False) -> Doc:
+    """A reproducible random tree over the built-in nodes and scripted leaves; ``extra``:
+    also IfThenElse, WhileDoElse, Switch2/3, Precondition and pre/post conditions."""
+    gen = _Gen(random.Random(seed), scripts, subtrees, extra)
     root = gen.node(depth)
-    bb = {key: gen.rng.randint(0, 2) for key in KEYS} if scripts else {}
-    return Doc(root, gen.subtrees, bb)
+    bb: dict[str, Any] = {key: gen.rng.randint(0, 2) for key in KEYS} if scripts else {}
+    if extra:
+        bb["mode"] = str(gen.rng.randint(0, 3))  # BT.CPP's Switch reads a string
+    return Doc(root, gen.subtrees, bb, [key for key in KEYS if key in bb])
+
+
+#: BT.CPP 4.8's StatefulActionNode ticked again while its status is still SUCCESS or
+#: FAILURE (its parent did not reset it) returns that status without running at all.
+#: IfThenElse (two children, the condition failed) and WhileDoElse (the condition,
+#: re-ticked while a branch runs) leave their condition so, so the generator puts a
+#: condition leaf there (``C_...``: a ConditionNode, ticked every time), as BT.CPP trees do.
+#: For the same reason BT.CPP skips the pre-conditions of such a condition child
+#: (``_failureIf`` and the others are checked only on an IDLE node): the generator puts
+#: none there.
+STALE_ACTIONS = ("IfThenElse", "WhileDoElse")
 
 
 #: BT.CPP 4.8's Sleep and Delay cancel their timer on halt, and the cancelled timer's
@@ -376,13 +464,18 @@ def random_tree(seed: int, depth: int = 4, scripts: bool = True, subtrees: bool 
 #: uses neither, and a plan never halts a tree that holds one (the corpus's timers.xml
 #: never halts them).
 RACY_AFTER_HALT = ("Sleep", "Delay")
+#: Nor a tree with ``_onHalted``: BT.CPP's Tree::haltTree() calls haltNode() on the root
+#: and then on every node, so every ``_onHalted`` script runs, running or not, the
+#: root's twice; bt_ros runs it once, for a node that was RUNNING (as BT.CPP does when a
+#: parent halts a child). Halts from parents are compared.
 
 
 def random_plan(seed: int, doc: Doc | None = None, ticks: int = 8) -> list[str]:
     """Mostly ticks, sometimes a halt of the whole tree in between."""
     rng = random.Random(seed * 7919 + 1)
     plan = ["tick"] * ticks
-    racy = doc is not None and any(n.kind in RACY_AFTER_HALT for n in doc.nodes())
+    racy = doc is not None and any(
+        n.kind in RACY_AFTER_HALT or "_onHalted" in n.conds for n in doc.nodes())
     if rng.random() < 0.3 and not racy:
         plan.insert(rng.randint(1, ticks - 1), "halt")
     return plan
@@ -401,6 +494,11 @@ def _btcpp_value(bb: Any, key: str) -> Any:
         return bb.get_string(key)
 
 
+class BtcppRefused(RuntimeError):
+    """BehaviorTree.CPP itself throws on this tree (e.g. 4.8's WhileDoElse whose condition
+    is SKIPPED tries to set itself IDLE): there is nothing to compare with."""
+
+
 def run_btcpp(doc: Doc, plan: list[str], xml: str | None = None) -> list[Step]:
     """Run the plan on BehaviorTree.CPP (behaviortreepy) and record every step; ``xml``:
     the text to load instead of :func:`to_xml` of ``doc`` (its ``Q_`` IDs are registered)."""
@@ -412,7 +510,9 @@ def run_btcpp(doc: Doc, plan: list[str], xml: str | None = None) -> list[Step]:
     halted: list[str] = []
     position: dict[int, int] = {}  # by node uid: one queue per instance, as in bt_ros
 
-    def register(script: list[str]) -> None:
+    def register(node_id: str) -> None:
+        script = list(node_id[2:])
+
         def step(node: Any) -> Any:
             ticked.append(node.name())
             uid = node.uid()
@@ -423,13 +523,19 @@ def run_btcpp(doc: Doc, plan: list[str], xml: str | None = None) -> list[Step]:
         def halt(node: Any) -> None:
             halted.append(node.name())
 
-        factory.register_simple_stateful_action(leaf_id(" ".join(script)), step, step, halt)
+        if node_id.startswith("C_"):
+            factory.register_simple_condition(node_id, step)
+        else:
+            factory.register_simple_stateful_action(node_id, step, step, halt)
 
-    for script in sorted(scripts_in(doc, xml)):
-        register(script.split())
+    for node_id in sorted(leaf_ids(doc, xml)):
+        register(node_id)
     bb = btcpp.Blackboard.create()
     for key, value in doc.blackboard.items():
-        bb.set_int(key, value)
+        if isinstance(value, str):
+            bb.set_string(key, value)
+        else:
+            bb.set_int(key, value)
     tree = factory.create_tree_from_text(xml if xml is not None else to_xml(doc), bb)
     steps = []
     for action in plan:
@@ -439,7 +545,10 @@ def run_btcpp(doc: Doc, plan: list[str], xml: str | None = None) -> list[Step]:
             tree.halt_tree()
             status = "IDLE"
         else:
-            status = tree.tick_exactly_once().name
+            try:
+                status = tree.tick_exactly_once().name
+            except RuntimeError as exc:  # BT.CPP's LogicError/RuntimeError
+                raise BtcppRefused(f"BT.CPP 4.8 throws at step {len(steps) + 1}: {exc}") from None
         root_bb = tree.root_blackboard()
         values = {key: _btcpp_value(root_bb, key) for key in doc.watched()}
         steps.append(Step(status, list(ticked), list(halted), values))
@@ -476,8 +585,8 @@ def run_bt_ros_tree(tree: Tree, doc: Doc, plan: list[str]) -> list[Step]:
             else:
                 status = tree.tick().name
         data = tree.blackboard.data
-        values = {key: float(data[key]) if isinstance(data.get(key), (int, float)) else data.get(key)
-                  for key in doc.watched()}
+        values = {key: float(data[key]) if isinstance(data.get(key), (int, float))
+                  and not isinstance(data.get(key), bool) else data.get(key) for key in doc.watched()}
         steps.append(Step(status, list(ticked), list(halted), values))
     return steps
 
@@ -561,7 +670,7 @@ def from_xml(xml: str) -> Doc:
             attrs[key] = int(value) if key in _INT_PORTS else value
         script = script_of(tag)
         if script is not None:
-            return N("Q", name, attrs={"script": script})
+            return N("Q", name, attrs={"script": script, "sync": tag.startswith("C_")})
         if tag not in _KNOWN:
             raise Unsupported(f"node ID {tag} needs the XML importer")
         if tag == "SubTree":

@@ -152,8 +152,6 @@ def _load_xml(xml: str, doc: d.Doc, tmp_path):
         raise
 
 
-@pytest.mark.xfail(strict=True, reason="bt_ros.btcpp.importer does not set 'btcpp: true' yet on "
-                   "repeat, retry, sequence_with_memory and precondition (BehaviorTree.CPP's timing)")
 def test_the_xml_importer_gives_every_kind_with_a_btcpp_option_behaviortree_cpp_timing(tmp_path):
     xml = ('<root BTCPP_format="4"><BehaviorTree ID="M"><SequenceWithMemory><Repeat num_cycles="2">'
            '<RetryUntilSuccessful num_attempts="2"><Precondition if="true" else="FAILURE"><AlwaysSuccess/>'
@@ -166,11 +164,6 @@ def test_the_xml_importer_gives_every_kind_with_a_btcpp_option_behaviortree_cpp_
 
 def _xml_case(doc: d.Doc, plan: list[str], xml: str, tmp_path) -> None:
     tree = _load_xml(xml, doc, tmp_path)
-    # What the importer should set (see the xfail above); set here so that the rest of
-    # the import is compared now.
-    for node in tree.nodes:
-        if hasattr(node, "btcpp"):
-            node.btcpp = True  # type: ignore[attr-defined]
     theirs = _btcpp(doc, plan, xml=xml)
     _agree(doc, plan, d.run_bt_ros_tree(tree, doc, plan), theirs)
 
