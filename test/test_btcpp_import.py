@@ -330,6 +330,11 @@ def test_unknown_and_missing_ports_of_builtins():
 def test_a_bad_script_is_reported_at_the_character_inside_the_attribute():
     text, error = _one_error('<BehaviorTree ID="Main"><ScriptCondition code="count == = 0"/></BehaviorTree>')
     assert f"t.xml:{where(text, '= 0')}" in error and "ScriptCondition:" in error
+    # entities count as one character of the script; a line break inside the value moves the line
+    text, error = _one_error('<BehaviorTree ID="Main"><ScriptCondition code="a &amp;&amp; == 1"/></BehaviorTree>')
+    assert f"t.xml:{where(text, '== 1')}" in error
+    text, error = _one_error('<BehaviorTree ID="Main"><Script code="a := 1;\n   b := == 2"/></BehaviorTree>')
+    assert f"t.xml:{where(text, '== 2')}" in error
 
 
 def test_missing_subtree_and_remapping_to_nothing():

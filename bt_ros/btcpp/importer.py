@@ -339,7 +339,7 @@ class _Import:
                 else:
                     value = _steps(translate_script(code, key=key), mark)
             except ScriptError as exc:
-                self.report(file, _inside(mark, exc.offset) if "\n" not in code else mark,
+                self.report(file, el.inside(attr, exc.offset),
                             f"{attr}: {exc.message} (in its script, at character {exc.offset + 1})")
                 ok = False
                 continue
@@ -442,7 +442,7 @@ class _Import:
             try:
                 value = mapping.to_field(port, text)
             except mapping.PortValueError as exc:
-                self.report(file, _inside(el.value_mark(port.name), exc.offset) if port.name in attrs else el.mark,
+                self.report(file, el.inside(port.name, exc.offset) if port.name in attrs else el.mark,
                             exc.message)
                 ok = False
                 continue
@@ -502,7 +502,7 @@ class _Import:
                 return _node_of("check", body, el.mark) if ok[0] else None
             assignments = translate_script(code, key=key)
         except ScriptError as exc:
-            self.report(file, _inside(mark, exc.offset) if "\n" not in code else mark,
+            self.report(file, el.inside("code", exc.offset),
                         f"{node_id}: {exc.message} (in its code, at character {exc.offset + 1})")
             return None
         if not ok[0]:
@@ -535,7 +535,7 @@ class _Import:
         try:
             _put(body, "if", translate_condition(code, key=self._script_keys(scope, file, mark)), el.name_mark("if"), mark)
         except ScriptError as exc:
-            self.report(file, _inside(mark, exc.offset) if "\n" not in code else mark,
+            self.report(file, el.inside("if", exc.offset),
                         f"Precondition: {exc.message} (in its 'if', at character {exc.offset + 1})")
             return None
         if "else" in attrs:
@@ -876,10 +876,6 @@ def _set_name(raw: MarkedDict, name: str, mark: Mark) -> None:
 def _clean_name(name: str) -> str:
     cleaned = "".join("_" if ch in "/[]\n\r\t" else ch for ch in name).strip()
     return cleaned[:100] or "node"
-
-
-def _inside(mark: Mark, offset: int) -> Mark:
-    return Mark(mark.line, mark.column + offset + (1 if mark.style else 0), mark.style)
 
 
 def _typed(text: str, type_name: str) -> Any:

@@ -44,12 +44,13 @@ class XmlProblem(Exception):
 class Element:
     """One XML element: its tag, attributes (in file order) and where each one is."""
 
-    __slots__ = ("tag", "attrs", "mark", "name_marks", "value_marks", "children", "has_text")
+    __slots__ = ("tag", "attrs", "mark", "name_marks", "value_marks", "raw_values", "children", "has_text")
 
     def __init__(self, tag: str, attrs: dict[str, str], mark: Mark) -> None:
         self.tag, self.attrs, self.mark = tag, attrs, mark  # mark: the '<' of the start tag
         self.name_marks: dict[str, Mark] = {}  # each attribute's name
         self.value_marks: dict[str, Mark] = {}  # each value's opening quote (style '"')
+        self.raw_values: dict[str, str] = {}  # values as written, where that differs (entities, line breaks)
         self.children: list[Element] = []
         self.has_text = False  # non-blank character data directly inside
 
@@ -58,6 +59,23 @@ class Element:
 
     def value_mark(self, attr: str) -> Mark:
         return self.value_marks.get(attr, self.name_mark(attr))
+
+    def inside(self, attr: str, offset: int) -> Mark:
+        """The position of character ``offset`` of the attribute's (decoded) value in the file."""
+        mark = self.value_mark(attr)
+        raw = self.raw_values.get(attr)
+        if raw is None:
+            return Mark(mark.line, mark.column + 1 + offset, mark.style)
+        j = 0
+        for _ in range(offset):  # one decoded character: an entity (&amp;) or one written character
+            if j >= len(raw):
+                break
+            end = raw.find(";", j) if raw[j] == "&" else -1
+            j = end + 1 if end >= 0 else j + 1
+        before = raw[:j]
+        if "\n" not in before:
+            return Mark(mark.line, mark.column + 1 + j, mark.style)
+        return Mark(mark.line + before.count("\n"), len(before) - before.rfind("\n"), mark.style)
 
 
 class _Positions:
@@ -180,6 +198,9 @@ def _attribute_marks(element: Element, data: bytes, offset: int, positions: _Pos
         element.name_marks[name] = positions.mark(match.start(1))
         quote = match.start(2) if match.group(2) is not None else match.start(3)
         element.value_marks[name] = positions.mark(quote - 1, '"')
+        raw = match.group(2) if match.group(2) is not None else match.group(3)
+        if b"&" in raw or b"\n" in raw or b"\r" in raw or b"\t" in raw:
+            element.raw_values[name] = raw.decode("utf-8", "replace")
 
 
 def _tag_end(data: bytes, offset: int) -> int:
