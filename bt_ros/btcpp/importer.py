@@ -22,7 +22,6 @@ API: :func:`xml_document` (path or text -> document, diagnostics) for tools, and
 """
 from __future__ import annotations
 
-import ast
 import os
 import re
 import time
@@ -42,7 +41,6 @@ ROOT_CHILDREN = ("BehaviorTree", "include", "TreeNodesModel")
 MAX_INCLUDE_DEPTH = 32
 #: Subtree instances one import may create (each is a renamed copy of a tree).
 MAX_INSTANCES = 2_000
-_CONSTANT_NAMES = frozenset({"true", "false", "null", "True", "False", "None"})
 _MODEL_PORTS = {"input_port": "input", "output_port": "output", "inout_port": "inout"}
 
 Report = Callable[[str, Mark, str, str], None]
@@ -898,23 +896,6 @@ def _copy(value: Any) -> Any:
     if isinstance(value, list):
         return [_copy(v) for v in value]
     return value
-
-
-def rename(expression: str, resolve: Callable[[str], str | None]) -> str:
-    """``expression`` (bt_ros syntax) with every blackboard name replaced by ``resolve``'s."""
-    try:
-        tree = ast.parse(expression, mode="eval")
-    except (SyntaxError, ValueError, RecursionError, MemoryError):
-        return expression  # the loader reports it, positioned
-    calls = {id(n.func) for n in ast.walk(tree) if isinstance(n, ast.Call)}
-    changed = False
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Name) and id(node) not in calls and node.id not in _CONSTANT_NAMES:
-            new = resolve(node.id)
-            if new is not None and new != node.id:
-                node.id = new
-                changed = True
-    return ast.unparse(tree) if changed else expression
 
 
 # -- entry points ------------------------------------------------------------------------

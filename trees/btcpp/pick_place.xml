@@ -13,7 +13,7 @@
 
   <BehaviorTree ID="PickAndPlace">
     <Sequence name="pick_and_place">
-      <Script name="reset" code="grasp_tries := 0"/>
+      <Script name="reset" code="grasp_tries := 0; last_grasp := ''"/>
       <IsBatteryAbove name="battery_ok" min_level="0.2"/>
       <RetryUntilSuccessful name="grasp_retry" num_attempts="3">
         <SubTree ID="Grasp" tries="{grasp_tries}" grasp_message="{last_grasp}"/>
