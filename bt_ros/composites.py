@@ -28,7 +28,7 @@ class _Ordered(Control):
     GO_ON: Status = SUCCESS
     #: Resume after a failure or a halt at the child where it stopped (sequence_with_memory).
     KEEP_PLACE = False
-    #: Children SKIPPED in this activation (not counted; all of them: SKIPPED).
+    #: Children SKIPPED in this activation before the RUNNING child (all skipped: SKIPPED).
     n_skipped = 0
 
     def tick(self) -> Status:
@@ -36,10 +36,10 @@ class _Ordered(Control):
         children = self.children
         if self.KEEP_PLACE:
             i = 0 if self.status is go_on else max(self.index, 0)
+            n_skip = self.n_skipped if self.status is RUNNING else 0
         else:
             i = self.index if self.status is RUNNING else 0
-        if self.status is not RUNNING:
-            self.n_skipped = 0
+            n_skip = self.n_skipped if i else 0  # resuming: the skips before the running child
         n = len(children)
         while i < n:
             status = children[i].tick()
@@ -47,13 +47,14 @@ class _Ordered(Control):
                 i += 1
                 continue
             if status is SKIPPED:
-                self.n_skipped += 1
+                n_skip += 1
                 i += 1
                 continue
             self.index = i
+            self.n_skipped = n_skip
             self.status = status
             return status
-        if self.n_skipped == n:
+        if n_skip == n:
             self.index = -1
             return skipped(self)
         self.index = n - 1
