@@ -15,11 +15,12 @@ One tree, two engines, compared tick by tick:
 
 Scripted leaves: ``Q`` with a script such as ``"R R S"`` returns those statuses one per
 tick it receives, then its last one forever, and its position carries over across
-activations, like bt_ros's ``status_queue``. In BT.CPP each one is a StatefulActionNode
-registered through behaviortreepy under its own ID ``Q_<name>`` (on_start and on_running
-both take the next status, on_halted records the halt), so an XML tree names it as
-``<Q_a name="a"/>``; :func:`library_yaml` writes the node library that maps those IDs to
-``status_queue`` leaves for bt_ros's XML import.
+activations, like bt_ros's ``status_queue``. The script is the node ID: in BT.CPP
+``<Q_RRS name="a"/>`` is a StatefulActionNode registered through behaviortreepy (on_start
+and on_running both take the next status, on_halted records the halt), ``<C_SF/>`` a
+ConditionNode (S/F only, ticked every time: what BT.CPP trees put in condition places);
+:func:`library` writes the node library that maps those IDs to ``status_queue`` leaves
+for bt_ros's XML import.
 
 Timers: BT.CPP's Timeout, Delay and Sleep run on wall time, bt_ros's on the clock it is
 given (a ManualClock here, never advanced), so only deadlines that never expire in a
@@ -29,7 +30,12 @@ halted there (see :data:`RACY_AFTER_HALT`).
 
 What is *not* compared, because it is a documented bt_ros choice (README "Semantics"):
 the statuses of finished nodes (BT.CPP resets them to IDLE, bt_ros keeps the last
-result); nothing else is normalized.
+result); nothing else is normalized. bt_ros's own timing of repeat, retry,
+sequence_with_memory and precondition is compared with BT.CPP on trees without them;
+with ``btcpp: true`` (what the XML import sets) on every tree. What the generator stays
+away from, because BT.CPP 4.8 itself misbehaves there, is named where it is avoided:
+:data:`STALE_ACTIONS`, :data:`RACY_AFTER_HALT` (and ``_onHalted`` under a tree-wide
+halt), :class:`BtcppRefused`.
 """
 from __future__ import annotations
 
@@ -109,7 +115,7 @@ class Step:
 # language is bt_ros.btcpp.script's business; the XML path of the tests goes through it.)
 
 _STATEMENT = re.compile(r"^\s*([A-Za-z_]\w*)\s*:?=\s*(.+?)\s*$")
-_SAFE = re.compile(r"^[\w\s()+\-*<>=!&|]*$")
+_SAFE = re.compile(r"^[\w\s()+\-*<>=!&|']*$")
 
 
 class Unsupported(ValueError):
@@ -634,7 +640,8 @@ def compare(doc: Doc, plan: list[str],
 
 _INT_PORTS = {"success_count", "failure_count", "num_cycles", "num_attempts", "msec", "delay_msec"}
 _KNOWN = set(CONTROLS) | set(DECORATORS) | {"Delay",
-    "AlwaysSuccess", "AlwaysFailure", "Sleep", "Script", "ScriptCondition", "SubTree"}
+    "AlwaysSuccess", "AlwaysFailure", "Sleep", "Script", "ScriptCondition", "SubTree",
+    "IfThenElse", "WhileDoElse", "Precondition", *(f"Switch{n}" for n in range(2, 7))}
 _PLAN = re.compile(r"<!--\s*plan:\s*([a-z\s]+?)\s*-->")
 
 
@@ -662,15 +669,22 @@ def from_xml(xml: str) -> Doc:
         counter[0] += 1
         name = element.get("name") or f"{tag.lower()}{counter[0]}"
         attrs: dict[str, Any] = {}
+        conds: dict[str, str] = {}
         for key, value in element.attrib.items():
             if key == "name":
+                continue
+            if key in CONDITIONS or key in POST_SCRIPTS:
+                conds[key] = value
+                expression_of(value) if key in CONDITIONS else assignments_of(value)
+                if key in POST_SCRIPTS:
+                    watch.extend(k for k, _ in assignments_of(value) if k not in watch)
                 continue
             if key.startswith("_") and not (tag == "SubTree" and key == "_autoremap"):
                 raise Unsupported(f"{tag} {name}: {key} needs the XML importer")
             attrs[key] = int(value) if key in _INT_PORTS else value
         script = script_of(tag)
         if script is not None:
-            return N("Q", name, attrs={"script": script, "sync": tag.startswith("C_")})
+            return N("Q", name, attrs={"script": script, "sync": tag.startswith("C_")}, conds=conds)
         if tag not in _KNOWN:
             raise Unsupported(f"node ID {tag} needs the XML importer")
         if tag == "SubTree":
@@ -685,7 +699,15 @@ def from_xml(xml: str) -> Doc:
         if tag == "Parallel":
             attrs.setdefault("success_count", -1)
             attrs.setdefault("failure_count", 1)
-        return N(tag, name, [convert(child) for child in element], attrs)
+        if tag.startswith("Switch"):
+            variable = attrs.pop("variable")
+            if not (variable.startswith("{") and variable.endswith("}")):
+                raise Unsupported(f"Switch {name}: a literal variable")
+            attrs = {"variable": variable[1:-1],
+                     "cases": [attrs[f"case_{i}"] for i in range(1, int(tag[-1]) + 1)]}
+        if tag == "Precondition":
+            attrs.setdefault("else", "FAILURE")
+        return N(tag, name, [convert(child) for child in element], attrs, conds)
 
     def tree(tree_id: str) -> N:
         children = list(trees[tree_id])

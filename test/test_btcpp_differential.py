@@ -113,7 +113,8 @@ def test_the_corpus_covers_every_built_in_scripts_subtrees_and_conditions():
     text = "".join(open(path, encoding="utf-8").read() for path in CORPUS)
     for tag in (*d.CONTROLS, *d.DECORATORS, "AlwaysSuccess", "AlwaysFailure", "Sleep", "Delay", "Script",
                 "ScriptCondition", "SubTree", "_autoremap", "_skipIf", "_failureIf", "_successIf",
-                "_while", "_onSuccess", "_onFailure", "_post", "plan: "):
+                "_while", "_onSuccess", "_onFailure", "_post", "plan: ", "IfThenElse", "WhileDoElse",
+                "<Switch", "<Precondition", "<C_", 'then_skip="false"', "<RunOnce name=\"init_once\">"):
         assert tag in text, tag
     assert len(CORPUS) >= 15
 
