@@ -291,3 +291,80 @@ def _conditions() -> st.SearchStrategy[str]:
 @given(_conditions())
 def test_random_conditions_evaluate_like_btcpp_script_condition(btcpp, script):
     assert bt_ros_outcome(script) == btcpp.outcome(script), (script, translate_or_error(script))
+
+
+# -- scripts: the same assignments in both engines ---------------------------------------
+
+def bt_ros_script(code: str, keys: list[str]) -> dict[str, Any] | str:
+    data: dict[str, Any] = {"x": 3}
+    try:
+        for key, source in translate_script(code):
+            data[key] = compile_expression(source).evaluate(data)
+    except (ScriptError, EvaluationError):
+        return "error"
+    return {key: data.get(key) for key in keys}
+
+
+def btcpp_script(code: str, keys: list[str]) -> dict[str, Any] | str:
+    import behaviortreepy
+
+    text = code.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;").replace('"', "&quot;")
+    try:
+        tree = behaviortreepy.BehaviorTreeFactory().create_tree_from_text(
+            f'<root BTCPP_format="4"><BehaviorTree ID="M"><Script code="{text}"/></BehaviorTree></root>')
+        board = tree.root_blackboard()
+        board.set_int("x", 3)
+        tree.tick_exactly_once()
+    except RuntimeError:
+        return "error"
+    out: dict[str, Any] = {}
+    for key in keys:
+        try:
+            out[key] = board.get_double(key)
+        except Exception:  # noqa: BLE001 - a text value
+            out[key] = board.get_string(key)
+    return out
+
+
+@needs_btcpp
+@pytest.mark.parametrize("code, keys", [
+    ("a := 7.0; a /= 2", ["a"]),
+    ("x += 1; x *= 3", ["x"]),
+    ("a := 'p'; a += 'q'", ["a"]),
+    ("a := 'p'; a += 1", ["a"]),
+    ("a := x; a = a + 1", ["a"]),
+    ("a := true; a += 1", ["a"]),
+    ("b = 1", ["b"]),
+    ("a := 2; b := a * 2; c := b - a - 1", ["a", "b", "c"]),
+    ("m := x > 2 ? 'big' : 'small'; n := m .. '!'", ["m", "n"]),
+])
+def test_scripts_assign_like_btcpp(code, keys):
+    assert bt_ros_script(code, keys) == btcpp_script(code, keys)
+
+
+@needs_btcpp
+@pytest.mark.parametrize("code, theirs, ours", [
+    # BT.CPP keeps a key's type; bt_ros lets the new value replace the old (README table)
+    ("x /= 2", "error", {"x": 1.5}),
+    ("x := 2.5", "error", {"x": 2.5}),
+    ("a := 1; a = 'txt'", "error", {"a": "txt"}),
+])
+def test_documented_difference_keys_keep_no_type(code, theirs, ours):
+    keys = list(ours)
+    assert btcpp_script(code, keys) == theirs
+    assert bt_ros_script(code, keys) == ours
+
+
+@needs_btcpp
+@pytest.mark.parametrize("script, theirs, ours", [
+    ("'3' == x", "SUCCESS", "FAILURE"),            # BT.CPP converts the string to a number
+    ("0.1 + 0.2 == 0.3", "SUCCESS", "FAILURE"),    # BT.CPP: equal within float epsilon
+    ("1 / 0 > 1", "SUCCESS", "error"),             # BT.CPP: inf; bt_ros: division by zero
+    ("x .. 'a' == '3a'", "SUCCESS", "error"),      # no number-to-text conversion for keys
+    ("2 && 1", "error", "SUCCESS"),                # BT.CPP: only 0/1 are booleans
+    ("0 && nope", "error", "FAILURE"),             # bt_ros stops at the left side
+    ("x", "error", "SUCCESS"),                     # a condition's value: truthiness in bt_ros
+])
+def test_documented_differences_in_conditions(btcpp, script, theirs, ours):
+    assert btcpp.outcome(script) == theirs
+    assert bt_ros_outcome(script) == ours
