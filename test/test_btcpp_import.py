@@ -438,6 +438,16 @@ def test_a_node_library_maps_custom_ids_to_ros_leaves_with_ports(tmp_path):
     assert len(errors) == 4 and all("unknown node ID" in e for e in errors)
 
 
+def test_a_literal_port_is_sent_as_written_never_read_as_a_template():
+    document, problems = xml_document(xml('<BehaviorTree ID="Main"><PublishString topic_name="t" data="${secret}"/>'
+                                          '</BehaviorTree>'))
+    assert not problems
+    assert document["subtrees"]["Main"]["action"]["msg"] == {"data": "$${secret}"}  # bt_ros's escape of ${
+    from bt_ros.templates import compile_template
+
+    assert compile_template("$${secret}").render({}) == "${secret}"
+
+
 def test_custom_node_port_errors_and_tree_nodes_model_checks(tmp_path):
     lib = tmp_path / "nodes.yaml"
     lib.write_text(LIBRARY)

@@ -703,7 +703,12 @@ class _Import:
                     fields[path[0]] = text if is_text else _typed(text, port.type)
                     marks[path[0]] = mark
                 else:
-                    value = "${" + resolved + "}" if resolved is not None else _typed(text, port.type)
+                    if resolved is not None:
+                        value: Any = "${" + resolved + "}"
+                    else:  # a literal stays literal: BT.CPP would send "${x}" as it is written
+                        value = _typed(text, port.type)
+                        if isinstance(value, str):
+                            value = value.replace("${", "$${")
                     container = fields.setdefault(path[0], {})
                     if not isinstance(container, dict):
                         self.report(file, mark, f"{node_id}: the library fixes {path[0]!r} to a value that is "

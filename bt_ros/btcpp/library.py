@@ -55,6 +55,8 @@ PORT_KEYS = ("in", "out", "default", "doc", "type")
 EXPRESSION_FIELDS = ("expr", "success")
 #: Mapping fields an ``in:`` path may go into, per kind ("" = any mapping field of the kind).
 _STORE_KINDS = ("action", "wait_for")
+#: Fields an ``in:`` path may name, the field of the leaf included (messages nest, not that deep).
+MAX_PATH_PARTS = 20
 _PLACEHOLDER = re.compile(r"\{([A-Za-z_][A-Za-z0-9_]*)\}")
 
 Report = Callable[[str, Mark, str], None]
@@ -275,6 +277,10 @@ def _port(node_id: str, kind: str, name: Any, body: Any, container: MarkedDict, 
         if "." in target and spec.type.name != "mapping":
             report(file, body.value_mark("in"), f"node {node_id!r}, port {name!r}: {first!r} is not a mapping, "
                                                 "so it has no fields to fill")
+            return None
+        if len(target.split(".")) > MAX_PATH_PARTS:
+            report(file, body.value_mark("in"), f"node {node_id!r}, port {name!r}: 'in' goes deeper than "
+                                                f"{MAX_PATH_PARTS} fields")
             return None
         if any(not part.isidentifier() for part in target.split(".")):
             report(file, body.value_mark("in"), f"node {node_id!r}, port {name!r}: 'in' is a field or a "
