@@ -7,6 +7,8 @@ What it measures
                  (not ``bind()``);
       * BT.CPP   ``BehaviorTreeFactory().create_tree_from_text(xml)`` on one factory
                  that has the scripted leaf registered (registering is set-up, not load).
+      * libyaml events   only pulling the YAML text's events from PyYAML's C parser:
+                 the floor under any loader built on it (``--no-events`` leaves it out).
     With ``--compare DIR`` a second bt_ros checkout (e.g. an older commit, through
     ``git worktree add``) is timed in a worker subprocess, interleaved with the others,
     so before/after come from the same run.
@@ -26,7 +28,9 @@ Method
     ``--reps`` rounds; each round times one load per engine, the engine that starts
     rotating. ``gc.collect()`` runs before each timed load and the built tree is freed
     after the timer stops (freeing is not counted). GC stays on during the load, as in
-    a real load. Reported: median seconds per load, µs per node and the ratio
+    a real load. Times are CPU time of the loading process by default (``--clock wall``
+    for elapsed time): on a shared machine elapsed time also counts other processes.
+    Reported: median seconds per load, µs per node and the ratio
     bt_ros / BT.CPP (the target is at most 3 at 10,000 nodes).
 
 Run (from the repository root; bt_ros is imported from this checkout):
@@ -58,6 +62,11 @@ MIXES = ("plain", "scripts", "mixed")
 LEAVES = {"plain": ("ok", "queue"), "scripts": ("set", "check"), "mixed": ("ok", "set", "queue", "check")}
 COMPOSITES = ("sequence", "fallback", "parallel")
 GROUPS_PER_BLOCK = 20
+EVENTS = "libyaml events"
+#: What a load's time is measured with: CPU time of this process (steady on a shared,
+#: busy machine, where wall time also counts the time other processes ran) or wall time.
+CLOCKS = {"cpu": time.process_time, "wall": time.perf_counter}
+CLOCK = "cpu"
 
 
 # --------------------------------------------------------------------------------------
@@ -148,11 +157,34 @@ class BtRos:
 
     def time_load(self, text: str) -> float:
         gc.collect()
-        start = time.perf_counter()
+        start = CLOCKS[CLOCK]()
         tree = self.load_string(text)
-        elapsed = time.perf_counter() - start
+        elapsed = CLOCKS[CLOCK]() - start
         del tree
         return elapsed
+
+
+class YamlEvents:
+    """Only pulling every event of the YAML text from libyaml (PyYAML's CParser): the
+    floor under any loader built on it, since each event becomes a Python object."""
+
+    def __init__(self) -> None:
+        from yaml._yaml import CParser
+        from yaml.events import StreamEndEvent
+
+        self.parser, self.end = CParser, StreamEndEvent
+
+    def check(self, tree: TreeText) -> None:
+        self.time_load(tree.yaml)
+
+    def time_load(self, text: str) -> float:
+        gc.collect()
+        start = CLOCKS[CLOCK]()
+        get_event = self.parser(text).get_event
+        end = self.end
+        while type(get_event()) is not end:
+            pass
+        return CLOCKS[CLOCK]() - start
 
 
 class BtCpp:
@@ -169,9 +201,9 @@ class BtCpp:
 
     def time_load(self, text: str) -> float:
         gc.collect()
-        start = time.perf_counter()
+        start = CLOCKS[CLOCK]()
         tree = self.factory.create_tree_from_text(text)
-        elapsed = time.perf_counter() - start
+        elapsed = CLOCKS[CLOCK]() - start
         del tree
         return elapsed
 
@@ -182,7 +214,7 @@ class Worker:
     def __init__(self, root: str) -> None:
         self.root = os.path.realpath(root)
         self.proc = subprocess.Popen(
-            [sys.executable, str(HERE / "bench_loading.py"), "--worker", self.root],
+            [sys.executable, str(HERE / "bench_loading.py"), "--clock", CLOCK, "--worker", self.root],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=self.root)
 
     def _ask(self, request: dict[str, Any]) -> Any:
@@ -265,9 +297,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--same-exprs", action="store_true", help="repeat one expression text instead of distinct ones")
     parser.add_argument("--compare", metavar="DIR", help="also time bt_ros from this checkout (worker process)")
     parser.add_argument("--no-btcpp", action="store_true", help="leave BehaviorTree.CPP out")
+    parser.add_argument("--no-events", action="store_true", help="leave out the libyaml events floor")
     parser.add_argument("--profile", metavar="MIX", help="cProfile one bt_ros load of MIX at the largest size, then exit")
+    parser.add_argument("--clock", choices=sorted(CLOCKS), default="cpu",
+                        help="cpu: the process's CPU time (default; steady on a busy machine); wall: elapsed time")
     parser.add_argument("--worker", metavar="ROOT", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    global CLOCK
+    CLOCK = args.clock
     if args.worker:
         worker_main(args.worker)
         return 0
@@ -292,6 +329,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.compare:
         worker = Worker(args.compare)
         engines["bt_ros (compare)"] = worker
+    if not args.no_events:
+        try:
+            engines[EVENTS] = YamlEvents()
+        except ImportError:
+            notes.append("PyYAML has no C parser here (libyaml): the events floor is left out")
     if not args.no_btcpp:
         try:
             engines["BT.CPP"] = BtCpp()
@@ -305,7 +347,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception:  # noqa: BLE001 - not installed
         pass
     print(f"Python {platform.python_implementation()} {platform.python_version()} | CPU: {cpu_model()} "
-          f"({os.cpu_count()} cores) | {versions} | {args.reps} interleaved rounds, medians | GC on"
+          f"({os.cpu_count()} cores) | {versions} | {args.reps} interleaved rounds, medians | {CLOCK} time | GC on"
           + (f" | compare: {args.compare}" if args.compare else "") + (" | same expressions" if args.same_exprs else ""))
     print()
     cols = list(engines)
