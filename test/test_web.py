@@ -389,6 +389,10 @@ def test_fleet_lists_executors_of_two_namespaces_and_marks_a_stopped_one_gone(we
         wait_until(page, lambda: listed(page).get(names[1]) == "no", 15, "the stopped executor marked gone")
         assert listed(page).get(names[0]) == "yes"
         assert page.locator(f"#executors li[data-name='{names[1]}'] .badge").inner_text() == "gone"
+        # Killed, it cannot say goodbye: DDS keeps its topic until the lease runs out, but its
+        # /diagnostics stop, and the list says so within SILENT_AFTER (3.5 s).
+        a.stop(signal.SIGKILL)
+        wait_until(page, lambda: badges()[names[0]] == "silent", 10, "the killed executor marked silent")
     finally:
         for ex in (a, b):
             if ex.proc.poll() is None:

@@ -158,3 +158,37 @@ def test_replay_endpoints_answer_from_the_recording_and_refuse_bad_queries(tmp_p
     not_a_recording.write_text("hello")
     with pytest.raises(ValueError, match="not a bt_ros recording"):
         ReplayApi.open(str(not_a_recording))
+
+
+def test_first_line_says_when_the_view_is_reachable_from_elsewhere():
+    from bt_ros.web.server import first_line
+
+    local = make_server("127.0.0.1", 0, Hub(), {}, {})
+    other = make_server("127.0.0.2", 0, Hub(), {}, {})  # not "this machine only" as far as the view knows
+    try:
+        assert first_line(local, "127.0.0.1", "live view").startswith("bt_ros web: live view at http://127.0.0.1:")
+        line = first_line(other, "127.0.0.2", "live view")
+        assert line.startswith("bt_ros web: listening on 127.0.0.2:") and "reachable from other machines" in line
+        assert other.open_host and not local.open_host
+    finally:
+        local.server_close()
+        other.server_close()
+
+
+def test_bt_ros_web_refuses_a_busy_port_and_a_file_that_is_not_a_recording(tmp_path, capsys):
+    from bt_ros.cli import main
+
+    busy = make_server("127.0.0.1", 0, Hub(), {}, {})
+    try:
+        port = str(busy.server_address[1])
+        assert main(["web", "--port", port]) == 2
+        assert f"cannot listen on 127.0.0.1:{port}" in capsys.readouterr().err
+    finally:
+        busy.server_close()
+    junk = tmp_path / "notes.txt"
+    junk.write_text("<script>alert(1)</script>\n")
+    assert main(["web", "--replay", str(junk), "--port", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "not a bt_ros recording" in err and "alert" not in err, err  # a foreign file's content is never echoed
+    assert main(["web", "--replay", str(tmp_path / "missing.btrec"), "--port", "0"]) == 2
+    assert "no such file" in capsys.readouterr().err

@@ -439,10 +439,10 @@
       const top = el("div");
       top.appendChild(el("span", { class: "name" }, str(f.name)));
       top.appendChild(document.createTextNode(" "));
-      const badge = f.present ? (f.silent ? "silent" : str(f.status)) : "gone";
+      const badge = f.present ? (f.silent ? "silent" : str(f.status)) : (f.gone_at ? "gone" : "not seen yet");
       top.appendChild(el("span", { class: "badge " + badge }, badge));
       li.appendChild(top);
-      li.appendChild(el("div", { class: "sub" }, (f.present ? str(f.state) + "  " : "gone  ") + cut(str(f.tree_file), 80)));
+      li.appendChild(el("div", { class: "sub" }, (f.present ? str(f.state) + "  " : badge + "  ") + cut(str(f.tree_file), 80)));
       li.addEventListener("click", () => select(str(f.name)));
       ul.appendChild(li);
     }
