@@ -368,3 +368,19 @@ def test_documented_difference_keys_keep_no_type(code, theirs, ours):
 def test_documented_differences_in_conditions(btcpp, script, theirs, ours):
     assert btcpp.outcome(script) == theirs
     assert bt_ros_outcome(script) == ours
+
+
+# -- untrusted input: any text gives a translation or a ScriptError ------------------------
+
+@settings(max_examples=200, deadline=None)
+@given(st.text(alphabet="xy@_ 1.5e0xF'\"+-*/=:!<>&|^~?();.\n\\é#", max_size=40))
+def test_any_text_translates_or_raises_script_error_with_an_offset_inside_it(text):
+    for translate in (translate_condition, translate_script):
+        try:
+            translated = translate(text)
+        except ScriptError as exc:
+            assert 0 <= exc.offset <= len(text)
+        else:
+            sources = [translated] if isinstance(translated, str) else [source for _, source in translated]
+            for source in sources:
+                compile_expression(source)  # what is returned always loads
