@@ -23,7 +23,7 @@ from bt_ros.recording.store import Store, StoreError, check_path
 class Recorded:
     """A tree ticked on a manual clock with a Recorder, as the executor drives one."""
 
-    def __init__(self, text: str, path: str, dt: float = 0.1, **store_options) -> None:
+    def __init__(self, text: str, path: str, dt: float = 0.1, pace: bool = True, **store_options) -> None:
         self.tree = load_string(textwrap.dedent(text), filename="t.yaml")
         self.clock = ManualClock(100.0)
         self.tree.bind(clock=self.clock)
@@ -32,6 +32,8 @@ class Recorded:
         self.recorder = Recorder(self.store, self.clock)
         self.recorder.tree_installed(self.tree, "t.yaml")
         self.dt = dt
+        #: Wait for the writer when it is behind (ticks here come faster than any robot's).
+        self.pace = pace
         self.snapshots: list[tuple[float, dict]] = []
 
     def tick(self, n: int = 1, stop_when_done: bool = False):
@@ -41,6 +43,9 @@ class Recorded:
             status = self.tree.tick()
             self.recorder.ticked(self.tree, status)
             self.snapshots.append((self.clock(), self.tree.snapshot()))
+            deadline = time.monotonic() + 5
+            while self.pace and len(self.store.queue) > 256 and time.monotonic() < deadline:
+                time.sleep(0.001)
             if stop_when_done and status is not RUNNING:
                 break
         return status
@@ -243,7 +248,7 @@ def test_rotation_keeps_the_two_files_under_the_limit(tmp_path):
     run = Recorded(BUSY, path, max_mb=0.2)
     run.tick(3000)
     rec = run.close()
-    assert run.store.rotations >= 1
+    assert run.store.rotations >= 1 and run.store.dropped == 0
     assert os.path.getsize(path) < 0.2e6 and os.path.getsize(path + ".1") < 0.2e6 * 0.75
     # the new file starts mid-run, from the state the old one ended with
     t0, t1 = rec.span()
@@ -260,7 +265,7 @@ def test_rotation_keeps_the_two_files_under_the_limit(tmp_path):
 
 def test_a_full_queue_drops_counts_and_resynchronises_without_blocking(tmp_path):
     path = str(tmp_path / "q.btrec")
-    run = Recorded(BUSY, path, queue_size=4)
+    run = Recorded(BUSY, path, pace=False, queue_size=4)
     run.tick(2)
     time.sleep(0.7)  # a commit: the next write needs the file's lock again
     blocker = sqlite3.connect(path, timeout=5, check_same_thread=False)

@@ -26,8 +26,9 @@ from bt_ros.recording.store import REMOVED, Store
 from bt_ros.status import FAILURE, IDLE, RUNNING, Status
 from bt_ros.tree import Tree
 
-#: Nodes whose ``details()`` is read per tick (round robin).
-DETAILS_PER_TICK = 8
+#: ``details()`` of this many nodes (round robin) every DETAILS_EVERY ticks.
+DETAILS_PER_TICK = 4
+DETAILS_EVERY = 4
 #: Seconds the last step may wait for room in the queue when the executor shuts down.
 CLOSE_WAIT = 2.0
 _MISSING = object()
@@ -51,6 +52,7 @@ class Recorder:
         self._extras: list[tuple[Node, dict[str, Any]]] = []
         self._details: list[tuple[Node, Any]] = []
         self._details_at = 0
+        self._polls = 0
 
     # -- observer hooks -----------------------------------------------------------
     def tree_installed(self, tree: Tree, path: str) -> None:
@@ -119,21 +121,25 @@ class Recorder:
             return
         codes = self._codes.copy()
         self._codes.clear()
-        failures = self._reasons.copy()
-        self._reasons.clear()
-        if self._lost:
+        failures: list[str | None] | None = None
+        if self._reasons:
+            failures = [r if r is None else str(r) for r in self._reasons]
+            self._reasons.clear()
+        full = self._lost > 0
+        if full:
             kind = RESYNC
             shown = tree.statuses()  # a walk of the whole tree, once after losing steps
             codes = [int(n.status) | (4 if shown[n.path] is not IDLE or n.status is IDLE else 0) for n in tree.nodes]
-            failures = []
+            failures = None
             notes = [(DROPPED, "", self._lost), *notes]
             self._bb_rev = -1
             self._bb_prev = {}
-        self._blackboard(tree, notes)
-        self._watch(notes, full=bool(self._lost))
-        item = ("step", self.clock(), tree.tick_count, kind, codes,
-                [r if r is None else str(r) for r in failures] if failures else None, notes)
-        if self.store.put(item, wait):
+        if tree.blackboard.revision != self._bb_rev:
+            self._blackboard(tree, notes)
+        self._polls += 1
+        if self._machines or self._extras or full or (self._details and self._polls % DETAILS_EVERY == 0):
+            self._watch(notes, full)
+        if self.store.put(("step", self.clock(), tree.tick_count, kind, codes, failures, notes), wait):
             self._lost = 0
         else:
             self._lost += 1
@@ -169,7 +175,7 @@ class Recorder:
                 notes.append((EXTRA, node.path, extra))
                 self._extras[j] = (node, extra)
         details = self._details
-        if details:
+        if details and (full or self._polls % DETAILS_EVERY == 0):
             n = len(details) if full else min(DETAILS_PER_TICK, len(details))
             for _ in range(n):
                 j = self._details_at = (self._details_at + 1) % len(details)

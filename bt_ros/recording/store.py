@@ -1,8 +1,9 @@
 """Writing a recording: a background thread drains a bounded queue into SQLite.
 
-The executor's thread only puts items on the queue (``put`` never waits: when the
-queue is full the item is dropped and counted, and the recorder follows up with a
-full resynchronisation and a "dropped" note). The writer thread batches items into
+The executor's thread only appends items to a deque (``put`` never waits and takes no
+lock: a deque's append is atomic; when the queue is full the item is dropped and
+counted, and the recorder follows up with a full resynchronisation and a "dropped"
+note). The writer polls it (``POLL_PERIOD``), so the tick wakes nobody. The writer thread batches items into
 one transaction per ``COMMIT_PERIOD``, keeps a :class:`~bt_ros.recording.mirror.Mirror`
 of each tree to write keyframes, and rotates the file (FILE -> FILE.1, the older
 FILE.1 deleted) when it passes half of ``max_mb`` or lasts ``max_age_s``, so the two
@@ -13,11 +14,11 @@ from __future__ import annotations
 import json
 import logging
 import os
-import queue
 import sqlite3
 import stat
 import threading
 import time
+from collections import deque
 from typing import Any
 
 from bt_ros.bounds import expanded_items
@@ -38,9 +39,13 @@ from bt_ros.tree import _jsonable
 #: Seconds between commits (what a crash can lose), and items at most per commit.
 COMMIT_PERIOD = 0.5
 COMMIT_ITEMS = 256
-#: A keyframe after this many events or steps since the last one (bounds a seek's replay).
-KEYFRAME_EVENTS = 20_000
-KEYFRAME_STEPS = 500
+#: A keyframe after this many events or steps since the last one (bounds a seek's replay:
+#: ~0.2 s of Python at most; a 1000-node tree that runs every node at 100 Hz gets one
+#: every 2 s).
+KEYFRAME_EVENTS = 200_000
+KEYFRAME_STEPS = 2000
+#: Seconds the writer sleeps when the queue is empty.
+POLL_PERIOD = 0.05
 #: Items the queue holds before ``put`` drops (about 20 s of a 100 Hz tree).
 QUEUE_SIZE = 2048
 #: A blackboard value is recorded as JSON of at most this many characters / items.
@@ -120,7 +125,8 @@ class Store:
         self.max_age_s = float(max_age_s)
         self.meta = dict(meta or {})
         self.log = logger if logger is not None else logging.getLogger("bt_ros.recording")
-        self.queue: queue.Queue[Any] = queue.Queue(maxsize=queue_size)
+        self.queue: deque[Any] = deque()
+        self.queue_size = queue_size
         self.dropped = 0  # items put() refused (counted in the executor's thread)
         self.failed = ""  # why the writer stopped, when it did
         self.rotations = 0
@@ -144,25 +150,20 @@ class Store:
         ``wait`` > 0 only when closing: the tick never waits."""
         if self.failed:
             return False
-        try:
-            if wait > 0:
-                self.queue.put(item, timeout=wait)
-            else:
-                self.queue.put_nowait(item)
-            return True
-        except queue.Full:
-            self.dropped += 1
-            return False
+        if len(self.queue) >= self.queue_size:
+            deadline = time.monotonic() + wait
+            while len(self.queue) >= self.queue_size and time.monotonic() < deadline and self._thread.is_alive():
+                time.sleep(0.005)
+            if len(self.queue) >= self.queue_size:
+                self.dropped += 1
+                return False
+        self.queue.append(item)
+        return True
 
     def close(self, timeout: float = 5.0) -> None:
         """Write what is queued, then close the file (bounded by ``timeout``)."""
         deadline = time.monotonic() + timeout
-        while self._thread.is_alive() and time.monotonic() < deadline:
-            try:
-                self.queue.put(("close",), timeout=0.1)
-                break
-            except queue.Full:
-                continue
+        self.queue.append(("close",))  # past the limit: the one item that is never dropped
         self._thread.join(max(0.0, deadline - time.monotonic()))
         if self._thread.is_alive():
             self.log.error(f"recording {self.path}: the writer did not finish within {timeout:g} s")
@@ -184,14 +185,16 @@ class Store:
         try:
             while True:
                 try:
-                    item = self.queue.get(timeout=COMMIT_PERIOD)
-                except queue.Empty:
+                    item = self.queue.popleft()
+                except IndexError:
                     item = None
+                    time.sleep(POLL_PERIOD)
                 if item is not None and item[0] == "close":
                     break
                 if item is not None:
                     self._write(item)
                     self._uncommitted += 1
+                    time.sleep(0)  # let the executor's thread have the GIL between items
                 now = time.monotonic()
                 # Also after many items: the size limit is checked at commits.
                 if now - last_commit >= COMMIT_PERIOD or self._uncommitted >= COMMIT_ITEMS:
@@ -209,11 +212,7 @@ class Store:
             self._drain()
 
     def _drain(self) -> None:
-        while True:
-            try:
-                self.queue.get_nowait()
-            except queue.Empty:
-                return
+        self.queue.clear()
 
     def _commit(self) -> None:
         self._uncommitted = 0
