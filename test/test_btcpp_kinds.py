@@ -375,3 +375,21 @@ def test_pre_post_writes_are_known_to_the_loader():
     assert not tree.warnings
     tree.bind()
     assert tree.tick().name == "SUCCESS" and tree.blackboard.data == {"n": 1}
+
+
+@pytest.mark.parametrize("text, details", [
+    ('{switch: {variable: mode, cases: [dock, 2], children: [{always_success: {}}, {always_success: {}}, '
+     '{always_failure: {}}]}}', "mode: 'dock', 2, default"),
+    ("{if_then_else: [{always_success: {}}, {always_success: {}}]}", ""),
+    ("{while_do_else: [{always_success: {}}, {always_success: {}}, {always_failure: {}}]}", ""),
+    ("{keep_running_until_failure: {child: {always_failure: {}}}}", ""),
+    ('{precondition: {if: "mode == 1", else: SKIPPED, child: {always_success: {}}}}', "if mode == 1, else SKIPPED"),
+    ('{pre_post: {while: "mode", on_halted: [{h: "1"}], post: [{n: "2"}, {m: "n"}], child: {always_success: {}}}}',
+     "while mode; post: n = 2; m = n; on_halted: h = 1"),
+    ('{script: {steps: [{a: "1"}, {b: true}]}}', "a = 1; b = True"),
+])
+def test_each_new_kind_loads_from_yaml_and_describes_itself(text, details):
+    tree = load_string(f"blackboard: {{mode: 1}}\nroot: {text}\n")
+    assert tree.root.details() == details
+    tree.bind()
+    assert tree.tick() in (Status.SUCCESS, Status.FAILURE, Status.RUNNING, SKIPPED)
