@@ -42,6 +42,7 @@ from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 from bt_ros.ros.executor import (
+    CLEANUP_DELAY,
     BtExecutor,
     ParameterError,
     _missing_params_file,
@@ -166,7 +167,7 @@ class LifecycleBtExecutor(LifecycleNodeMixin, BtExecutor):
     def on_cleanup(self, state: Any) -> Any:
         self._release()
         self._configure_error = ""
-        self._log.info("cleaned up: the tree and its ROS entities are gone; configure to load tree_file again")
+        self._log.info(f"cleaned up: the tree is unbound, its ROS entities go in {CLEANUP_DELAY:g} s; configure loads tree_file again")
         self.publish_status(force=True)
         return super().on_cleanup(state)
 
