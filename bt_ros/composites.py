@@ -270,7 +270,9 @@ class Parallel(Control):
             if status is SUCCESS:
                 done[i] = True
                 successes += 1
-                if successes >= need:  # decided: the children after i are not started
+                # decided: the children after i are not started (BT.CPP: with "all",
+                # the children SKIPPED in this tick count as successes)
+                if successes >= need or (self.skips_succeed and successes + n_skipped >= need):
                     return self._decide(SUCCESS, i, successes, failures)
             elif status is FAILURE:
                 done[i] = True

@@ -386,6 +386,8 @@ class _Gen:
         node = self._node(depth)
         if self.extra and node.kind != "SubTree" and self.rng.random() < 0.15:
             for attr in self.rng.sample(sorted(CONDITIONS) + sorted(POST_SCRIPTS), self.rng.randint(1, 2)):
+                if attr == "_onHalted" and node.kind != "Q":
+                    continue  # see SKIPPED_BUT_RUNNING
                 node.conds[attr] = self.condition() if attr in CONDITIONS else self.script()
         return node
 
@@ -461,6 +463,14 @@ def random_tree(seed: int, depth: int = 4, scripts: bool = True, subtrees: bool 
 #: (``_failureIf`` and the others are checked only on an IDLE node): the generator puts
 #: none there.
 STALE_ACTIONS = ("IfThenElse", "WhileDoElse")
+
+
+#: BT.CPP 4.8's controls and decorators set themselves RUNNING when their tick starts;
+#: one whose children are all SKIPPED returns SKIPPED but keeps that RUNNING status
+#: (TreeNode::executeTick does not store SKIPPED), so its parent later halts it, which
+#: runs its ``_onHalted`` script although it never ran. The generator puts ``_onHalted``
+#: on leaves only.
+SKIPPED_BUT_RUNNING = "_onHalted on a control or decorator"
 
 
 #: BT.CPP 4.8's Sleep and Delay cancel their timer on halt, and the cancelled timer's

@@ -280,3 +280,20 @@ def test_btcpp_sequence_with_memory_after_a_failure_resumes_at_the_failed_child(
     assert h.tick() == "R S S -"  # b succeeds at once: pause before c
     assert h.ticked == ["m", "b"]
     assert h.tick() == "S S S S"
+
+
+def test_parallel_for_all_counts_a_child_skipped_in_this_tick_also_when_a_later_child_succeeds():
+    # Found by the generator (seed 103376): BT.CPP 4.8 checks "successes + skipped >=
+    # all" after every child, so a later child's success decides too.
+    skipped = decorator("pre_post", "pp", queue("a", "S"), skip_if="true")
+    h = Harness(control("parallel", "p", skipped, queue("b", "R S")))
+    #  tick | p | pp | a | b
+    #    1  | R | -  | - | R     pp SKIPPED, b RUNNING
+    #    2  | S | -  | - | S     b succeeds: 1 success + 1 skipped = all
+    assert h.tick() == "R - - R"
+    assert h.tick() == "S - - S"
+    assert h.ticked == ["p", "pp", "b"]
+    xml = ('<root BTCPP_format="4"><BehaviorTree ID="M"><Parallel success_count="-1" failure_count="1">'
+           '<Q_S name="a" _skipIf="true"/><Q_RS name="b"/></Parallel></BehaviorTree></root>')
+    doc = d.Doc(d.N("Parallel", "p", [d.N("Q", "a", attrs={"script": "S"}), d.N("Q", "b", attrs={"script": "R S"})]))
+    assert [s.status for s in d.run_btcpp(doc, ["tick", "tick"], xml=xml)] == ["RUNNING", "SUCCESS"]
