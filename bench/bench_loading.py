@@ -19,8 +19,10 @@ sequence, fallback or parallel of 4 leaves, so 5 nodes):
              registered simple action)
     scripts  leaves set / check with expressions        (BT.CPP: Script / ScriptCondition)
     mixed    the four leaf kinds in turn
-Every expression's text is different (it contains the leaf's number), so no cache of
-identical expressions helps here; ``--same-exprs`` repeats one text instead.
+Every expression's text is different (it contains the leaf's number), and each timed
+load starts with bt_ros's cache of compiled expressions empty, so no cache helps here;
+``--same-exprs`` repeats a few texts instead, ``--warm`` keeps the cache between loads
+(a reload of text that did not change).
 
 Method
     Both trees are built and checked once (bt_ros: ``len(tree.nodes)`` equals the spec's
@@ -67,6 +69,7 @@ EVENTS = "libyaml events"
 #: busy machine, where wall time also counts the time other processes ran) or wall time.
 CLOCKS = {"cpu": time.process_time, "wall": time.perf_counter}
 CLOCK = "cpu"
+WARM = False  # --warm: keep compiled expressions from one load to the next
 
 
 # --------------------------------------------------------------------------------------
@@ -139,8 +142,12 @@ class BtRos:
     """bt_ros from this checkout (or from ``root`` in a worker process)."""
 
     def __init__(self) -> None:
-        from bt_ros import load_string
+        from bt_ros import expressions, load_string
         from bt_ros.loader import LoadLimits
+
+        # compiled expressions are kept by text across loads (a reload of a changed file
+        # compiles only what changed); each timed load starts cold unless --warm
+        self.compiled = getattr(expressions, "_COMPILED", None)
 
         # the default 5 s deadline stays in force, only longer: a slow (older) checkout
         # on a busy machine must be timed, not refused
@@ -156,6 +163,8 @@ class BtRos:
         assert t.tick() is SUCCESS, "the bt_ros tree did not succeed"
 
     def time_load(self, text: str) -> float:
+        if self.compiled is not None and not WARM:
+            self.compiled.clear()
         gc.collect()
         start = CLOCKS[CLOCK]()
         tree = self.load_string(text)
@@ -214,7 +223,8 @@ class Worker:
     def __init__(self, root: str) -> None:
         self.root = os.path.realpath(root)
         self.proc = subprocess.Popen(
-            [sys.executable, str(HERE / "bench_loading.py"), "--clock", CLOCK, "--worker", self.root],
+            [sys.executable, str(HERE / "bench_loading.py"), "--clock", CLOCK, *(["--warm"] if WARM else []),
+             "--worker", self.root],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=self.root)
 
     def _ask(self, request: dict[str, Any]) -> Any:
@@ -301,10 +311,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--profile", metavar="MIX", help="cProfile one bt_ros load of MIX at the largest size, then exit")
     parser.add_argument("--clock", choices=sorted(CLOCKS), default="cpu",
                         help="cpu: the process's CPU time (default; steady on a busy machine); wall: elapsed time")
+    parser.add_argument("--warm", action="store_true",
+                        help="keep compiled expressions from one load to the next (a reload of an unchanged text)")
     parser.add_argument("--worker", metavar="ROOT", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
-    global CLOCK
-    CLOCK = args.clock
+    global CLOCK, WARM
+    CLOCK, WARM = args.clock, args.warm
     if args.worker:
         worker_main(args.worker)
         return 0
@@ -348,6 +360,7 @@ def main(argv: list[str] | None = None) -> int:
         pass
     print(f"Python {platform.python_implementation()} {platform.python_version()} | CPU: {cpu_model()} "
           f"({os.cpu_count()} cores) | {versions} | {args.reps} interleaved rounds, medians | {CLOCK} time | GC on"
+          + (" | warm expression cache" if WARM else "")
           + (f" | compare: {args.compare}" if args.compare else "") + (" | same expressions" if args.same_exprs else ""))
     print()
     cols = list(engines)
