@@ -271,6 +271,11 @@ def test_a_subtree_whose_keys_all_keep_their_names_is_used_as_defined():
   <BehaviorTree ID="Work"><Script code="x := 1"/></BehaviorTree>"""))
     assert set(document["subtrees"]) == {"Main", "Work"}
     assert document["subtrees"]["Main"]["subtree"]["tree"] == "Work"
+    # a tree used only through renamed instances is not also kept as written (its keys are no one's)
+    document, problems = xml_document(xml("""
+  <BehaviorTree ID="Main"><SubTree ID="Work" x="{y}"/></BehaviorTree>
+  <BehaviorTree ID="Work"><Script code="z := x"/></BehaviorTree>"""))
+    assert set(document["subtrees"]) == {"Main", "Work__2"} and not problems
 
 
 def test_include_is_relative_to_the_file_and_yaml_can_include_xml(tmp_path):

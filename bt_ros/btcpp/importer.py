@@ -116,6 +116,7 @@ class _Import:
     capped: bool = False  # MAX_INSTANCES was reached
     bodies: dict[str, Any] = field(default_factory=dict)  # definition name -> its root node
     renamed: dict[tuple[str, str], str] = field(default_factory=dict)  # (definition, instance name) -> copy
+    used_as_written: set[str] = field(default_factory=set)  # trees some SubTree uses with their own keys
 
     def report(self, file: str, mark: Mark, message: str, severity: str = "error") -> None:
         if severity == "error":
@@ -822,6 +823,7 @@ class _Import:
         if inner.identity and not literals:
             definition = tree_id
             self.bodies.setdefault(tree_id, raw)
+            self.used_as_written.add(tree_id)
         else:
             signature = (tree_id, tuple(sorted(inner.used.items())))
             found = self.instances.get(signature)
@@ -929,6 +931,10 @@ def _document(imp: _Import, text: str, file: str, top: bool, library: bool) -> M
         if raw is None:  # its errors are reported; a stand-in keeps its uses from being "unknown"
             raw = _node_of("always_failure", MarkedDict(), tree.element.mark)
         _put(imp.subtrees, tree_id, raw, tree.element.value_mark("ID"), tree.element.mark)
+    if top:  # a tree used only through renamed instances needs no copy as written (its keys are no one's)
+        for tree_id in list(imp.trees):
+            if tree_id != main and tree_id in imp.counters and tree_id not in imp.used_as_written:
+                del imp.subtrees[tree_id]
     document = MarkedDict()
     document.mark = root.mark
     if imp.blackboard:
