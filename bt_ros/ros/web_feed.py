@@ -91,6 +91,7 @@ class WebFeed:
             self.followed[name] = Followed(name)
             self.followed[name].present = False
         self._stop = threading.Event()
+        self._silent: tuple[bool, ...] = ()  # which executors were silent at the last look (fleet changes)
         self._thread = threading.Thread(target=self._spin, name="bt_ros_web_feed", daemon=True)
         from diagnostic_msgs.msg import DiagnosticArray
 
@@ -177,7 +178,7 @@ class WebFeed:
                     changed = True
             now = time.monotonic()
             silent = tuple(f.summary(now)["silent"] for f in self.followed.values())
-            if silent != getattr(self, "_silent", None):
+            if silent != self._silent:
                 self._silent = silent
                 changed = True
         if changed:

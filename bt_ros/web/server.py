@@ -279,8 +279,12 @@ def run_web(targets: list[str] | None = None, port: int = 8080, host: str = "127
         return 2
     try:
         if replay is None:
-            from bt_ros.ros.web_feed import WebFeed
-
+            try:
+                from bt_ros.ros.web_feed import WebFeed
+            except ImportError as exc:
+                print(f"bt_ros web: the live view needs rclpy ({exc}); install bt_ros[ros] or source ROS 2 Jazzy "
+                      "(--replay works without it)", file=sys.stderr)
+                return 2
             feed = WebFeed(hub, targets).start()
             apis["fleet"] = lambda query: feed.fleet()
         what = f"replay of {replay}" if replay else "live view of " + (", ".join(targets) if targets else "every executor")
@@ -289,6 +293,7 @@ def run_web(targets: list[str] | None = None, port: int = 8080, host: str = "127
             ready(server)
         serve(server, until)
     finally:
+        server.server_close()  # (again, after serve(): closing twice is harmless)
         if feed is not None:
             feed.close()
         if recording is not None:

@@ -543,6 +543,13 @@
     cells.forEach((s, i) => {
       strip.appendChild(sv("rect", { class: str(s) || "IDLE", x: (1000 * i / cells.length), y: 0, width: 1000 / cells.length + 0.5, height: 10 }));
     });
+    const dur = (replay.span[1] - replay.span[0]) || 1;
+    for (const run of info.runs || []) {  // each (re)load of a tree: a tick mark on the strip
+      const x = 1000 * (Number(run.t) - replay.span[0]) / dur;
+      const mark = sv("line", { class: "load", x1: x, x2: x, y1: 0, y2: 10 });
+      mark.appendChild(sv("title", null, "tree loaded: " + str(run.tree_file)));
+      strip.appendChild(mark);
+    }
     strip.appendChild(sv("line", { class: "cursor", x1: 0, x2: 0, y1: 0, y2: 10 }));
     $("play").addEventListener("click", () => setPlaying(!replay.playing));
     $("speed").addEventListener("change", () => { replay.speed = Number($("speed").value) || 1; });
@@ -556,6 +563,12 @@
     strip.addEventListener("click", (ev) => {
       const r = strip.getBoundingClientRect();
       seek(replay.span[0] + (replay.span[1] - replay.span[0]) * (ev.clientX - r.left) / r.width);
+    });
+    document.addEventListener("keydown", (ev) => {  // space: play/pause; arrows: previous/next transition
+      if (ev.target && ev.target.tagName === "INPUT" && ev.target.type !== "range") return;
+      if (ev.key === " ") { ev.preventDefault(); setPlaying(!replay.playing); }
+      else if (ev.key === "ArrowLeft") { ev.preventDefault(); jump("prev"); }
+      else if (ev.key === "ArrowRight") { ev.preventDefault(); jump("next"); }
     });
     window.btReplay = { seek: seek, jump: jump, state: replay };
     await seek(replay.span[0]);
