@@ -391,3 +391,57 @@ def test_log_replay_and_watch_replay_commands(tmp_path, capsys):
     assert "/test  SUCCESS" in last and "last run: SUCCESS" in last
     assert bt_ros_main(["replay", str(tmp_path / "nothing"), "--at", "0"]) == 1
     assert "bt_ros replay: " in capsys.readouterr().err
+
+
+def test_watch_replay_on_a_terminal_steps_with_keys(tmp_path):
+    import pty
+    import select
+    import subprocess
+    import sys
+
+    text = """
+    root:
+      retry:
+        attempts: 3
+        child: {status_queue: {name: try, queue: [RUNNING, FAILURE, RUNNING, FAILURE, RUNNING, SUCCESS]}}
+    """
+    path = str(tmp_path / "keys.btrec")
+    run = Recorded(text, path)
+    run.tick(6)
+    run.close().close()
+    master, slave = pty.openpty()
+    proc = subprocess.Popen([sys.executable, "-m", "bt_ros.cli", "watch", "--replay", path, "--speed", "0.01"],
+                            stdin=slave, stdout=slave, stderr=slave, close_fds=True)
+    os.close(slave)
+    seen = b""
+
+    def until(what: bytes, timeout: float = 10.0) -> None:
+        nonlocal seen
+        deadline = time.monotonic() + timeout
+        while what not in seen and time.monotonic() < deadline:
+            ready, _, _ = select.select([master], [], [], 0.1)
+            if ready:
+                try:
+                    seen += os.read(master, 65536)
+                except OSError:
+                    break
+        assert what in seen, seen[-2000:]
+
+    try:
+        until(b"[space] play/pause")
+        os.write(master, b" ")  # pause
+        until(b"paused")
+        seen = b""
+        os.write(master, b"f")  # the first FAILURE
+        until(b"retry/try: RUNNING -> FAILURE (scripted FAILURE")
+        seen = b""
+        os.write(master, b"f")  # the second one, two ticks later
+        until(b"retry/try: RUNNING -> FAILURE (scripted FAILURE (tick 4))")
+        assert b"+0.400 s of 0.6 s" in seen
+        os.write(master, b"q")
+        assert proc.wait(timeout=10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=5)
+        os.close(master)

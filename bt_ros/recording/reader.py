@@ -315,9 +315,11 @@ class Recording:
         t0, t1 = self.span()
         width = (t1 - t0) / n if t1 > t0 else 1.0
         rows = self._db.execute(
-            "SELECT MIN(CAST((t - ?) / ? AS INTEGER), ?) AS b, MAX(root = 3), MAX(root = 2), "
-            "(SELECT root FROM steps s2 WHERE CAST((s2.t - ?) / ? AS INTEGER) = CAST((steps.t - ?) / ? AS INTEGER) "
-            "ORDER BY s2.id DESC LIMIT 1) FROM steps GROUP BY b", (t0, width, n - 1, t0, width, t0, width)).fetchall()
+            "SELECT MIN(CAST((t - ?) / ? AS INTEGER), ?) AS b, MAX(root = 3), MAX(root = 2), MAX(id) FROM steps "
+            "GROUP BY b", (t0, width, n - 1)).fetchall()
+        lasts = dict(self._db.execute(
+            f"SELECT id, root FROM steps WHERE id IN ({','.join(str(int(r[3])) for r in rows) or '0'})").fetchall())
+        rows = [(b, failed, succeeded, lasts.get(last)) for b, failed, succeeded, last in rows]
         by_bucket = {int(b): (failed, succeeded, last) for b, failed, succeeded, last in rows}
         out: list[tuple[float, str]] = []
         current = "IDLE"

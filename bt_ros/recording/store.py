@@ -41,9 +41,9 @@ COMMIT_PERIOD = 0.5
 COMMIT_ITEMS = 256
 #: A keyframe after this many events or steps since the last one (bounds a seek's replay:
 #: ~0.2 s of Python at most; a 1000-node tree that runs every node at 100 Hz gets one
-#: every 2 s).
+#: every 2 s, a small tree every 5 s).
 KEYFRAME_EVENTS = 200_000
-KEYFRAME_STEPS = 2000
+KEYFRAME_STEPS = 500
 #: Seconds the writer sleeps when the queue is empty.
 POLL_PERIOD = 0.05
 #: Items the queue holds before ``put`` drops (about 20 s of a 100 Hz tree).
