@@ -498,6 +498,18 @@ def test_bundled_libraries_have_the_library_shape():
                      ("condition", "IsBatteryAbove"), ("wait_for", "WaitForBoolTopic")]
 
 
+def test_a_nav2_style_tree_with_the_example_library_fails_only_for_want_of_nav2_msgs():
+    text = xml("""<BehaviorTree ID="Main"><Sequence>
+      <ComputePathToPose goal="{goal}" path="{path}" planner_id="GridBased"/>
+      <FollowPath path="{path}"/><Spin spin_dist="1.57"/><ClearEntireCostmap/></Sequence></BehaviorTree>""")
+    errors = errors_of(text, node_libraries=(os.path.join(BUNDLED_DIR, "nav2_example.yaml"),))
+    assert len(errors) == 4 and all("no ROS interface package 'nav2_msgs'" in e for e in errors), errors
+    document, _ = xml_document(text, node_libraries=(os.path.join(BUNDLED_DIR, "nav2_example.yaml"),))
+    plan = document["subtrees"]["Main"]["sequence"]["children"][0]["action"]
+    assert plan["ros_action"] == "compute_path_to_pose" and plan["store"] == {"path": "result.path"}
+    assert plan["goal"] == {"goal": "${goal}", "use_start": False, "planner_id": "GridBased"}  # start: optional
+
+
 def test_cli_validate_and_show_take_library_options(tmp_path):
     from bt_ros.cli import main
 

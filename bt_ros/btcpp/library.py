@@ -32,7 +32,7 @@ key the attribute names (``{key}``) with ``EXPR`` over ``result``/``response``/`
 (the leaf's ``store``); a port with neither is substituted where ``{port}`` appears in
 the node's expression fields (``expr``, ``success``): a literal as a literal, ``{key}``
 as the blackboard name. ``default:`` is BT.CPP's default (text); an input port without
-one must be given. The bundled ``ros_std.yaml`` is always available; libraries named
+one must be given unless it is ``optional: true`` (then it fills nothing when left out). The bundled ``ros_std.yaml`` is always available; libraries named
 by a tree's load (``--library``, ``node_libraries``) come after it and may redefine its
 IDs; two of those defining one ID is an error.
 """
@@ -50,7 +50,7 @@ BUNDLED_DIR = os.path.join(os.path.dirname(__file__), "libraries")
 #: Always loaded first.
 BUNDLED = (os.path.join(BUNDLED_DIR, "ros_std.yaml"),)
 NODE_KEYS = ("kind", "ports", "description")
-PORT_KEYS = ("in", "out", "default", "doc", "type")
+PORT_KEYS = ("in", "out", "default", "optional", "doc", "type")
 #: Fields whose text may hold ``{port}`` placeholders.
 EXPRESSION_FIELDS = ("expr", "success")
 #: Mapping fields an ``in:`` path may go into, per kind ("" = any mapping field of the kind).
@@ -72,10 +72,11 @@ class LibraryPort:
     doc: str
     mark: Mark
     type: str = ""
+    optional: bool = False  # may be left out, and then fills nothing (Nav2's "start", for example)
 
     @property
     def required(self) -> bool:
-        return self.direction != "output" and self.default is None
+        return self.direction != "output" and self.default is None and not self.optional
 
 
 @dataclass
@@ -256,6 +257,10 @@ def _port(node_id: str, kind: str, name: Any, body: Any, container: MarkedDict, 
         default = "true" if default else "false"
     elif default is not None:
         default = str(default)
+    optional = body.get("optional", False)
+    if not isinstance(optional, bool):
+        report(file, body.value_mark("optional"), f"node {node_id!r}, port {name!r}: 'optional' is true or false")
+        return None
     if "in" in body and "out" in body:
         report(file, body.key_mark("out"), f"node {node_id!r}, port {name!r}: a port is 'in' or 'out', not both")
         return None
@@ -286,7 +291,11 @@ def _port(node_id: str, kind: str, name: Any, body: Any, container: MarkedDict, 
             report(file, body.value_mark("in"), f"node {node_id!r}, port {name!r}: 'in' is a field or a "
                                                 "dotted path of field names")
             return None
-        return LibraryPort(name, "input", target, default, doc, mark, body.get("type", ""))
+        return LibraryPort(name, "input", target, default, doc, mark, body.get("type", ""), optional)
+    if optional:
+        report(file, body.key_mark("optional"), f"node {node_id!r}, port {name!r}: a port used in an expression "
+                                                "needs a value: give it a default instead")
+        return None
     return LibraryPort(name, "placeholder", "", default, doc, mark, body.get("type", ""))
 
 
