@@ -170,9 +170,9 @@ def test_bad_scripts_raise_script_error_at_the_offending_character(script, offse
 
 
 def test_a_translation_over_the_expression_bounds_is_a_script_error():
-    long_sum = "+".join(["x"] * 300)  # under the script's limits, over the expression's
+    long_chain = "<".join(["x"] * 600)  # one comparison of 600 operands: over 500 expression nodes
     with pytest.raises(ScriptError, match="translated expression is refused") as caught:
-        translate_condition(long_sum)
+        translate_condition(long_chain)
     assert caught.value.offset == 0
 
 
@@ -384,3 +384,15 @@ def test_any_text_translates_or_raises_script_error_with_an_offset_inside_it(tex
             sources = [translated] if isinstance(translated, str) else [source for _, source in translated]
             for source in sources:
                 compile_expression(source)  # what is returned always loads
+
+
+@pytest.mark.parametrize("script", [
+    "-".join(["x"] * 999),                  # right-to-left: nests at every operator
+    " && ".join(["x"] * 400),               # left to right: nests too
+    "a := " + "*".join(["2"] * 997),
+    "x == (" + "-".join(["1"] * 60) + ")",
+])
+def test_long_operator_chains_are_refused_not_a_recursion_error(script):
+    with pytest.raises(ScriptError, match="nested too deeply") as caught:
+        (translate_script if script.startswith("a :=") else translate_condition)(script)
+    assert 0 <= caught.value.offset < len(script)

@@ -31,7 +31,7 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
-from bt_ros.expressions import ExpressionError, compile_expression
+from bt_ros.expressions import MAX_DEPTH, ExpressionError, compile_expression
 
 __all__ = ["MAX_NESTING", "MAX_SCRIPT_LENGTH", "MAX_STATEMENTS", "ScriptError",
            "translate_condition", "translate_script"]
@@ -164,6 +164,17 @@ class _Node:
     offset: int
     value: object = None  # literal value, name, or operator(s)
     parts: tuple[_Node, ...] = ()
+    depth: int = 1
+
+
+def _node(kind: str, offset: int, value: object, parts: tuple[_Node, ...]) -> _Node:
+    """An operator node; chains (``a - b - c ...``) nest too, so their depth is bounded
+    here (the translation would be refused past it, and walking it must not recurse far)."""
+    depth = 1 + max(part.depth for part in parts)
+    if depth > MAX_DEPTH:
+        raise ScriptError(f"expression is nested too deeply (more than {MAX_DEPTH} levels; "
+                          "a long chain of operators nests too)", offset)
+    return _Node(kind, offset, value, parts, depth)
 
 
 class _Parser:
@@ -221,7 +232,7 @@ class _Parser:
             right = self.conditional()
             if self.is_op(*_ASSIGN):
                 raise self.fail(f"operator {self.tok.text!r} cannot be chained")
-            left = _Node("assign", op.offset, op.text, (left, right))
+            left = _node("assign", op.offset, op.text, (left, right))
         self.families.pop()
         self.depth -= 1
         return left
@@ -238,13 +249,13 @@ class _Parser:
         otherwise = self.logical()
         if self.is_op("?"):
             raise self.fail("operator '?' cannot be chained (add parentheses)")
-        return _Node("if", mark.offset, None, (condition, then, otherwise))
+        return _node("if", mark.offset, None, (condition, then, otherwise))
 
     def logical(self) -> _Node:
         left = self.comparison()
         while self.is_op("&&", "||"):
             op = self.take()
-            left = _Node("logic", op.offset, op.text, (left, self.comparison()))
+            left = _node("logic", op.offset, op.text, (left, self.comparison()))
         return left
 
     def comparison(self) -> _Node:
@@ -256,7 +267,7 @@ class _Parser:
         while self.is_op(*_COMPARE):
             ops.append(self.take().text)
             operands.append(self.group())
-        return _Node("compare", first.offset, tuple(ops), tuple(operands))
+        return _node("compare", first.offset, tuple(ops), tuple(operands))
 
     # Arithmetic, string concatenation or bitwise operators: one group per nesting
     # level, across its comparisons, '&&', '||' and '?' (BT.CPP's lexy grammar, "operator
@@ -295,11 +306,11 @@ class _Parser:
         if right_to_left:
             node = operands[-1]
             for token, left in zip(reversed(marks), reversed(operands[:-1])):
-                node = _Node("binary", token.offset, token.text, (left, node))
+                node = _node("binary", token.offset, token.text, (left, node))
             return node
         node = operands[0]
         for token, right in zip(marks, operands[1:]):
-            node = _Node("binary", token.offset, token.text, (node, right))
+            node = _node("binary", token.offset, token.text, (node, right))
         return node
 
     def unary(self) -> _Node:
@@ -309,7 +320,7 @@ class _Parser:
             self.nest()
             operand = self.unary()
             self.depth -= 1
-            return _Node("unary", token.offset, token.text, (operand,))
+            return _node("unary", token.offset, token.text, (operand,))
         return self.atom()
 
     def atom(self) -> _Node:
