@@ -373,7 +373,7 @@ def test_documented_differences_in_conditions(btcpp, script, theirs, ours):
 # -- untrusted input: any text gives a translation or a ScriptError ------------------------
 
 @settings(max_examples=200, deadline=None)
-@given(st.text(alphabet="xy@_ 1.5e0xF'\"+-*/=:!<>&|^~?();.\n\\é#", max_size=40))
+@given(st.text(alphabet="xy@_ 1.5e0xF'\"+-*/=:!<>&|^~?();.\n\\é#\u0663", max_size=40))
 def test_any_text_translates_or_raises_script_error_with_an_offset_inside_it(text):
     for translate in (translate_condition, translate_script):
         try:

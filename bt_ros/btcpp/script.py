@@ -40,6 +40,7 @@ MAX_SCRIPT_LENGTH = 2000
 MAX_NESTING = 30
 MAX_STATEMENTS = 100
 _INT64 = 2**63
+_DIGITS = frozenset("0123456789")  # BT.CPP reads ASCII digits only (str.isdigit takes '٣')
 
 _ASSIGN = (":=", "=", "+=", "-=", "*=", "/=")
 _COMPARE = ("==", "!=", "<", "<=", ">", ">=")
@@ -85,7 +86,7 @@ def _tokens(text: str) -> list[_Token]:
             i += 1
         elif char == "\\" and text.startswith(("\\\n", "\\\r"), i):
             i += 2
-        elif char.isdigit() and char.isascii():
+        elif char in _DIGITS:
             out.append(_number(text, i))
             i = out[-1].offset + len(out[-1].text)
         elif char in "'\"":
@@ -129,22 +130,22 @@ def _number(text: str, start: int) -> _Token:
         kind = "integer"
     else:
         j = i
-        while j < n and text[j].isdigit() and text[j].isascii():
+        while j < n and text[j] in _DIGITS:
             j += 1
         kind = "integer"
-        if j + 1 < n and text[j] == "." and text[j + 1].isdigit():
+        if j + 1 < n and text[j] == "." and text[j + 1] in _DIGITS:
             kind = "double"
             j += 1
-            while j < n and text[j].isdigit():
+            while j < n and text[j] in _DIGITS:
                 j += 1
         if j < n and text[j] in "eE":
             k = j + 1
             if k < n and text[k] in "+-":
                 k += 1
-            if k < n and text[k].isdigit():
+            if k < n and text[k] in _DIGITS:
                 kind = "double"
                 j = k
-                while j < n and text[j].isdigit():
+                while j < n and text[j] in _DIGITS:
                     j += 1
         value = float(text[i:j]) if kind == "double" else int(text[i:j])
     if j < n and (text[j] == "." or text[j].isalpha() or text[j] == "_"):
