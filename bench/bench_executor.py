@@ -724,6 +724,67 @@ def run_cpu(label: str, n_nodes: int, shape: str, rate_hz: float, warmup_s: floa
 
 
 # --------------------------------------------------------------------------------------
+# 5. Work per tick that does not depend on the machine's load (in this process)
+# --------------------------------------------------------------------------------------
+def run_calls(n_nodes: int, ticks: int, tmp: str) -> list[dict[str, Any]]:
+    """Python function calls (cProfile's count) and rcl waits per tick, for each executor
+    type, on a BtExecutor in this process (its own context) at 100 Hz. Unlike CPU %, these
+    counts do not move with the load other processes put on the machine."""
+    import cProfile
+    import pstats
+
+    from rclpy.context import Context
+    from rclpy.parameter import Parameter
+
+    from bt_ros.ros.executor import BtExecutor
+    from bt_ros.ros.spin import LeanExecutor
+
+    tree_path = os.path.join(tmp, f"calls-{n_nodes}.yaml")
+    Path(tree_path).write_text(generated_tree(n_nodes, "repeat"), encoding="utf-8")
+    out = []
+    for kind in EXECUTOR_TYPES:
+        context = Context()
+        rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+        node = BtExecutor(context=context, namespace=NAMESPACE + "/calls", parameter_overrides=[
+            Parameter("tree_file", value=tree_path), Parameter("tick_rate_hz", value=100.0)])
+        if kind == "events":
+            from rclpy.experimental import EventsExecutor
+            executor: Any = EventsExecutor(context=context)
+        else:
+            executor = LeanExecutor(context=context) if kind == "lean" else SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        try:
+            deadline = time.monotonic() + 60.0
+            warm = node.state.stats.count + 20
+            while node.state.stats.count < warm and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.2)
+            profile = cProfile.Profile()
+            first = node.state.stats.count
+            profile.enable()
+            while node.state.stats.count < first + ticks and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.2)
+            profile.disable()
+            done = node.state.stats.count - first
+            stats = pstats.Stats(profile)
+            waits = sum(v[1] for k, v in stats.stats.items()  # type: ignore[attr-defined]
+                        if k[2] == "<built-in method rclpy._rclpy_pybind11.wait>")
+        finally:
+            node.shutdown_tree(executor, grace=0.1)
+            executor.shutdown(timeout_sec=1.0)
+            node.destroy_node()
+            rclpy.shutdown(context=context)
+        if done <= 0:
+            raise BenchError(f"calls ({kind}): the executor did not tick")
+        res = {"kind": "calls", "executor_type": kind, "nodes": n_nodes, "ticks": done,
+               "calls_per_tick": stats.total_calls / done,  # type: ignore[attr-defined]
+               "waits_per_tick": waits / done}
+        log(f"calls {n_nodes} nodes, executor:={kind}: {res['calls_per_tick']:.0f} Python calls and "
+            f"{res['waits_per_tick']:.2f} rcl waits per tick")
+        out.append(res)
+    return out
+
+
+# --------------------------------------------------------------------------------------
 # 4. Many robots: one executor per namespace, as separate processes
 # --------------------------------------------------------------------------------------
 def pss_kib(pid: int) -> int:
@@ -905,7 +966,8 @@ def fleet_table(fleets: list[dict]) -> list[str]:
 
 
 def report(meta: dict[str, Any], reactions: list[dict], cpus: list[dict], args: argparse.Namespace,
-           wall_s: float, errors: list[str], fleets: list[dict] | None = None) -> tuple[str, dict[str, Any]]:
+           wall_s: float, errors: list[str], fleets: list[dict] | None = None,
+           callrows: list[dict] | None = None) -> tuple[str, dict[str, Any]]:
     out: list[str] = []
     out.append(f"Machine: {meta['cpu']} ({meta['cpus']} CPUs), {meta['mem_gib']} GiB, kernel {meta['kernel']} | "
                f"{meta['python']} | rclpy {meta['rclpy']}, {meta['rmw']} | bt_ros HEAD {meta['bt_ros_head']} | "
@@ -977,6 +1039,12 @@ def report(meta: dict[str, Any], reactions: list[dict], cpus: list[dict], args: 
                         "measured": f"{c['rss_mib']:.1f} MiB", "pass": c["rss_mib"] < TARGET_RSS_MIB})
     if fleets:
         out.extend(fleet_table(fleets))
+    if callrows:
+        out += ["", "**5. Work per tick, independent of load** (repeat tree at 100 Hz, BtExecutor in the "
+                "benchmark's process; cProfile's count of Python function calls, and calls of rcl's wait)", "",
+                "| tree nodes | executor | Python calls per tick | rcl waits per tick | ticks |", "|---|---|---|---|---|"]
+        out += [f"| {c['nodes']} | {c['executor_type']} | {c['calls_per_tick']:.0f} | {c['waits_per_tick']:.2f} | "
+                f"{c['ticks']} |" for c in callrows]
     out.append("")
     out.append("**Targets**")
     out.append("")
@@ -988,7 +1056,10 @@ def report(meta: dict[str, Any], reactions: list[dict], cpus: list[dict], args: 
         out.append(f"| (not measured) {e.splitlines()[0]} | – | **FAIL** |")
     missed = [s["target"] for s in summary if not s["pass"]] + errors
     out.append("")
-    out.append("All targets met." if not missed else f"Missed: {'; '.join(m.splitlines()[0] for m in missed)}.")
+    if not summary and not errors:
+        out.append("No target is checked in this part.")
+    else:
+        out.append("All targets met." if not missed else f"Missed: {'; '.join(m.splitlines()[0] for m in missed)}.")
     return "\n".join(out), {"kind": "summary", "targets": summary, "errors": errors, "wall_s": wall_s}
 
 
@@ -1006,8 +1077,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--nodes", type=int, default=1000, help="size of the generated CPU tree (1000)")
     ap.add_argument("--server", choices=SERVER_MODES, default="single",
                     help="design of the driver's action server (see ReactionDriver; default single)")
-    ap.add_argument("--only", choices=("reaction", "cpu", "fleet"),
-                    help="run one part only; 'fleet' (many robots) runs only when asked for")
+    ap.add_argument("--only", choices=("reaction", "cpu", "fleet", "calls"),
+                    help="run one part only; 'fleet' (many robots) and 'calls' (Python calls and rcl waits "
+                    "per tick, in this process) run only when asked for")
     ap.add_argument("--configs", default="abc", help="reaction configurations to run (default abc)")
     ap.add_argument("--robots", type=int, default=10, help="--only fleet: executors at once (10)")
     ap.add_argument("--fleet-rate", type=float, default=10.0, help="--only fleet: tick rate of each (10 Hz)")
@@ -1062,6 +1134,7 @@ def main(argv: list[str] | None = None) -> int:
     reactions: list[dict] = []
     cpus: list[dict] = []
     fleets: list[dict] = []
+    callrows: list[dict] = []
     errors: list[str] = []
     ok = False
     try:
@@ -1085,6 +1158,12 @@ def main(argv: list[str] | None = None) -> int:
                         except BenchError as exc:
                             log(f"cpu {label} ({kind}) failed: {exc}")
                             errors.append(f"cpu {label} ({kind}): {exc}")
+        if args.only == "calls":
+            for n in (4, args.nodes):
+                try:
+                    callrows.extend(run_calls(n, 300 if n < 100 else 100, tmp))
+                except BenchError as exc:
+                    errors.append(str(exc))
         if args.only == "fleet":
             for kind in EXECUTOR_TYPES:
                 try:
@@ -1094,11 +1173,11 @@ def main(argv: list[str] | None = None) -> int:
                     log(f"fleet ({kind}) failed: {exc}")
                     errors.append(f"fleet ({kind}): {exc}")
         wall = time.monotonic() - started
-        text, summary = report(meta, reactions, cpus, args, wall, errors, fleets)
+        text, summary = report(meta, reactions, cpus, args, wall, errors, fleets, callrows)
         print(text, flush=True)
         if args.json:
             with open(args.json, "a", encoding="utf-8") as f:
-                for record in [meta, *reactions, *cpus, *fleets, summary]:
+                for record in [meta, *reactions, *cpus, *fleets, *callrows, summary]:
                     f.write(json.dumps(record) + "\n")
         ok = not errors and all(s["pass"] for s in summary["targets"])
         log(f"done in {wall:.0f} s")
