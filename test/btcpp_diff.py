@@ -607,8 +607,20 @@ def run_bt_ros_tree(tree: Tree, doc: Doc, plan: list[str]) -> list[Step]:
     return steps
 
 
+#: Loads are bounded in wall time (5 s by default); a loaded CI machine must not fail a
+#: comparison, so the tests allow more.
+LOAD_TIMEOUT_S = 120.0
+
+
+def limits(**kwargs: Any) -> Any:
+    from bt_ros.loader import LoadLimits
+
+    return LoadLimits(timeout_s=LOAD_TIMEOUT_S, **kwargs)
+
+
 def run_bt_ros_yaml(doc: Doc, plan: list[str], btcpp: bool = True) -> list[Step]:
-    return run_bt_ros_tree(load_string(to_yaml(doc, btcpp), filename="<generated>"), doc, plan)
+    tree = load_string(to_yaml(doc, btcpp), filename="<generated>", limits=limits())
+    return run_bt_ros_tree(tree, doc, plan)
 
 
 def run_bt_ros_default(doc: Doc, plan: list[str]) -> list[Step]:
@@ -753,3 +765,64 @@ def corpus_case(path: str) -> Case:
     except Unsupported as exc:
         doc, reason = Doc(N("AlwaysSuccess", "none"), watch=watch), str(exc)
     return Case(path, xml, plan_of(xml), doc, reason)
+
+
+# ---------------------------------------------------------------------------------
+# A longer sweep than the test suite's: python test/btcpp_diff.py --count 5000 [--xml]
+# ---------------------------------------------------------------------------------
+
+def run_bt_ros_xml(doc: Doc, plan: list[str]) -> list[Step]:
+    """The XML path outside pytest: the same XML BT.CPP gets, through bt_ros's importer."""
+    import os
+    import tempfile
+
+    from bt_ros import load_file
+
+    xml = to_xml(doc)
+    with tempfile.TemporaryDirectory() as tmp:
+        tree_file, library_file = os.path.join(tmp, "tree.xml"), os.path.join(tmp, "queues.yaml")
+        with open(tree_file, "w", encoding="utf-8") as f:
+            f.write(xml)
+        with open(library_file, "w", encoding="utf-8") as f:
+            f.write(json.dumps(library(doc, xml)))
+        tree = load_file(tree_file, limits=limits(node_libraries=(library_file,)))
+    return run_bt_ros_tree(tree, doc, plan)
+
+
+def sweep(start: int, count: int, xml: bool) -> int:
+    """Compare ``count`` generated trees from seed ``start``; prints counts, returns the
+    number of trees that differ."""
+    paths: list[tuple[str, Callable[[Doc, list[str]], list[Step]]]] = [("yaml", run_bt_ros_yaml)]
+    if xml:
+        paths.append(("xml", run_bt_ros_xml))
+    counts = dict.fromkeys(["trees", "steps", "leaf_ticks", "leaf_halts", "btcpp_throws"], 0)
+    differ: list[str] = []
+    for seed in range(start, start + count):
+        doc = random_tree(seed, extra=True)
+        plan = random_plan(seed, doc)
+        try:
+            theirs = run_btcpp(doc, plan)
+        except BtcppRefused:
+            counts["btcpp_throws"] += 1
+            continue
+        counts["trees"] += 1
+        counts["steps"] += len(plan)
+        counts["leaf_ticks"] += sum(len(s.ticked) for s in theirs)
+        counts["leaf_halts"] += sum(len(s.halted) for s in theirs)
+        for name, run in paths:
+            if first_difference(run(doc, plan), theirs) is not None:
+                differ.append(f"{name}:{seed}")
+    print(" ".join(f"{k}={v}" for k, v in counts.items()), f"paths={'+'.join(p for p, _ in paths)}",
+          f"differ={len(differ)}", " ".join(differ[:20]))
+    return len(differ)
+
+
+if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(description="bt_ros against BehaviorTree.CPP on generated trees")
+    parser.add_argument("--start", type=int, default=100_000)
+    parser.add_argument("--count", type=int, default=1000)
+    parser.add_argument("--xml", action="store_true", help="also load the XML through bt_ros.btcpp")
+    options = parser.parse_args()
+    raise SystemExit(1 if sweep(options.start, options.count, options.xml) else 0)

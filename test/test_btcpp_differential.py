@@ -138,14 +138,13 @@ def test_corpus_tree_through_yaml_matches_behaviortree_cpp(path):
 def _load_xml(xml: str, doc: d.Doc, tmp_path):
     pytest.importorskip("bt_ros.btcpp.importer", reason="needs bt_ros.btcpp.importer (h1-import)")
     from bt_ros import TreeLoadError, load_file
-    from bt_ros.loader import LoadLimits
 
     tree_file = tmp_path / "tree.xml"
     tree_file.write_text(xml, encoding="utf-8")
     library = tmp_path / "queues.yaml"
     library.write_text(json.dumps(d.library(doc, xml)), encoding="utf-8")
     try:
-        return load_file(str(tree_file), limits=LoadLimits(node_libraries=(str(library),)))
+        return load_file(str(tree_file), limits=d.limits(node_libraries=(str(library),)))
     except TreeLoadError as exc:
         missing = [e.message for e in exc.errors if "not yet supported" in e.message]
         if missing and len(missing) == len(exc.errors):  # refused, and saying so: not wrong
