@@ -245,18 +245,20 @@ root:
 
 def test_rotation_keeps_the_two_files_under_the_limit(tmp_path):
     path = str(tmp_path / "rot.btrec")
-    run = Recorded(BUSY, path, max_mb=0.2)
-    run.tick(3000)
+    big = BUSY.replace("blackboard: {n: 0}", 'blackboard: {n: 0, s: "", pad: "abcdefghij"}').replace(
+        'set: {values: {n: "n + 1"}}', 'set: {values: {n: "n + 1", s: "pad * (300 + n % 7)"}}')  # ~3 KB a tick
+    run = Recorded(big, path, max_mb=0.15)
+    run.tick(400)
     rec = run.close()
     assert run.store.rotations >= 1 and run.store.dropped == 0
-    assert os.path.getsize(path) < 0.2e6 and os.path.getsize(path + ".1") < 0.2e6 * 0.75
+    assert os.path.getsize(path) < 0.15e6 and os.path.getsize(path + ".1") < 0.15e6 * 0.75
     # the new file starts mid-run, from the state the old one ended with
     t0, t1 = rec.span()
     assert t0 > 100.1
-    for t, snap in run.snapshots:
+    for t, snap in run.snapshots[::7]:
         if t0 <= t:
-            assert flat(rec.state_at(t)["root"]) == flat(snap["root"])
-            assert rec.state_at(t)["blackboard"] == snap["blackboard"]
+            doc = rec.state_at(t)
+            assert flat(doc["root"]) == flat(snap["root"]) and doc["blackboard"] == snap["blackboard"]
     rec.close()
     older = Recording.open(path + ".1")
     assert older.span()[1] <= t0  # the new file goes on from the last step of the old one

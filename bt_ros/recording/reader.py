@@ -71,6 +71,7 @@ class Recording:
         self.meta = meta
         self._patterns: OrderedDict[int, tuple[Any, list[str] | None]] = OrderedDict()
         self._loads: list[tuple[int, float, int, str, str, dict[str, Any], dict[str, Any]]] | None = None
+        self._strips: dict[int, tuple[Any, list[tuple[float, str]]]] = {}
 
     # -- opening ------------------------------------------------------------------
     @classmethod
@@ -130,7 +131,8 @@ class Recording:
         return (min(times), max(times)) if times else (0.0, 0.0)
 
     def _all_loads(self) -> list[tuple[int, float, int, str, str, dict[str, Any], dict[str, Any]]]:
-        if self._loads is None:
+        newest = self._db.execute("SELECT MAX(id) FROM loads").fetchone()[0]
+        if self._loads is None or (self._loads[-1][0] if self._loads else None) != newest:  # a file still written
             self._loads = [(lid, t, tick, tree_file, source, json.loads(structure), json.loads(board))
                            for lid, t, tick, tree_file, source, structure, board in self._db.execute(
                                "SELECT id, t, tick, tree_file, source, structure, blackboard FROM loads ORDER BY id")]
@@ -312,6 +314,17 @@ class Recording:
         """The root's status in ``n_buckets`` equal slices of the span: FAILURE when it
         failed in the slice, else SUCCESS when it succeeded, else what it was last."""
         n = max(1, int(n_buckets))
+        last = self._db.execute("SELECT MAX(id) FROM steps").fetchone()[0]
+        cached = self._strips.get(n)
+        if cached is not None and cached[0] == last:  # one scan per size while the file does not grow
+            return list(cached[1])
+        out = self._root_strip(n)
+        self._strips[n] = (last, out)
+        if len(self._strips) > 8:
+            self._strips.pop(next(iter(self._strips)))
+        return list(out)
+
+    def _root_strip(self, n: int) -> list[tuple[float, str]]:
         t0, t1 = self.span()
         width = (t1 - t0) / n if t1 > t0 else 1.0
         rows = self._db.execute(

@@ -141,6 +141,11 @@ class Store:
         self._file_t0: float | None = None
         self._last_t = 0.0
         self._uncommitted = 0
+        #: The file's size at the last commit, and about how many bytes were written since
+        #: (so a file that grows fast is rotated before it passes its limit, not after).
+        self._size = 0
+        self._pending = 0
+        self._last_pattern = 0
         self._thread = threading.Thread(target=self._run, name="bt_ros-recorder", daemon=True)
         self._thread.start()
 
@@ -197,7 +202,8 @@ class Store:
                     time.sleep(0)  # let the executor's thread have the GIL between items
                 now = time.monotonic()
                 # Also after many items: the size limit is checked at commits.
-                if now - last_commit >= COMMIT_PERIOD or self._uncommitted >= COMMIT_ITEMS:
+                if (now - last_commit >= COMMIT_PERIOD or self._uncommitted >= COMMIT_ITEMS
+                        or self._size + self._pending > self.max_bytes / 2):
                     self._commit()
                     last_commit = now
             self._commit()
@@ -217,11 +223,14 @@ class Store:
     def _commit(self) -> None:
         self._uncommitted = 0
         self._db.execute("COMMIT")
-        too_big = os.path.getsize(self.path) > self.max_bytes / 2
+        self._size = os.path.getsize(self.path)
+        self._pending = 0
+        too_big = self._size > self.max_bytes / 2
         too_old = (self.max_age_s > 0 and self._file_t0 is not None and self._load is not None
                    and self._last_t - self._file_t0 > self.max_age_s)
         if too_big or too_old:
             self._rotate()
+            self._size = os.path.getsize(self.path)
         self._db.execute("BEGIN")
 
     def _rotate(self) -> None:
@@ -233,6 +242,7 @@ class Store:
         self._db.execute("COMMIT")
         self._patterns.clear()
         self._pattern_bytes = 0
+        self._last_pattern = 0
         self._file_t0 = None
         current = self._load
         if current is not None:
@@ -286,6 +296,8 @@ class Store:
         cur = self._db.execute("INSERT INTO steps (load, tick, t, kind, pattern, root) VALUES (?, ?, ?, ?, ?, ?)",
                                (lid, tick, t, kind, pid, root))
         sid = int(cur.lastrowid or 0)
+        self._pending += 48 + (len(blob) if pid > self._last_pattern else 0)
+        self._last_pattern = max(self._last_pattern, pid)
         self._last_t = t
         if self._file_t0 is None:
             self._file_t0 = t
@@ -294,6 +306,7 @@ class Store:
                 None if value is _REMOVED else json.dumps(value, ensure_ascii=False, default=repr))
             self._db.execute("INSERT INTO notes (step, t, kind, key, value) VALUES (?, ?, ?, ?, ?)",
                              (sid, t, nkind, nkey, text))
+            self._pending += 40 + len(nkey) + (len(text) if text else 0)
             mirror.note(nkind, nkey, None if text is None else json.loads(text))
             if nkind == DROPPED:
                 self.log.warning(f"recording {self.path}: {value} step(s) dropped (the writer fell behind); "
@@ -301,8 +314,9 @@ class Store:
         self._since_key_events += len(codes)
         self._since_key_steps += 1
         if self._since_key_events >= KEYFRAME_EVENTS or self._since_key_steps >= KEYFRAME_STEPS:
-            self._db.execute("INSERT INTO keyframes (load, step, t, state) VALUES (?, ?, ?, ?)",
-                             (lid, sid, t, pack_state(mirror.state())))
+            state = pack_state(mirror.state())
+            self._db.execute("INSERT INTO keyframes (load, step, t, state) VALUES (?, ?, ?, ?)", (lid, sid, t, state))
+            self._pending += len(state)
             self._since_key_events = self._since_key_steps = 0
 
 
