@@ -26,8 +26,9 @@ ASCII_SYMBOLS = {
     "parallel": "=>",
 }
 #: One mark per status, in front of each line of ``bt_ros tick`` and ``bt_ros watch``.
-STATUS_MARKS = {"IDLE": "·", "RUNNING": "*", "SUCCESS": "✓", "FAILURE": "✗"}
-ASCII_STATUS_MARKS = {"IDLE": "-", "RUNNING": "*", "SUCCESS": "+", "FAILURE": "x"}
+#: (SKIPPED is returned, not kept, but a state machine whose state was skipped keeps it.)
+STATUS_MARKS = {"IDLE": "·", "RUNNING": "*", "SUCCESS": "✓", "FAILURE": "✗", "SKIPPED": "↷"}
+ASCII_STATUS_MARKS = {"IDLE": "-", "RUNNING": "*", "SUCCESS": "+", "FAILURE": "x", "SKIPPED": "~"}
 _UNICODE_LINES = ("├── ", "└── ", "│   ", "    ")
 _ASCII_LINES = ("|-- ", "`-- ", "|   ", "    ")
 
@@ -146,7 +147,8 @@ def render_text(tree: Tree, statuses: dict[str, Status] | None = None, unicode: 
 
 def render_dot(tree: Tree, statuses: dict[str, Status] | None = None) -> str:
     """Graphviz DOT: controls as boxes with their symbol, conditions as ellipses."""
-    colours = {"RUNNING": "#f0c040", "SUCCESS": "#60c060", "FAILURE": "#e06060", "IDLE": "#ffffff"}
+    colours = {"RUNNING": "#f0c040", "SUCCESS": "#60c060", "FAILURE": "#e06060", "IDLE": "#ffffff",
+               "SKIPPED": "#d0d0d0"}
     out = [
         "digraph tree {",
         '  graph [rankdir=TB, fontname="Helvetica", ordering=out];',
