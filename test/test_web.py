@@ -343,6 +343,9 @@ def test_update_latency_hot_reload_and_hostile_names(web, page, tmp_path):
             assert "→ " + hostile in labels and "<script>alert(3)<script>" in labels, labels
             assert "<script>alert(2)</script>" in " ".join(page.locator("#nodes text.sub").all_text_contents())
             assert '"<script>alert(1)</script>"' in page.locator("#blackboard").inner_text()
+            page.locator("#nodes g.node[data-path='<img src=x onerror=alert(1)>']").click()
+            selected = page.locator("#selected").inner_text()
+            assert "<img src=x onerror=alert(1)>" in selected and "sequence" in selected, selected
             # ...and nothing ran: no dialog, no element made of the text.
             page.wait_for_timeout(300)
             assert page.dialogs == []

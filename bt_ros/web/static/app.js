@@ -30,6 +30,7 @@
     matches: [], matchIndex: -1,
     diag: {},
     fittedFor: null,
+    picked: null,           // path of the node whose details are shown
   };
   // For tests and benchmarks: when each snapshot reached the DOM (Date.now(), ms).
   const probe = window.btView = { updates: [], draws: 0, lastSignature: "" };
@@ -180,6 +181,7 @@
         g.appendChild(toggle);
         if (state.collapsed.has(item.path)) g.classList.add("collapsed");
       }
+      g.addEventListener("click", () => { state.picked = str(item.path); showSelected(state.doc); });
       nodes.appendChild(g);
       state.items.set(item.path, { g: g, rect: rect, reason: reason, label: t1, sub: t2, title: title, w: p.w });
       if (!state.collapsed.has(item.path)) for (const c of item.children || []) visit(c, item);
@@ -259,6 +261,23 @@
     badge.textContent = str(doc.status) || "no tree";
     badge.className = "badge " + (str(doc.status) || "");
   }
+  function showSelected(doc) {
+    // Everything the snapshot says about the clicked node, untruncated (as text).
+    const t = $("selected");
+    if (!state.picked || !doc || !doc.root) return;
+    let found = null;
+    walk(doc.root, (item) => { if (str(item.path) === state.picked) found = item; });
+    clear(t);
+    if (!found) { row(t, "", "(not in this tree)"); return; }
+    row(t, "name", str(found.name));
+    row(t, "path", str(found.path));
+    row(t, "kind", str(found.kind));
+    row(t, "status", str(found.status), str(found.status) === "FAILURE" ? "failure" : "");
+    if (found.details) row(t, "details", cut(str(found.details), 2000));
+    if (found.reason) row(t, "reason", cut(str(found.reason), 2000), "failure");
+    for (const [k, v] of Object.entries(found.extra || {})) row(t, k, cut(str(v), 2000));
+    if (found.children) row(t, "children", String(found.children.length));
+  }
   function showBlackboard(doc) {
     const t = $("blackboard");
     clear(t);
@@ -337,7 +356,7 @@
       }
     }
     if (doc.root) paint(doc);
-    showInfo(doc); showBlackboard(doc); showStats(doc); showMachines(doc);
+    showInfo(doc); showBlackboard(doc); showStats(doc); showMachines(doc); showSelected(doc);
     probe.updates.push({ at: Date.now(), received_at: receivedAt || null, status: str(doc.status), tick: doc.tick });
     if (probe.updates.length > MAX_UPDATES) probe.updates.splice(0, probe.updates.length - MAX_UPDATES);
   }
@@ -455,7 +474,7 @@
   function select(name) {
     if (name === state.selected && state.source) return;
     state.selected = name;
-    state.signature = ""; state.doc = null; state.diag = {}; state.collapsed.clear();
+    state.signature = ""; state.doc = null; state.diag = {}; state.collapsed.clear(); state.picked = null;
     history.replaceState(null, "", "?executor=" + encodeURIComponent(name));
     connect();
     showFleet(state.fleet);
