@@ -79,6 +79,8 @@ def test_precedence_and_associativity_follow_btcpp_4_8(script, expected):
 
 def test_enums_become_their_integers_and_keys_can_be_renamed():
     assert translate_condition("color != BLUE", enums={"BLUE": 2}) == "color != 2"
+    with pytest.raises(ValueError, match="enum 'RED' must be a 64-bit integer"):
+        translate_condition("x", enums={"RED": "0"})
     assert translate_condition("@x == y", key=lambda name: "root_" + name.lstrip("@")) == "root_x == root_y"
 
 

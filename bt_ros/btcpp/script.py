@@ -360,6 +360,9 @@ def _default_key(name: str) -> str:
 class _Translator:
     def __init__(self, enums: Mapping[str, int] | None, key: KeyFn | None) -> None:
         self.enums = dict(enums or {})
+        for name, value in self.enums.items():  # the caller's (a library file's): checked once
+            if not isinstance(value, int) or isinstance(value, bool) or not -_INT64 <= value < _INT64:
+                raise ValueError(f"enum {name!r} must be a 64-bit integer, not {value!r}")
         self.key = key or _default_key
 
     def name(self, node: _Node) -> str:
@@ -381,7 +384,7 @@ class _Translator:
             return repr(value)
         if kind == "name":
             if node.value in self.enums:
-                return str(int(self.enums[str(node.value)]))
+                return str(self.enums[str(node.value)])
             return self.name(node)
         if kind == "unary":
             op = node.value
