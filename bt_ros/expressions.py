@@ -548,6 +548,15 @@ def _call(name: str, args: list[Evaluator]) -> Evaluator:
 
 # --- compiler --------------------------------------------------------------------
 
+def _refused_node(compiler: _Compiler, node: ast.expr) -> _Compiled:
+    what = _REFUSED_NAMES.get(type(node), type(node).__name__)
+    raise compiler.error(f"{what} is not allowed", node)
+
+
+#: (compiler class, AST node type) -> the unbound visit_ method, or _refused_node.
+_VISITORS: dict[tuple[type, type], Callable[[Any, Any], _Compiled]] = {}
+
+
 class _Compiler:
     """Checks one parsed expression against the whitelist and builds its closures."""
 
@@ -658,8 +667,9 @@ class _Compiler:
 
     def fold(self, fn: Evaluator, children: list[_Compiled], at: ast.AST | int) -> _Compiled:
         """Evaluate once now when every input is constant; bounds become compile errors."""
-        if not all(isinstance(child, _Const) for child in children):
-            return fn
+        for child in children:  # (a loop, not all(...): this runs for every node)
+            if not isinstance(child, _Const):
+                return fn
         try:
             return _Const(fn(_NO_NAMES))
         except _Refusal as exc:
@@ -668,11 +678,11 @@ class _Compiler:
             return fn
 
     def visit(self, node: ast.expr) -> _Compiled:
-        visit = getattr(self, "visit_" + type(node).__name__, None)
-        if visit is None:
-            what = _REFUSED_NAMES.get(type(node), type(node).__name__)
-            raise self.error(f"{what} is not allowed", node)
-        return visit(node)
+        key = (type(self), type(node))
+        visit = _VISITORS.get(key)
+        if visit is None:  # looked up once per node type (and compiler class)
+            visit = _VISITORS[key] = getattr(type(self), "visit_" + type(node).__name__, _refused_node)
+        return visit(self, node)
 
     def visit_Constant(self, node: ast.Constant) -> _Compiled:
         if type(node.value) is str:
