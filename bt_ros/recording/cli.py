@@ -17,8 +17,9 @@ from typing import Any, TextIO
 from bt_ros.recording.reader import Recording, RecordingError, Transition
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
-#: Distinct reasons listed per failing leaf in ``bt_ros log``.
+#: Distinct reasons listed per failing leaf, and finished runs listed per load, in ``bt_ros log``.
 MAX_REASONS = 5
+MAX_RUNS = 20
 
 
 def _open(path: str, command: str) -> Recording | None:
@@ -118,8 +119,13 @@ def cmd_log(path: str, out: TextIO | None = None) -> int:
         w("\nruns:\n")
         for load, results in zip(runs, results_by_load):
             w(f"  {_when(load.t, t0)}  loaded {load.tree_file}\n")
+            if len(results) > MAX_RUNS:
+                counts = Counter(text.split(" ", 1)[0] for _t, text in results)
+                w(f"    {len(results)} runs finished: " + ", ".join(f"{n} {what}" for what, n in sorted(counts.items()))
+                  + f"; the first and last {MAX_RUNS // 2}:\n")
+                results = results[:MAX_RUNS // 2] + [(float("nan"), "...")] + results[-(MAX_RUNS // 2):]
             for t, text in results:
-                w(f"    {_when(t, t0)}  {text}\n")
+                w(f"    {_when(t, t0)}  {text}\n" if t == t else "    ...\n")
             if not results:
                 w("    (did not finish)\n")
 
