@@ -16,10 +16,10 @@ from bt_ros.diagnostics import TreeLoadError
 from bt_ros.display import render_dot, render_text, tick_record
 from bt_ros.loader import LoadLimits, load_file
 from bt_ros.node import Node
-from bt_ros.status import FAILURE, RUNNING, SUCCESS
+from bt_ros.status import FAILURE, RUNNING, SKIPPED, SUCCESS
 from bt_ros.tree import Tree
 
-EXIT_SUCCESS, EXIT_FAILURE, EXIT_USAGE, EXIT_RUNNING = 0, 1, 2, 3
+EXIT_SUCCESS, EXIT_FAILURE, EXIT_USAGE, EXIT_RUNNING, EXIT_SKIPPED = 0, 1, 2, 3, 4
 
 
 def _limits(libraries: Sequence[str] | None) -> LoadLimits:
@@ -152,6 +152,8 @@ def cmd_tick(args: argparse.Namespace) -> int:
         print(render_text(tree, tree.statuses(), unicode=not args.ascii))
     if status is SUCCESS:
         return EXIT_SUCCESS
+    if status is SKIPPED:
+        return EXIT_SKIPPED
     return EXIT_FAILURE if status is FAILURE else EXIT_RUNNING
 
 
@@ -267,7 +269,7 @@ def build_parser() -> argparse.ArgumentParser:
         description=(
             "Tick a tree (no ROS leaves) until its root finishes or N ticks pass. The clock "
             "advances --period seconds per tick without sleeping unless --realtime. Exit status: "
-            "0 SUCCESS, 1 FAILURE or invalid file, 3 still RUNNING after N ticks."
+            "0 SUCCESS, 1 FAILURE or invalid file, 3 still RUNNING after N ticks, 4 SKIPPED (the root's _skipIf/_while)."
         ),
     )
     p.add_argument("file", metavar="FILE")

@@ -27,7 +27,7 @@ EXECUTOR_KEYS = ("tree_file", "state", "root", "running", "last_result", "runs",
 #: Values that change on every tick: ``status --follow`` prints a report only when something else changed.
 COUNTERS = frozenset(("ticks", "early_ticks", "achieved_rate_hz", "tick_ms_last", "tick_ms_worst", "overruns", "runs"))
 LEVELS = {0: "OK", 1: "WARN", 2: "ERROR", 3: "STALE"}
-NODE_STATUSES = frozenset(("IDLE", "RUNNING", "SUCCESS", "FAILURE"))
+NODE_STATUSES = frozenset(("IDLE", "RUNNING", "SUCCESS", "FAILURE", "SKIPPED"))
 
 
 class ControlError(Exception):

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 
 from bt_ros.node import Control, Node
 from bt_ros.spec import Category, NodeKind, first_paragraph
-from bt_ros.status import FAILURE, RUNNING, SUCCESS, Status, parse_status
+from bt_ros.status import FAILURE, RUNNING, SKIPPED, SUCCESS, Status, parse_status
 from bt_ros.suggest import did_you_mean
 from bt_ros.yaml_source import Mark, MarkedDict, MarkedList
 
@@ -121,7 +121,7 @@ class StateMachine(Control):
                     return result
             body = self.states[self.current]
             status = body.tick()
-            if status is RUNNING:
+            if status is RUNNING or status is SKIPPED:  # a skipped body: the machine stays in the state
                 self.status = RUNNING
                 return RUNNING
             on = next((t for t in self._applicable_to(self.current) if t.on is status), None)

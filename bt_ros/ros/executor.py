@@ -58,7 +58,7 @@ from bt_ros.ros.status_report import (
 )
 from bt_ros.ros.tree_slot import DEFAULT_TIMEOUT, Outcome, TreeSlot, default_allowed_dirs, shorten
 from bt_ros.scheduler import TickScheduler
-from bt_ros.status import FAILURE, RUNNING, SUCCESS
+from bt_ros.status import FAILURE, RUNNING, SKIPPED, SUCCESS
 from bt_ros.tree import Tree
 
 ON_FINISH = ("stop", "restart")
@@ -619,7 +619,7 @@ class BtExecutor(RosNode):
             started = time.perf_counter()
             try:
                 status = tree.tick()
-                if status not in (RUNNING, SUCCESS, FAILURE):
+                if status not in (RUNNING, SUCCESS, FAILURE, SKIPPED):
                     raise TypeError(f"the root returned {status!r} instead of a status")
             except Exception as exc:  # noqa: BLE001 - a tick must never take the node down
                 self._tick_failed(tree, exc)
@@ -683,6 +683,9 @@ class BtExecutor(RosNode):
             cause = tree.failure()
             self.state.last_result = f"FAILURE at {cause[0]}: {cause[1]}" if cause else "FAILURE"
             level = "error"
+        elif status is SKIPPED:  # the root's own precondition (_skipIf, _while) skipped it: nothing ran
+            self.state.last_result = "SKIPPED"
+            level = "info"
         else:
             self.state.last_result = "SUCCESS"
             level = "info"
