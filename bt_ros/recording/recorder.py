@@ -23,7 +23,7 @@ from bt_ros.display import describe
 from bt_ros.node import Node
 from bt_ros.recording.format import BLACKBOARD, DETAILS, DROPPED, EXTRA, HALT, HALTED, RESYNC, STATE, TICK
 from bt_ros.recording.store import REMOVED, Store
-from bt_ros.status import FAILURE, IDLE, RUNNING, Status
+from bt_ros.status import FAILURE, IDLE, RUNNING, SUCCESS, Status
 from bt_ros.tree import Tree
 
 #: ``details()`` of this many nodes (round robin) every DETAILS_EVERY ticks.
@@ -191,16 +191,19 @@ def _shadows(node: Node, codes: tuple[int, int, int, int], record: Callable[[int
     """The recording ``tick`` and ``halt`` of one node (calling whatever was there before)."""
     inner_tick = node.tick
     inner_halt = node.halt
+    running, success, failure = codes[1], codes[2], codes[3]
 
     def tick() -> Status:
+        # Identity tests, not codes[new]: a tuple indexed by an IntEnum takes the slow path.
         new = inner_tick()
-        try:
-            record(codes[new])
-        except (TypeError, IndexError):  # not a status: the caller deals with it
-            return new
-        if new is FAILURE:
+        if new is SUCCESS:
+            record(success)
+        elif new is RUNNING:
+            record(running)
+        elif new is FAILURE:
+            record(failure)
             record_reason(node.reason)
-        return new
+        return new  # anything else is not a status: the caller deals with it
 
     def halt() -> None:
         was = node.status
