@@ -225,6 +225,11 @@ def test_next_and_previous_failure_and_the_root_strip(tmp_path):
     assert rec.prev_transition(second.t, "FAILURE") == first
     nxt = rec.next_transition(first.t)
     assert nxt is not None and (nxt.tick, nxt.old, nxt.new) == (3, "FAILURE", "RUNNING")
+    everything = rec.transitions(t0, t1)
+    assert rec.next_transition(t0 - 1) == everything[0] and rec.prev_transition(t1 + 1) == everything[-1]
+    assert rec.prev_transition(nxt.t) == everything[everything.index(nxt) - 1]
+    assert rec.next_transition(t1) is None and rec.prev_transition(t0) is None
+    assert rec.next_transition(t0 - 1, "RUNNING").path == "retry/try"
     strip = rec.root_strip(6)
     assert len(strip) == 6 and strip[0][0] == t0
     assert strip[-1][1] == "SUCCESS" and {s for _t, s in strip[:-1]} == {"RUNNING"}

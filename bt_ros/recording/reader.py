@@ -31,7 +31,7 @@ from collections import OrderedDict
 from typing import Any, Iterator, NamedTuple
 from urllib.parse import quote
 
-from bt_ros.recording.format import FORMAT, STATUS_NAMES, VERSION, unpack, unpack_state
+from bt_ros.recording.format import FORMAT, RUNNING, STATUS_NAMES, VERSION, unpack, unpack_state
 from bt_ros.recording.mirror import Mirror
 
 __all__ = ["Load", "Recording", "RecordingError", "Transition"]
@@ -276,38 +276,43 @@ class Recording:
     def next_transition(self, t: float, status: str | None = None) -> Transition | None:
         """The first transition after ``t`` (ending in ``status``, if given), or None."""
         want = _status_code(status)
-        after = t
-        while True:
-            if want is None:
-                row = self._db.execute("SELECT t FROM steps WHERE t > ? ORDER BY t, id LIMIT 1", (after,)).fetchone()
-            else:
-                row = self._db.execute("SELECT s.t FROM steps s JOIN patterns p ON p.id = s.pattern WHERE s.t > ? "
-                                       "AND (p.flags & ?) != 0 ORDER BY s.t, s.id LIMIT 1", (after, 1 << want)).fetchone()
+        if want is not None and want != RUNNING:
+            # Every event ending in SUCCESS, FAILURE or IDLE is a transition: the patterns'
+            # flags find the step at once.
+            row = self._db.execute("SELECT s.t FROM steps s JOIN patterns p ON p.id = s.pattern WHERE s.t > ? "
+                                   "AND (p.flags & ?) != 0 ORDER BY s.t, s.id LIMIT 1", (t, 1 << want)).fetchone()
             if row is None:
                 return None
             found = self.transitions(row[0], row[0], status)
-            if found:
-                return found[0]
-            after = row[0]
+            return found[0] if found else None
+        # RUNNING, or any: a node may start between long stretches of waiting, so replay
+        # forward from t with one mirror (cheap per step) until one shows up.
+        for tr in self.iter_transitions(t, None, status):
+            if tr.t > t:
+                return tr
+        return None
 
     def prev_transition(self, t: float, status: str | None = None) -> Transition | None:
         """The last transition before ``t`` (ending in ``status``, if given), or None."""
         want = _status_code(status)
-        before = t
-        while True:
-            if want is None:
-                row = self._db.execute("SELECT t FROM steps WHERE t < ? ORDER BY t DESC, id DESC LIMIT 1",
-                                       (before,)).fetchone()
-            else:
-                row = self._db.execute("SELECT s.t FROM steps s JOIN patterns p ON p.id = s.pattern WHERE s.t < ? "
-                                       "AND (p.flags & ?) != 0 ORDER BY s.t DESC, s.id DESC LIMIT 1",
-                                       (before, 1 << want)).fetchone()
+        if want is not None and want != RUNNING:
+            row = self._db.execute("SELECT s.t FROM steps s JOIN patterns p ON p.id = s.pattern WHERE s.t < ? "
+                                   "AND (p.flags & ?) != 0 ORDER BY s.t DESC, s.id DESC LIMIT 1",
+                                   (t, 1 << want)).fetchone()
             if row is None:
                 return None
             found = self.transitions(row[0], row[0], status)
+            return found[-1] if found else None
+        first = self.span()[0]
+        width = 1.0
+        while True:  # windows growing backwards: each costs one seek and its own length
+            lo = t - width
+            found = [tr for tr in self.iter_transitions(lo, t, status) if tr.t < t]
             if found:
                 return found[-1]
-            before = row[0]
+            if lo <= first:
+                return None
+            width *= 8
 
     # -- timeline -------------------------------------------------------------------
     def root_strip(self, n_buckets: int) -> list[tuple[float, str]]:
