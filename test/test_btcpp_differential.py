@@ -30,8 +30,9 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 CORPUS = sorted(glob.glob(os.path.join(HERE, "btcpp_corpus", "*.xml")))
 #: Kinds whose default bt_ros timing differs from BT.CPP's (documented; option btcpp).
 TIMING_KINDS = {"Repeat", "RetryUntilSuccessful", "SequenceWithMemory", "Precondition"}
-GENERATED = 400
-GENERATED_DEFAULT = 300
+GENERATED = 600
+GENERATED_DEFAULT = 400
+GENERATED_XML = 250
 
 
 def _btcpp(doc: d.Doc, plan: list[str], xml: str | None = None) -> list[d.Step]:
@@ -189,7 +190,7 @@ def test_corpus_tree_through_the_xml_importer_matches_behaviortree_cpp(path, tmp
     _xml_case(case.doc, case.plan, case.xml, tmp_path)
 
 
-@pytest.mark.parametrize("seed", _seeds(150, start=20_000))
+@pytest.mark.parametrize("seed", _seeds(GENERATED_XML, start=20_000))
 def test_generated_tree_through_the_xml_importer_matches_behaviortree_cpp(seed, tmp_path):
     doc = d.random_tree(seed, extra=True)
     plan = d.random_plan(seed, doc)
