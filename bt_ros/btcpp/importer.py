@@ -28,7 +28,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
-from bt_ros.btcpp import mapping
+from bt_ros.btcpp import mapping, native
 from bt_ros.btcpp.library import EXPRESSION_FIELDS, Libraries, LibraryNode, load_libraries
 from bt_ros.btcpp.xml_source import Element, XmlProblem, parse
 from bt_ros.diagnostics import Diagnostic
@@ -362,6 +362,9 @@ class _Import:
         if builtin is not None:
             return self.builtin(builtin, el, attrs, file, scope, stack), name
         library = self.libraries.get(node_id)
+        kind = native.native_kind(node_id, self.registry) if library is None else None
+        if kind is not None:  # a bt_ros kind as bt_ros's export writes it (BtRosLog ...)
+            return native.import_node(self, kind, el, attrs, file, scope, stack), name
         if library is not None:
             return self.custom(library, node_id, el, attrs, file, scope), name or node_id
         if node_id in self.trees:
@@ -935,6 +938,11 @@ def _document(imp: _Import, text: str, file: str, top: bool, library: bool) -> M
         for tree_id in list(imp.trees):
             if tree_id != main and tree_id in imp.counters and tree_id not in imp.used_as_written:
                 del imp.subtrees[tree_id]
+    main_tree = imp.trees.get(main) if main is not None and top else None
+    initial = native.import_blackboard(imp, main_tree.element, main_tree.file) if main_tree is not None else None
+    for key, value in (initial or {}).items():  # the initial blackboard bt_ros's export wrote
+        _put(imp.blackboard, key, native._marked(value, main_tree.element.mark),  # type: ignore[union-attr]
+             main_tree.element.mark, main_tree.element.mark)  # type: ignore[union-attr]
     document = MarkedDict()
     document.mark = root.mark
     if imp.blackboard:
