@@ -4,7 +4,6 @@ held back by tree_topic_period as the period ends while someone watches."""
 from __future__ import annotations
 
 import json
-import textwrap
 import time
 
 import pytest
@@ -17,7 +16,7 @@ from bt_ros.ros.qos import latched_profile  # noqa: E402
 from bt_ros.ros.web_feed import WebFeed  # noqa: E402
 from bt_ros.web.hub import Hub  # noqa: E402
 
-from ros_helpers import ExecutorProcess, Peer, RosHarness  # noqa: E402
+from ros_helpers import Peer, RosHarness  # noqa: E402
 
 GATE = """
 root:
@@ -39,36 +38,38 @@ def until(predicate, timeout: float, what: str):
     raise AssertionError(f"{what} not within {timeout} s")
 
 
-def test_feed_follows_an_executor_and_marks_it_gone_when_it_stops(tmp_path):
-    tree = tmp_path / "gate.yaml"
-    tree.write_text(textwrap.dedent(GATE))
+def test_feed_follows_an_executor_and_marks_it_gone_when_it_stops():
     name = "/web_feed_test/bt_executor"
     hub = Hub()
     feed = WebFeed(hub, None).start()
     client = hub.join(name)
     events: list[tuple[str, str, str]] = []
+    h = RosHarness(GATE, namespace="/web_feed_test", on_finish="restart")
 
     def pulled(kind: str) -> list:
-        events.extend(client.take(0.05))
+        if h.context.ok():
+            h.spin(0.03)  # the executor runs in this thread, the feed in its own
+        else:
+            time.sleep(0.03)
+        events.extend(client.take(0.0))
         return [json.loads(data) for k, who, data in events if k == kind and (kind == "fleet" or who == name)]
 
     def fleet() -> dict:
         found = pulled("fleet")
         return {f["name"]: f for f in found[-1]} if found else {}
 
-    ex = ExecutorProcess(str(tmp_path), str(tree), "-r", "__ns:=/web_feed_test", "-p", "on_finish:=restart")
     try:
         until(lambda: fleet().get(name, {}).get("status") == "RUNNING", 20, "the executor in the fleet")
         trees = pulled("tree")
         assert trees and trees[-1]["doc"]["root"]["path"] == "gatekeeper" and trees[-1]["received_at"] > 0
         diag = until(lambda: pulled("diag"), 5, "its /diagnostics")[-1]["values"]
         assert {"achieved_rate_hz", "tick_ms_worst", "overruns", "level"} <= set(diag)
-        assert ex.stop() == 0
+    finally:
+        h.close()
+    try:
         gone = until(lambda: fleet().get(name, {}).get("present") is False and fleet()[name], 15, "it marked gone")
         assert gone["gone_at"] > 0
     finally:
-        if ex.proc.poll() is None:
-            ex.stop()
         hub.leave(client)
         feed.close()
 
