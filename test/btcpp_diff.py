@@ -160,7 +160,10 @@ def _xml_node(node: N, indent: int, out: list[str]) -> None:
         tag = leaf_id(attrs.pop("script"), attrs.pop("sync", False))
     elif kind == "SubTree":
         tag = "SubTree"
-        attrs = {"ID": attrs["ID"], "_autoremap": "true"}
+        if "remap" in attrs:  # inner port = {outer key}
+            attrs = {"ID": attrs["ID"], **{inner: "{" + outer + "}" for inner, outer in attrs["remap"].items()}}
+        else:
+            attrs = {"ID": attrs["ID"], "_autoremap": "true"}
     elif kind.startswith("Switch"):
         tag = kind
         attrs = {"variable": "{" + attrs["variable"] + "}",
@@ -317,8 +320,31 @@ def _yaml_plain(node: N, btcpp: bool) -> dict[str, Any]:
     if kind == "ScriptCondition":
         return {"check": {"name": name, "expr": expression_of(a["code"])}}
     if kind == "SubTree":
-        return {"subtree": {"tree": a["ID"], "name": name}}
+        return {"subtree": {"tree": _remapped_id(a) if "remap" in a else a["ID"], "name": name}}
     raise ValueError(f"no bt_ros form for {kind}")
+
+
+def _remapped_id(attrs: dict[str, Any]) -> str:
+    return attrs["ID"] + "__" + "_".join(f"{k}_{v}" for k, v in sorted(attrs["remap"].items()))
+
+
+def renamed(node: N, mapping: dict[str, str]) -> N:
+    """A copy of a subtree body with its blackboard keys renamed (what a SubTree's
+    ``inner="{outer}"`` ports mean, for a YAML tree with one blackboard)."""
+    def text(code: str) -> str:
+        return re.sub(r"\b[A-Za-z_]\w*\b", lambda m: mapping.get(m.group(0), m.group(0)), code)
+
+    attrs = dict(node.attrs)
+    if "code" in attrs:
+        attrs["code"] = text(attrs["code"])
+    if "if" in attrs:
+        attrs["if"] = text(attrs["if"])
+    if "variable" in attrs:
+        attrs["variable"] = mapping.get(attrs["variable"], attrs["variable"])
+    if "remap" in attrs:
+        raise Unsupported("a remapped subtree inside a remapped subtree")
+    return N(node.kind, node.name, [renamed(c, mapping) for c in node.children], attrs,
+             {k: text(v) for k, v in node.conds.items()})
 
 
 def to_yaml(doc: Doc, btcpp: bool = False) -> str:
@@ -328,9 +354,13 @@ def to_yaml(doc: Doc, btcpp: bool = False) -> str:
     if doc.blackboard:
         out["blackboard"] = dict(doc.blackboard)
     out["root"] = _yaml_node(doc.root, btcpp)
-    if doc.subtrees:
-        out["subtrees"] = {k: _yaml_node(v, btcpp) for k, v in doc.subtrees.items()}
-        for sub, body in zip(doc.subtrees.values(), out["subtrees"].values()):
+    subtrees = dict(doc.subtrees)
+    for node in doc.nodes():
+        if node.kind == "SubTree" and "remap" in node.attrs:
+            subtrees[_remapped_id(node.attrs)] = renamed(doc.subtrees[node.attrs["ID"]], node.attrs["remap"])
+    if subtrees:
+        out["subtrees"] = {k: _yaml_node(v, btcpp) for k, v in subtrees.items()}
+        for sub, body in zip(subtrees.values(), out["subtrees"].values()):
             if sub.kind != "Q":  # its root takes the name of each use (a leaf keeps its own)
                 next(iter(body.values())).pop("name", None)
     return json.dumps(out, indent=1) + "\n"
@@ -339,6 +369,9 @@ def to_yaml(doc: Doc, btcpp: bool = False) -> str:
 # ---------------------------------------------------------------------------------
 # Random trees
 # ---------------------------------------------------------------------------------
+
+#: The remapping of generated SubTrees with ports: inside, n is the parent's m and m its n.
+SWAP = {"n": "m", "m": "n", "mode": "mode"}
 
 CONTROLS = ("Sequence", "ReactiveSequence", "SequenceWithMemory", "Fallback", "ReactiveFallback", "Parallel")
 DECORATORS = ("Inverter", "ForceSuccess", "ForceFailure", "Repeat", "RetryUntilSuccessful",
@@ -403,7 +436,10 @@ class _Gen:
             if root.kind == "Q":  # reported by name: a subtree use would rename a bare leaf root
                 root = N("Sequence", self.name("x"), [root])
             self.subtrees[tree_id] = root
-            return N("SubTree", self.name("t"), attrs={"ID": tree_id})
+            use = N("SubTree", self.name("t"), attrs={"ID": tree_id})
+            if self.extra and rng.random() < 0.5 and not any(n.kind == "SubTree" for n in root.iterate()):
+                use.attrs["remap"] = dict(SWAP)  # ports instead of _autoremap
+            return use
         if self.extra and r < 0.42:
             kind = rng.choice(["IfThenElse", "WhileDoElse", "Switch2", "Switch3"])
             if kind.startswith("Switch"):

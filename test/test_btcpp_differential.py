@@ -69,6 +69,9 @@ def test_the_generator_covers_every_built_in_it_claims():
             "WhileDoElse", "Switch2", "Switch3", "Precondition"} <= kinds
     assert conditions == set(d.CONDITIONS) | set(d.POST_SCRIPTS)
     assert plans_with_halts > GENERATED // 6
+    remapped = [n for seed in range(GENERATED) for n in d.random_tree(seed, extra=True).nodes()
+                if n.kind == "SubTree" and "remap" in n.attrs]
+    assert len(remapped) > GENERATED // 20
 
 
 @pytest.mark.parametrize("seed", _seeds(GENERATED))
