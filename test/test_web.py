@@ -457,7 +457,7 @@ def test_replay_timeline_steps_jumps_to_failures_and_plays(page, tmp_path):
 def test_demo_web_prints_the_address_of_a_page_that_shows_the_mission(page, tmp_path):
     env = os.environ.copy()
     env["TMPDIR"] = str(tmp_path)
-    proc = subprocess.Popen([BT_ROS, "demo", "--headless", "--web", "--speed", "8", "--timeout", "60"],
+    proc = subprocess.Popen([BT_ROS, "demo", "--headless", "--web", "--speed", "2", "--timeout", "60"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     try:
         url, lines = None, []
@@ -473,9 +473,9 @@ def test_demo_web_prints_the_address_of_a_page_that_shows_the_mission(page, tmp_
         page.goto(url)
         wait_until(page, lambda: statuses(page).get("robot") == "RUNNING", 15, "the demo's tree, running")
         assert listed(page) == {url.rsplit("=", 1)[1]: "yes"}  # its own executor only
-        out, _ = proc.communicate(timeout=60)
-        # The mission's outcome at this speed is test_demo's business; here: it ran to its summary.
-        assert proc.returncode in (0, 1) and out.strip().splitlines()[-1].startswith("Mission "), "".join(lines) + out
+        proc.send_signal(signal.SIGINT)  # Ctrl-C: the demo stops its children and its web view
+        out, _ = proc.communicate(timeout=30)
+        assert proc.returncode == 128 + signal.SIGINT and "demo interrupted" in out, "".join(lines) + out
     finally:
         if proc.poll() is None:
             proc.kill()
