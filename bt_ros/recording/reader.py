@@ -125,8 +125,9 @@ class Recording:
     # -- overview -----------------------------------------------------------------
     def span(self) -> tuple[float, float]:
         """(first, last) ROS time in the recording; (0.0, 0.0) when it is empty."""
-        row = self._db.execute("SELECT MIN(t), MAX(t) FROM steps").fetchone()
-        loads = self._db.execute("SELECT MIN(t), MAX(t) FROM loads").fetchone()
+        # One MIN or MAX per SELECT: SQLite answers those from the index; both in one scan the table.
+        row = self._db.execute("SELECT (SELECT MIN(t) FROM steps), (SELECT MAX(t) FROM steps)").fetchone()
+        loads = self._db.execute("SELECT (SELECT MIN(t) FROM loads), (SELECT MAX(t) FROM loads)").fetchone()
         times = [x for x in (*row, *loads) if x is not None]
         return (min(times), max(times)) if times else (0.0, 0.0)
 
@@ -250,7 +251,9 @@ class Recording:
                 continue
             if load[1] > hi:
                 break
-            before = self._db.execute("SELECT MAX(id) FROM steps WHERE load = ? AND t < ?", (load[0], lo)).fetchone()[0]
+            last = self._db.execute("SELECT id, load FROM steps WHERE t < ? ORDER BY t DESC, id DESC LIMIT 1",
+                                    (lo,)).fetchone()
+            before = last[0] if last is not None and last[1] == load[0] else None
             mirror = self._mirror(load, before)
             sink = _Collector(mirror.items, want)
             for _sid, tick, t, kind, codes, reasons, notes in self._steps(load[0], before or -1, None):
