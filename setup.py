@@ -72,7 +72,7 @@ setup(
     install_requires=["PyYAML>=5.4"],
     extras_require={
         # ROS 2 Jazzy from PyPI wheels, for machines without a ROS install.
-        "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces"],
+        "ros": ["ros-jazzy-rclpy[fastrtps]", "ros-jazzy-common-interfaces", "pyzmq"],
         # Action types for the ROS tests (test_msgs/action/Fibonacci).
         "ros-test": ["ros-jazzy-test-msgs"],
         # behaviortreepy (BehaviorTree.CPP 4.8 compiled) is the reference the differential tests compare with.

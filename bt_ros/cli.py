@@ -175,6 +175,10 @@ def cmd_watch(args: argparse.Namespace) -> int:
 
 
 def cmd_log(args: argparse.Namespace) -> int:
+    if getattr(args, "btlog", None):
+        from bt_ros.btcpp.btlog import cmd_btlog
+
+        return cmd_btlog(args.file, args.btlog, args.load)
     from bt_ros.recording.cli import cmd_log as log
 
     return log(args.file)
@@ -313,6 +317,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("log", help="summarise a recording: runs, failed leaves and reasons, action durations, "
                        "state transitions", description="Summarise a recording written by bt_executor's record_file.")
     p.add_argument("file", metavar="FILE")
+    p.add_argument("--btlog", metavar="OUT", help="instead, write one tree load of the recording as BehaviorTree.CPP's "
+                   ".btlog (FileLogger2), which Groot2 replays")
+    p.add_argument("--load", type=int, default=-1, metavar="N",
+                   help="--btlog: which load (0 = first; default -1, the last)")
     p.set_defaults(func=cmd_log)
 
     p = sub.add_parser("replay", help="print the tree as it was at time T of a recording",

@@ -41,6 +41,8 @@ from std_srvs.srv import Trigger
 from bt_ros.bounds import encodable
 from bt_ros.node import Context, Node
 from bt_ros.ros.binding import RosBinding
+from bt_ros.ros.groot2 import PARAMETERS as GROOT2_PARAMETERS
+from bt_ros.ros.groot2 import start_groot2
 from bt_ros.ros.observers import Observers
 from bt_ros.ros.process import StopOnSignal, close, spin_until_stopped, wants_help
 from bt_ros.ros.qos import latched_profile
@@ -171,6 +173,7 @@ PARAMETERS: tuple[tuple[str, Any, str, Any, bool], ...] = (
      "wake-ups), 'single' (rclpy's SingleThreadedExecutor) or 'events' (rclpy.experimental.EventsExecutor, "
      "experimental in Jazzy). Read at start.", EXECUTORS, True),
     *((name, default, text, limits, True) for name, default, text, limits in RECORDING_PARAMETERS),
+    *((name, default, text, limits, True) for name, default, text, limits in GROOT2_PARAMETERS),
 )
 _DOUBLES = frozenset(name for name, default, *_ in PARAMETERS if isinstance(default, float))
 _TYPE_WORDS = {bool: "true or false", float: "a number", str: "a string"}
@@ -230,6 +233,7 @@ class BtExecutor(RosNode):
         self._create_tree_topic()
         self._start_ticking()
         start_recording(self)
+        start_groot2(self)
         self._load_start_tree()
         self.publish_status(force=True)
 
