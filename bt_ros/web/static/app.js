@@ -10,6 +10,7 @@
     sequence: "→", reactive_sequence: "→ reactive", sequence_with_memory: "→ memory",
     fallback: "?", reactive_fallback: "? reactive", parallel: "⇒",
   };
+  const STATUSES = ["RUNNING", "SUCCESS", "FAILURE", "IDLE", "SKIPPED"];
   const CONTROLS = new Set(["sequence", "reactive_sequence", "sequence_with_memory", "fallback",
     "reactive_fallback", "parallel", "state_machine", "subtree"]);
   const MIN_W = 56, MAX_W = 230, NODE_H = 40, GAP_X = 12, GAP_Y = 46, REASON_H = 14;
@@ -201,7 +202,7 @@
       const status = str(item.status) || "IDLE";
       const g = entry.g;
       g.dataset.status = status;
-      for (const s of ["RUNNING", "SUCCESS", "FAILURE", "IDLE"]) g.classList.toggle("st-" + s, s === status);
+      for (const s of STATUSES) g.classList.toggle("st-" + s, s === status);
       g.classList.toggle("onpath", onPath.has(item.path));
       const [first, second] = labelLines(item);  // details and a machine's state change as it runs
       const firstText = cut(first, 32), secondText = cut(second, 36);
