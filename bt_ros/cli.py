@@ -293,6 +293,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a node library for BehaviorTree.CPP .xml trees (custom node IDs -> bt_ros leaves); repeatable")
     p.set_defaults(func=cmd_render)
 
+    p = sub.add_parser("convert", help="YAML tree -> BehaviorTree.CPP v4 XML (Groot2), or XML -> YAML",
+                       description="Convert a tree between bt_ros YAML and BehaviorTree.CPP v4 XML (the input's "
+                                   "extension decides). Exit 0 written, 1 the input does not load, 2 usage.")
+    p.add_argument("file", metavar="IN")
+    p.add_argument("-o", "--output", required=True, metavar="OUT", help="tree.xml or tree.yaml; - for stdout")
+    p.add_argument("--library", action="append", default=[], metavar="FILE",
+                   help="a node library for BehaviorTree.CPP .xml trees (custom node IDs -> bt_ros leaves); repeatable")
+    p.set_defaults(func=lambda args: __import__("bt_ros.btcpp.export", fromlist=["cmd_convert"]).cmd_convert(args))
+
     p = sub.add_parser("demo", help="run the pick-and-place demo on the simulated robot")
     p.add_argument("--headless", action="store_true", help="status lines instead of the live view")
     p.add_argument("--speed", type=float, default=1.0, help="simulation speed-up (default 1)")

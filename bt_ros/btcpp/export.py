@@ -437,9 +437,16 @@ def _quote(text: str) -> str:
     return "".join(_ESCAPES.get(ch, ch) for ch in text)
 
 
+def _attribute(text: str) -> str:
+    """An attribute value with its quotes: JSON reads better in single quotes."""
+    if '"' in text and "'" not in text:
+        return "'" + "".join(_ESCAPES.get(ch, ch) if ch != '"' else ch for ch in text) + "'"
+    return '"' + _quote(text) + '"'
+
+
 def _serialize(el: _El, depth: int) -> str:
     pad = "  " * depth
-    attrs = "".join(f' {k}="{_quote(v)}"' for k, v in el.attrs.items())
+    attrs = "".join(f" {k}={_attribute(v)}" for k, v in el.attrs.items())
     if el.text:
         return f"{pad}<{el.tag}{attrs}>{_quote(el.text)}</{el.tag}>\n"
     if not el.children:
@@ -461,8 +468,18 @@ def yaml_text(document: Any) -> str:
         return dumper.represent_scalar("tag:yaml.org,2002:str", value, style=style)
 
     _Dumper.add_representer(str, _str)
-    return str(yaml.dump(_plain(document), Dumper=_Dumper, sort_keys=False, allow_unicode=True,
+    return str(yaml.dump(_readable(document), Dumper=_Dumper, sort_keys=False, allow_unicode=True,
                          default_flow_style=False, width=100))
+
+
+def _readable(value: Any) -> Any:
+    """Plain data with ``name`` first and ``child``/``children`` last in every mapping."""
+    if isinstance(value, dict):
+        keys = sorted(value, key=lambda k: 0 if k == "name" else 2 if k in ("child", "children") else 1)
+        return {k: _readable(value[k]) for k in keys}
+    if isinstance(value, list):
+        return [_readable(v) for v in value]
+    return value
 
 
 def convert(source: str, registry: Any = None, node_libraries: tuple[str, ...] = ()) -> str:
@@ -484,3 +501,36 @@ def convert(source: str, registry: Any = None, node_libraries: tuple[str, ...] =
         header = f"# converted from {os.path.basename(source)} by bt_ros convert\n"
         return header + yaml_text(document)
     return str(tree_xml(source, registry=registry, node_libraries=node_libraries))
+
+
+def cmd_convert(args: Any) -> int:
+    """``bt_ros convert IN -o OUT``: YAML -> BT.CPP XML, XML -> YAML (exit 0, 1 refused, 2 usage)."""
+    import sys
+
+    source, out = args.file, args.output
+    if out != "-" and os.path.exists(out) and os.path.exists(source) and os.path.samefile(out, source):
+        print(f"{out}: refusing to overwrite the input file", file=sys.stderr)
+        return 2
+    to_xml = not source.lower().endswith(".xml")
+    wanted = (".xml",) if to_xml else (".yaml", ".yml")
+    if out != "-" and not out.lower().endswith(wanted):
+        print(f"{out}: bt_ros convert writes {'XML' if to_xml else 'YAML'} for {source}; name the output "
+              f"{' or '.join('*' + w for w in wanted)} (or -o - for stdout)", file=sys.stderr)
+        return 2
+    try:
+        text = convert(source, node_libraries=tuple(getattr(args, "library", None) or ()))
+    except ExportError as exc:
+        for d in exc.diagnostics:
+            print(d, file=sys.stderr)
+        return 1
+    if out == "-":
+        sys.stdout.write(text)
+        return 0
+    try:
+        with open(out, "w", encoding="utf-8") as handle:
+            handle.write(text)
+    except OSError as exc:
+        print(f"{out}: cannot write: {exc.strerror or exc}", file=sys.stderr)
+        return 1
+    print(f"wrote {out}", file=sys.stderr)
+    return 0
