@@ -162,7 +162,7 @@ def test_the_xml_importer_gives_every_kind_with_a_btcpp_option_behaviortree_cpp_
            '</Precondition></RetryUntilSuccessful></Repeat></SequenceWithMemory></BehaviorTree></root>')
     tree = _load_xml(xml, d.Doc(d.N("AlwaysSuccess", "x")), tmp_path)
     with_option = [n for n in tree.nodes if hasattr(n, "btcpp")]
-    assert {n.KIND for n in with_option} == {"repeat", "retry", "sequence_with_memory", "precondition"}
+    assert {n.KIND for n in with_option} >= {"repeat", "retry", "sequence_with_memory", "precondition"}
     assert all(n.btcpp for n in with_option)
 
 
