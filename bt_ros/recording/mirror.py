@@ -86,6 +86,14 @@ class Mirror:
                 fin0[i] = start
                 fin1[i] = start if code & 3 == RUNNING else wpos[i]
             self.pos = pos
+            failures = iter(reasons or ())  # the reasons of the FAILURE nodes, in tree order
+            for i in range(min(n, len(codes))):
+                if status[i] == FAILURE:
+                    reason = next(failures, None)
+                    if reason:
+                        self.reason[i] = reason
+                    else:
+                        self.reason.pop(i, None)
             self._note_result()
             return
         failures = iter(reasons or ())

@@ -130,7 +130,7 @@ class Recorder:
             kind = RESYNC
             shown = tree.statuses()  # a walk of the whole tree, once after losing steps
             codes = [int(n.status) | (4 if shown[n.path] is not IDLE or n.status is IDLE else 0) for n in tree.nodes]
-            failures = None
+            failures = [None if n.reason is None else str(n.reason) for n in tree.nodes if n.status is FAILURE]
             notes = [(DROPPED, "", self._lost), *notes]
             self._bb_rev = -1
             self._bb_prev = {}
