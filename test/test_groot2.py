@@ -308,3 +308,18 @@ def test_port_in_use_is_an_error_not_a_crash():
                 Groot2Server(port)
         finally:
             first.close()
+
+
+def test_status_is_current_when_a_client_attaches_and_after_a_halt(tmp_path):
+    """With no client the buffer is not rebuilt at each tick; the first STATUS rebuilds it,
+    later ticks and halts keep it current (a halted RUNNING node: 11, IDLE after RUNNING)."""
+    ours = InProcessSide(RUNNING_XML, str(tmp_path))
+    try:
+        ours.tick()
+        assert not ours.server._published.board.wanted()
+        assert statuses(ours.client.ask("S")[1]) == {1: 1, 2: 2, 3: 2, 4: 13, 5: 12, 6: 1}
+        ours.tree.halt()
+        ours.server.halted(ours.tree, "by ~/stop")
+        assert statuses(ours.client.ask("S")[1]) == {1: 11, 2: 12, 3: 12, 4: 13, 5: 12, 6: 11}
+    finally:
+        ours.close()

@@ -24,8 +24,11 @@ How bt_ros differs, and why: the status buffer is rebuilt after each tick from t
 statuses (BT.CPP updates it on every status change, inside the tick), with BT.CPP's
 convention applied (a node whose parent is not RUNNING, or a finished root, shows
 ``10 + status``); so transitions are per tick: a node that ran twice inside one tick with
-the same result shows once. The socket thread never touches the tree: the executor's
-thread hands it finished buffers under a lock.
+the same result shows once. The buffer is rebuilt only while a client asks for it
+(a STATUS request in the last 5 s, BT.CPP's heartbeat timeout) or records: then each
+tick costs a walk of the tree (bench/bench_groot2.py); with no client, nothing. The
+first STATUS after a pause rebuilds it in the socket thread (reading statuses only);
+everything else the executor's thread hands over, finished, under a lock.
 
 pyzmq is imported only when ``groot2_port`` is set. The server binds ``groot2_host``
 (default ``127.0.0.1``; BT.CPP binds every interface, ``*``).
@@ -62,9 +65,14 @@ HEADER = struct.Struct("<BBI")
 MAX_REQUEST = 64 * 1024
 #: Largest reply (the blackboard dump); a larger one gets an error reply.
 MAX_REPLY = 8 * 1024 * 1024
+#: After a request, the status buffer is kept up to date for this long (BT.CPP's heartbeat
+#: timeout); with no client, a tick costs one clock read.
+ATTACHED_S = 5.0
 #: Transitions kept for GET_TRANSITIONS, as BT.CPP.
 MAX_TRANSITIONS = 1000
 IDLE_FROM = 10
+_LIVE_CODE = {status: int(status) for status in Status}
+_IDLE_CODE = {status: IDLE_FROM + int(status) if status is not IDLE else 0 for status in Status}
 _HOST = re.compile(r"^(\*|[0-9]{1,3}(\.[0-9]{1,3}){3}|[0-9A-Fa-f:]+|localhost)$")
 
 
@@ -83,7 +91,7 @@ class StatusBoard:
         for node in tree.nodes:
             for i, child in enumerate(node.children):
                 parent_of[id(child)] = (node, i)
-        rows: list[tuple[int, Node, int, int]] = []  # (uid, node, parent row or -1, index in parent)
+        rows: list[tuple[int, Node, int, int, Node | None]] = []  # (uid, node, parent row, index in it, parent)
         row_of: dict[int, int] = {}
         for node in tree.nodes:
             if node.path not in self.uid_of:
@@ -92,52 +100,69 @@ class StatusBoard:
             while up is not None and up[0].path not in self.uid_of:  # an ancestor the XML leaves out
                 up = parent_of.get(id(up[0]))
             parent = row_of[id(up[0])] if up is not None else -1
-            rows.append((self.uid_of[node.path], node, parent, up[1] if up is not None else 0))
+            rows.append((self.uid_of[node.path], node, parent, up[1] if up is not None else 0,
+                         up[0] if up is not None else None))
             row_of[id(node)] = len(rows) - 1
         self._rows = rows
         self._codes = bytearray(len(rows))
-        self.buffer = self._pack()
+        #: the STATUS reply being built: uid bytes fixed, every third byte a code
+        self._packed = bytearray(b"".join(struct.pack("<HB", uid, 0) for uid, *_ in rows))
+        self.buffer = bytes(self._packed)
         self.recording = False
+        self.attached_until = 0.0
         self.first_us = 0
         self.transitions: deque[bytes] = deque(maxlen=MAX_TRANSITIONS)
 
-    def _pack(self) -> bytes:
-        return b"".join(struct.pack("<HB", uid, code) for (uid, *_), code in zip(self._rows, self._codes))
+    def wanted(self) -> bool:
+        """Whether a client asked lately (or records): only then is the buffer kept up to date."""
+        return self.recording or time.monotonic() < self.attached_until
+
+    def touch(self) -> bool:
+        """A request came (the socket thread): keep updating for :data:`ATTACHED_S`;
+        returns whether the buffer was being kept up to date already."""
+        was = self.wanted()
+        self.attached_until = time.monotonic() + ATTACHED_S
+        return was
 
     def update(self, now_us: int | None = None) -> None:
-        """Recompute every node's code after a tick or a halt (BT.CPP's convention)."""
-        codes = self._codes
+        """Recompute every node's code after a tick or a halt (BT.CPP's convention).
+
+        The executor's thread calls it after each tick while :meth:`wanted`; the socket
+        thread once, for the first STATUS request after a pause (reading the nodes'
+        statuses only; a tick running meanwhile is seen whole by the next update)."""
+        with self.lock:
+            self._update(now_us)
+
+    def _update(self, now_us: int | None) -> None:
+        codes, packed, live_code, idle_code = self._codes, self._packed, _LIVE_CODE, _IDLE_CODE
         changed: list[tuple[int, int, int]] = []  # (uid, old code, new code)
-        for i, (uid, node, parent, index) in enumerate(self._rows):
+        i = 0
+        for uid, node, parent, index, pnode in self._rows:
             status = node.status
-            if parent < 0:
-                live = status is RUNNING
-            else:
-                pnode = self._rows[parent][1]
-                live = codes[parent] == RUNNING and status is not IDLE and pnode.child_active(index)
-            if live:
-                code = int(status)
-            elif status is not IDLE:
-                code = IDLE_FROM + int(status)
-            else:
+            if status is IDLE:
                 old = codes[i]
                 code = old if old == 0 or old >= IDLE_FROM else IDLE_FROM + old
+            elif (status is RUNNING if pnode is None
+                  else codes[parent] == 1 and pnode.child_active(index)):  # 1: RUNNING
+                code = live_code[status]
+            else:
+                code = idle_code[status]
             if code != codes[i]:
                 changed.append((uid, codes[i], code))
                 codes[i] = code
+                packed[3 * i + 2] = code
+            i += 1
         if not changed:
             return
-        buffer = self._pack()
-        with self.lock:
-            self.buffer = buffer
-            if self.recording:
-                stamp = struct.pack("<Q", max((now_us if now_us is not None else _now_us()) - self.first_us, 0))[:6]
-                for uid, old, code in changed:
-                    if code >= IDLE_FROM:  # it ended (code - 10) and was reset: both, as BT.CPP records them
-                        if old != code - IDLE_FROM:
-                            self.transitions.append(stamp + struct.pack("<HB", uid, code - IDLE_FROM))
-                        code = 0
-                    self.transitions.append(stamp + struct.pack("<HB", uid, code))
+        self.buffer = bytes(self._packed)
+        if self.recording:
+            stamp = struct.pack("<Q", max((now_us if now_us is not None else _now_us()) - self.first_us, 0))[:6]
+            for uid, old, code in changed:
+                if code >= IDLE_FROM:  # it ended (code - 10) and was reset: both, as BT.CPP records them
+                    if old != code - IDLE_FROM:
+                        self.transitions.append(stamp + struct.pack("<HB", uid, code - IDLE_FROM))
+                    code = 0
+                self.transitions.append(stamp + struct.pack("<HB", uid, code))
 
     def toggle(self, start: bool) -> int:
         with self.lock:
@@ -294,7 +319,7 @@ class Groot2Server:
 
     def ticked(self, tree: Tree, status: Status) -> None:
         published = self._published
-        if published is not None and published.tree is tree:
+        if published is not None and published.tree is tree and published.board.wanted():
             published.board.update()
 
     def halted(self, tree: Tree, why: str) -> None:
@@ -346,24 +371,10 @@ class Groot2Server:
         if needs_body and len(parts) != 2:
             return _error("must be 2 parts message")
         body = parts[1] if len(parts) == 2 else b""
-        if letter in "TSBrt" and published is None:
-            return _error("bt_ros: no tree is loaded yet")
-        assert published is not None or letter not in "TSBrt"
-        if letter == "T":
-            return [head, published.xml]  # type: ignore[union-attr]
-        if letter == "S":
-            with published.board.lock:  # type: ignore[union-attr]
-                return [head, published.board.buffer]  # type: ignore[union-attr]
-        if letter == "B":
-            return self._blackboard(head, published, body)  # type: ignore[arg-type]
-        if letter == "r":
-            if body == b"start":
-                return [head, str(published.board.toggle(True)).encode()]  # type: ignore[union-attr]
-            if body == b"stop":
-                published.board.toggle(False)  # type: ignore[union-attr]
-            return [head]
-        if letter == "t":
-            return [head, published.board.take_transitions()]  # type: ignore[union-attr]
+        if letter in "TSBrt":
+            if published is None:
+                return _error("bt_ros: no tree is loaded yet")
+            return self._about_tree(letter, head, body, published)
         if letter == "D":
             return [head, b"[]"]
         if letter in "AX":
@@ -376,6 +387,25 @@ class Groot2Server:
             return _error("bt_ros does not support breakpoints or node replacement: a breakpoint would stop "
                           "the executor's callbacks")
         return _error("Request not recognized")
+
+    def _about_tree(self, letter: str, head: bytes, body: bytes, published: _Published) -> list[bytes]:
+        board = published.board
+        if letter == "T":
+            return [head, published.xml]
+        if letter == "S":
+            if not board.touch():  # nobody asked lately: the buffer is as old as the last request
+                board.update()
+            with board.lock:
+                return [head, board.buffer]
+        if letter == "B":
+            return self._blackboard(head, published, body)
+        if letter == "r":
+            if body == b"start":
+                return [head, str(board.toggle(True)).encode()]
+            if body == b"stop":
+                board.toggle(False)
+            return [head]
+        return [head, board.take_transitions()]
 
     def _blackboard(self, head: bytes, published: _Published, body: bytes) -> list[bytes]:
         try:
