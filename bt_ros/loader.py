@@ -362,7 +362,8 @@ class _Loader:
             self._bad_node_shape(raw, mark, file, where)
             return None
         kind, body = next(iter(raw.items()))
-        kmark, vmark = raw.key_mark(kind), raw.value_mark(kind)
+        kmark = raw.key_marks.get(kind, raw.mark)  # raw.key_mark(kind), raw.value_mark(kind), inline
+        vmark = raw.value_marks.get(kind, kmark)
         if kind == "subtree":
             return self._subtree_use(body, kmark, vmark, file, parent_path, index, subtrees, expanding, depth,
                                      default_name, exact_path)
