@@ -323,3 +323,31 @@ def test_status_is_current_when_a_client_attaches_and_after_a_halt(tmp_path):
         assert statuses(ours.client.ask("S")[1]) == {1: 11, 2: 12, 3: 12, 4: 13, 5: 12, 6: 11}
     finally:
         ours.close()
+
+
+def test_executor_refuses_unusable_groot2_parameters_and_runs_on():
+    """A taken port or a bad address: one error, no Groot2, the tree still runs; a usable
+    one: the observer is added and answers for the loaded tree (in-process executor)."""
+    from ros_helpers import RosHarness
+
+    tree = "root:\n  sequence:\n    children:\n      - always_success: {}\n"
+    port = free_port()
+    taken = Groot2Server(port)
+    try:
+        for params in ({"groot2_port": port}, {"groot2_port": free_port(), "groot2_host": "10.0.0.1; rm -rf"},
+                       {"groot2_port": 65535}):
+            with RosHarness(tree, on_finish="stop", **params) as h:
+                assert not [o for o in h.bt.observers if isinstance(o, Groot2Server)], params
+                h.spin_until(lambda: h.tree is not None and h.tree.tick_count > 0)
+    finally:
+        taken.close()
+    port = free_port()
+    with RosHarness(tree, groot2_port=port) as h:
+        (server,) = [o for o in h.bt.observers if isinstance(o, Groot2Server)]
+        h.spin_until(lambda: h.tree is not None and h.tree.tick_count > 0)
+        client = Client(port)
+        try:
+            assert len(uids_of(shape(client.ask("T")[1]))) == 2
+            assert statuses(client.ask("S")[1]) == {1: 12, 2: 12}
+        finally:
+            client.close()
