@@ -29,8 +29,13 @@ EXAMPLES = sorted(p for p in glob.glob(os.path.join(TREES, "*.yaml")) + glob.glo
 GENERATED = 24
 
 
+#: Kinds whose details show expressions, which the export may write as BT.CPP script
+#: (the same expression back, with other parentheses): compared by behaviour instead.
+SCRIPTED = {"check", "script", "precondition", "pre_post"}
+
+
 def _shape(tree):
-    return [(n.path, n.KIND, repr(n.details())) for n in tree.nodes]
+    return [(n.path, n.KIND, "" if n.KIND in SCRIPTED else repr(n.details())) for n in tree.nodes]
 
 
 def _statuses(tree, ticks=40):
@@ -79,7 +84,8 @@ def test_subtrees_stay_subtrees_and_built_ins_are_built_ins():
     declared = {m.attrib["ID"]: m for m in root.find("TreeNodesModel")}
     used = {e.tag for e in root.iter() if e.tag.startswith("BtRos")}
     assert used == set(declared)
-    assert declared["BtRosCheck"].tag == "Condition" and declared["BtRosRetry"].tag == "Decorator"
+    assert declared["BtRosStatusQueue"].tag == "Action" and declared["BtRosRetry"].tag == "Decorator"
+    assert root.find(".//ScriptCondition").attrib == {"name": "battery_ok", "code": "battery > 0.2"}
     assert [p.attrib["name"] for p in declared["BtRosStatusQueue"].findall("input_port")] == ["queue", "eventually"]
     assert json.loads(root.find("BehaviorTree").attrib["_bt_ros_blackboard"]) == {"battery": 0.9, "picked": 0}
 
@@ -94,6 +100,24 @@ def test_btcpp_timing_is_a_built_in_and_bt_ros_timing_is_not():
         {"wait": 0.25}, {"wait": 0.0005}, {"always_failure": {}}]}}})
     assert '<Parallel name="parallel" success_count="1" failure_count="3">' in parallel  # bt_ros's default N-M+1, written out
     assert '<Sleep msec="250"/>' in parallel and '<BtRosWait seconds="0.0005"/>' in parallel  # no whole ms
+
+
+def test_expressions_become_btcpp_script_where_the_languages_agree():
+    text = tree_xml({"blackboard": {"a": 0, "b": "x"}, "root": {"sequence": [
+        {"pre_post": {"skip_if": "a > 5", "on_success": [{"a": "a + 1"}], "child": {"check": "a - 1 - 1 < 3 and not b == 'y'"}}},
+        {"script": {"steps": [{"a": "a * 2"}, {"b": "'done'"}]}},
+        {"precondition": {"if": "a >= 0", "else": "SUCCESS", "btcpp": True, "child": {"always_success": {}}}},
+        {"check": {"name": "calls", "expr": "len(b) > 0"}},  # no BT.CPP form: a BtRos node
+        {"switch": {"variable": "b", "cases": ["x", "y"], "children": [{"always_success": {}}] * 3}},
+    ]}})
+    root = ET.fromstring(text)
+    seq = root.find("BehaviorTree/Sequence")
+    assert [e.tag for e in seq] == ["ScriptCondition", "Script", "Precondition", "BtRosCheck", "Switch2"]
+    assert seq[0].attrib == {"code": "(((a - 1) - 1) < 3) && (!(b == 'y'))", "_skipIf": "a > 5", "_onSuccess": "a := a + 1"}
+    assert seq[1].attrib == {"code": "a := a * 2; b := 'done'"}
+    assert seq[2].attrib == {"if": "a >= 0", "else": "SUCCESS"}
+    assert seq[4].attrib == {"variable": "{b}", "case_1": "x", "case_2": "y"}
+    assert [m.attrib["ID"] for m in root.find("TreeNodesModel")] == ["BtRosCheck"]
 
 
 def test_a_state_machine_is_one_node_that_loads_back(tmp_path):
@@ -176,7 +200,7 @@ def _for_btcpp(exported: str, doc) -> str | None:
     return ET.tostring(root, encoding="unicode")
 
 
-def _run_btcpp_uids(xml: str, plan: list[str]) -> list[list[int]]:
+def _run_btcpp_uids(xml: str, plan: list[str], doc) -> list[list[int]]:
     """The uids of the scripted leaves BehaviorTree.CPP ticks, step by step."""
     import behaviortreepy as btcpp
 
@@ -197,7 +221,10 @@ def _run_btcpp_uids(xml: str, plan: list[str]) -> list[list[int]]:
             factory.register_simple_condition(node_id, step)
         else:
             factory.register_simple_stateful_action(node_id, step, step, lambda node: None)
-    tree = factory.create_tree_from_text(xml, btcpp.Blackboard.create())
+    bb = btcpp.Blackboard.create()
+    for key, value in doc.blackboard.items():
+        bb.set_string(key, value) if isinstance(value, str) else bb.set_int(key, value)
+    tree = factory.create_tree_from_text(xml, bb)
     out = []
     for action in plan:
         ticked.clear()
@@ -212,7 +239,8 @@ def _run_btcpp_uids(xml: str, plan: list[str]) -> list[list[int]]:
 @pytest.mark.parametrize("seed", _seeds(24, 2000))
 def test_exported_xml_runs_in_behaviortree_cpp_as_in_bt_ros(seed, tmp_path):
     pytest.importorskip("behaviortreepy")
-    doc = d.random_tree(seed, scripts=False)
+    doc = d.random_tree(seed, scripts=seed % 2 == 0 or seed % 3 == 0, extra=seed % 3 == 0)  # extra needs scripts:
+    # without them the only key is the Switch variable, which BT.CPP reads back as a number here
     plan = d.random_plan(seed, doc)
     xml_file, library = _xml_and_library(doc, tmp_path)
     exported = tree_xml(xml_file, node_libraries=(library,))
@@ -230,6 +258,7 @@ def test_exported_xml_runs_in_behaviortree_cpp_as_in_bt_ros(seed, tmp_path):
     _, uids = tree_xml(xml_file, uids=True, node_libraries=(library,))
     paths: list[list[str]] = []
     tree = load_file(xml_file, limits=d.limits(node_libraries=(library,)))
+    tree.blackboard.update(doc.blackboard)
     tree.bind(clock=ManualClock())
     step: list[str] = []
 
@@ -242,7 +271,7 @@ def test_exported_xml_runs_in_behaviortree_cpp_as_in_bt_ros(seed, tmp_path):
         with tree.traced(on_tick):
             tree.halt() if action == "halt" else tree.tick()
         paths.append(list(step))
-    assert [[uids[p] for p in step] for step in paths] == _run_btcpp_uids(runnable, plan)
+    assert [[uids[p] for p in step] for step in paths] == _run_btcpp_uids(runnable, plan, doc)
 
 
 def test_uids_are_btcpp_s_order_and_name_every_node_path():

@@ -11,17 +11,18 @@ every node that is not a BT.CPP built-in, with its ports and their descriptions.
 A node whose kind has the same behaviour as a BT.CPP built-in is written as that
 built-in (``sequence`` -> ``<Sequence>``, ``retry: {attempts: 3, btcpp: true}`` ->
 ``<RetryUntilSuccessful num_attempts="3">``, ``wait`` -> ``<Sleep msec>``), with the
-port conversions of :mod:`bt_ros.btcpp.mapping`. Everything else is a ``BtRos*`` node
-(:mod:`bt_ros.btcpp.native`): ``check``, ``log``, ``set``, ``script``, the ROS leaves,
-``guard``, ``pre_post``, ``switch``, a state machine, and ``repeat``/``retry``/
-``sequence_with_memory``/``precondition`` with bt_ros's own timing (without
-``btcpp: true``: BT.CPP's ``Repeat`` loops within one tick, bt_ros's on the next, so
-writing ``<Repeat>`` would change what the tree does). The importer reads ``BtRos*``
-IDs back with no library file. The initial blackboard goes in the main tree's
-``_bt_ros_blackboard`` attribute.
-
-bt_ros expressions are kept as bt_ros expressions inside ``BtRos*`` ports (not
-translated to BT.CPP script), so ``check``/``set``/``script`` are ``BtRos*`` nodes too.
+port conversions of :mod:`bt_ros.btcpp.mapping`. ``check``, ``script``,
+``precondition`` and ``pre_post`` become ``ScriptCondition``, ``Script``,
+``Precondition`` and ``_skipIf``/``_onSuccess``/... attributes when their expressions
+translate to BT.CPP script (:mod:`bt_ros.btcpp.script_out`), ``switch`` a ``SwitchN``
+on a blackboard key with text cases. Everything else is a ``BtRos*`` node
+(:mod:`bt_ros.btcpp.native`): ``log``, ``set``, ``status_queue``, the ROS leaves,
+``guard``, a state machine, expressions outside the shared language, and
+``repeat``/``retry``/``sequence_with_memory``/``precondition`` with bt_ros's own timing
+(without ``btcpp: true``: BT.CPP's ``Repeat`` loops within one tick, bt_ros's on the
+next, so writing ``<Repeat>`` would change what the tree does). The importer reads
+``BtRos*`` IDs back with no library file. The initial blackboard goes in the main
+tree's ``_bt_ros_blackboard`` attribute.
 
 API: :func:`tree_xml` (text or uid-annotated text), :func:`convert` (the
 ``bt_ros convert`` command's work), :func:`yaml_text` (a document as YAML).
@@ -55,6 +56,7 @@ class _El:
     attrs: dict[str, str] = field(default_factory=dict)
     children: list[_El] = field(default_factory=list)
     text: str = ""
+    paths: list[str] = field(default_factory=list)  # the bt_ros nodes it stands for (uids)
 
 
 @dataclass
@@ -141,6 +143,10 @@ class _Writer:
         spec = self.registry.get(kind)
         name, say = self.name_of(raw, index, default_name)
         path = f"{path_parent}/{name}" if path_parent else name
+        if kind == "pre_post":
+            folded = self.fold(body, name, say, path)
+            if folded is not None:
+                return folded
         if spec.parse is not None:
             el = self.native(spec, {}, name, body)
         else:
@@ -156,13 +162,40 @@ class _Writer:
             self.number(el, path)
         return el
 
-    def number(self, el: _El, path: str | None) -> None:
-        """Pre-order uids (BT.CPP numbers nodes as it creates them: parent first, a SubTree
-        before its tree's nodes, from 1); children are numbered after their parent, so the
-        parent's uid is taken before they are built."""
-        # elements are built children-first; uids are given in a second pass (see _renumber)
-        if path is not None:
-            el.attrs["_bt_ros_path"] = path
+    def number(self, el: _El, path: str) -> None:
+        """Remember the node path; uids are given afterwards, in BT.CPP's order (_renumber)."""
+        el.paths.insert(0, path)
+
+    def fold(self, body: Any, name: str, say: bool, path: str) -> _El | None:
+        """A pre_post as BT.CPP's _skipIf/_onSuccess/... attributes of its child, when the
+        scripts translate and the import gives the same paths back (both unnamed, or
+        both named alike: the import names the wrapper like its element)."""
+        from bt_ros.btcpp.script_out import condition_script, steps_script
+
+        options, children = _split(self.registry.get("pre_post"), body)
+        child = children[0]
+        if not isinstance(child, dict) or "subtree" in child:
+            return None
+        child_name, child_say = self.name_of(child, None, None)
+        explicit = isinstance(options.get("name"), str)
+        if not ((not explicit and not say and not child_say) or (explicit and _explicit(child) and child_name == name)):
+            return None
+        attrs: dict[str, str] = {}
+        for attr, field_name in _PRE_POST.items():
+            if field_name not in options:
+                continue
+            value = options[field_name]
+            text = condition_script(value) if attr in mapping.PRECONDITIONS else steps_script(_plain(value))
+            if text is None:
+                return None
+            attrs[attr] = text
+        el = self.node(child, path, None)
+        if any(a in el.attrs for a in attrs) or el.tag == "SubTree":
+            return None
+        el.attrs.update(attrs)
+        if self.uids:
+            el.paths.insert(0, path)
+        return el
 
     def sibling_names(self, children: list[Any]) -> dict[int, str]:
         from bt_ros.loader import _sibling_names
@@ -185,8 +218,11 @@ class _Writer:
     def builtin(self, spec: Any, options: dict[str, Any], children: list[Any]) -> _El | None:
         """The BT.CPP built-in with the same behaviour, or None."""
         kind = spec.kind
+        scripted = self.scripted(spec, options)
+        if scripted is not None or kind in ("check", "script", "precondition", "switch"):
+            return scripted
         node_id = mapping.KIND_TO_ID.get(kind)
-        if node_id is None or kind in ("script", "precondition"):  # their ports are BT.CPP script
+        if node_id is None:
             return None
         builtin = mapping.BUILTINS[node_id]
         fields = {k: v for k, v in options.items() if k != "name"}
@@ -212,6 +248,34 @@ class _Writer:
         if kind == "run_once":
             el.attrs["then_skip"] = "false"  # bt_ros's run_once: later activations return the first result
         return el
+
+    @staticmethod
+    def scripted(spec: Any, options: dict[str, Any]) -> _El | None:
+        """check / script / precondition as ScriptCondition / Script / Precondition, when
+        their expressions translate to BT.CPP script (bt_ros.btcpp.script_out)."""
+        from bt_ros.btcpp.script_out import condition_script, steps_script
+
+        fields = {k: v for k, v in options.items() if k != "name"}
+        if spec.kind == "check" and set(fields) == {"expr"}:
+            code = condition_script(fields["expr"])
+            return _El("ScriptCondition", {"code": code}) if code is not None else None
+        if spec.kind == "script" and set(fields) == {"steps"}:
+            code = steps_script(_plain(fields["steps"]))
+            return _El("Script", {"code": code}) if code is not None else None
+        if spec.kind == "precondition" and fields.get("btcpp") is True and set(fields) <= {"if", "else", "btcpp"}:
+            code = condition_script(fields.get("if"))
+            status = str(fields.get("else", "FAILURE")).upper()
+            if code is None or status not in ("SUCCESS", "FAILURE", "RUNNING", "SKIPPED"):
+                return None
+            return _El("Precondition", {"if": code, "else": status})
+        if spec.kind == "switch" and set(fields) == {"variable", "cases"}:
+            variable, cases = fields["variable"], _plain(fields["cases"])
+            if not (isinstance(variable, str) and variable.isidentifier() and isinstance(cases, list)
+                    and 2 <= len(cases) <= 6 and all(isinstance(c, str) for c in cases)):
+                return None
+            return _El(f"Switch{len(cases)}", {"variable": "{" + variable + "}",
+                                               **{f"case_{i}": c for i, c in enumerate(cases, 1)}})
+        return None
 
     @staticmethod
     def _parallel_default(port: str, fields: dict[str, Any], n: int) -> str:
@@ -258,6 +322,11 @@ class _Writer:
         if spec.doc:
             el.children.append(_El("MetadataFields", children=[_El("Metadata", {"description": spec.doc})]))
         self.models[node_id] = el
+
+
+#: BT.CPP's pre/post-condition attributes and the pre_post fields they are.
+_PRE_POST = {"_failureIf": "failure_if", "_successIf": "success_if", "_skipIf": "skip_if", "_while": "while",
+             "_onSuccess": "on_success", "_onFailure": "on_failure", "_post": "post", "_onHalted": "on_halted"}
 
 
 def _explicit(raw: Any) -> bool:
@@ -412,8 +481,7 @@ def _default_root_name(raw: Any) -> str:
 def _renumber(el: _El, counter: list[int], paths: dict[str, int]) -> None:
     counter[0] += 1
     el.attrs["_uid"] = str(counter[0])
-    path = el.attrs.pop("_bt_ros_path", None)
-    if path is not None:
+    for path in el.paths:
         paths[path] = counter[0]
     for child in el.children:
         _renumber(child, counter, paths)
