@@ -204,3 +204,25 @@ def test_shutdown_stops_and_releases(rig: Rig) -> None:
     assert len(ticks) == before
     timer = rig.node.create_timer(1.0, lambda: None)
     rig.node.destroy_timer(timer)  # the executor holds no handle any more
+
+
+def test_guard_condition_left_for_the_next_wait_is_not_lost(rig: Rig) -> None:
+    """A callback that creates an entity makes the lists stale: what was ready after it
+    runs after the next wait; a guard condition's trigger must survive that."""
+    fired: list[str] = []
+    made: list[Any] = []
+
+    def makes_a_timer() -> None:
+        fired.append("sub")
+        made.append(rig.node.create_timer(10.0, lambda: None))  # stale: the rest waits a round
+
+    rig.node.create_subscription(String, "poke", lambda _m: makes_a_timer(), 10)
+    pub = rig.node.create_publisher(String, "poke", 10)
+    gc = rig.node.create_guard_condition(lambda: fired.append("guard"))
+    rig.spin_until(lambda: pub.get_subscription_count() == 1)
+    pub.publish(String(data="x"))
+    time.sleep(0.2)  # the message is in; the guard triggers before the one wait that sees both
+    gc.trigger()
+    rig.spin_until(lambda: "guard" in fired and "sub" in fired)
+    rig.spin_for(0.05)
+    assert sorted(fired) == ["guard", "sub"]

@@ -212,12 +212,20 @@ class LeanExecutor(Executor):
                 if self._stale:
                     break
                 self._run(waitable, node, self._take_waitable)
-            for runner, entity, node, take in work:
+            for i, (runner, entity, node, take) in enumerate(work):
                 if self._stale:
+                    self._retrigger(work[i:])
                     break
                 runner(entity, node, take)
         if self._tasks:
             self._run_tasks()
+
+    def _retrigger(self, skipped: list[_Work]) -> None:
+        """A guard condition's trigger is used up by the wait that saw it: one left for
+        the next wait must be triggered again (rclpy does the same)."""
+        for _runner, entity, _node, take in skipped:
+            if take == self._take_guard_condition:
+                entity.trigger()
 
     def _run_plain_timer(self, timer: Any, node: Any, take: Any) -> None:
         """A timer with a plain (not async) callback: rclpy's _take_timer without the coroutine."""
