@@ -351,3 +351,21 @@ def test_executor_refuses_unusable_groot2_parameters_and_runs_on():
             assert statuses(client.ask("S")[1]) == {1: 12, 2: 12}
         finally:
             client.close()
+
+
+def test_recording_goes_on_across_a_reload(tmp_path):
+    ours = InProcessSide(DONE_XML, str(tmp_path))
+    try:
+        ours.client.ask("r", b"start")
+        ours.tick()
+        first = transitions(ours.client.ask("t")[1])
+        reloaded = load_file(_write(tmp_path, "again.xml", DONE_XML))
+        reloaded.bind()
+        ours.server.tree_installed(reloaded, "again.xml")
+        ours.tree = reloaded
+        ours.tick()
+        again = transitions(ours.client.ask("t")[1])
+        assert sorted((u, s) for _t, u, s in again) == sorted((u, s) for _t, u, s in first)
+        assert min(t for t, _u, _s in again) >= max(t for t, _u, _s in first)  # one clock
+    finally:
+        ours.close()

@@ -312,8 +312,18 @@ class Groot2Server:
 
     # -- observer hooks (the executor's thread) ---------------------------------------------
     def tree_installed(self, tree: Tree, path: str) -> None:
-        xml, uids = self._tree_xml(tree)
-        published = _Published(tree, xml, uids)
+        old = self._published
+        self._published = None  # until the new tree is ready: "no tree is loaded yet"
+        try:
+            xml, uids = self._tree_xml(tree)
+            published = _Published(tree, xml, uids)
+        except Exception as exc:  # noqa: BLE001 - the robot runs on; Groot2 just sees no tree
+            if self._log is not None:
+                self._log.error(f"groot2: cannot describe the tree ({type(exc).__name__}: {exc}); "
+                                "Groot2 sees no tree until the next load")
+            return
+        if old is not None and old.board.recording:  # Groot2's recording goes on across a reload
+            published.board.recording, published.board.first_us = True, old.board.first_us
         published.board.update()
         self._published = published
 
