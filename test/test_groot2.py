@@ -369,3 +369,40 @@ def test_recording_goes_on_across_a_reload(tmp_path):
         assert min(t for t, _u, _s in again) >= max(t for t, _u, _s in first)  # one clock
     finally:
         ours.close()
+
+
+SUBTREE_XML = """<root BTCPP_format="4" main_tree_to_execute="MainTree">
+  <BehaviorTree ID="MainTree">
+    <Sequence name="seq">
+      <Script code="x:=3"/>
+      <SubTree ID="Sub" _autoremap="true"/>
+      <Sleep msec="60000"/>
+    </Sequence>
+  </BehaviorTree>
+  <BehaviorTree ID="Sub">
+    <Fallback><AlwaysFailure/><Script code="y:=x+1"/></Fallback>
+  </BehaviorTree>
+</root>
+"""
+
+
+def test_subtree_uids_and_statuses_agree(tmp_path):
+    """BT.CPP has a SubTree node where bt_ros inlines the subtree: the SubTree's uid is in
+    the XML and in the status buffer (its child's status), and its child is reset under it."""
+    ref = BtcppSide(SUBTREE_XML)
+    ours = InProcessSide(SUBTREE_XML, str(tmp_path))
+    try:
+        ref.tree.tick_once()
+        ours.tick()
+        root = ET.fromstring(ours.client.ask("T")[1])
+        ref_root = ET.fromstring(ref.client.ask("T")[1])
+        uids = sorted(int(e.attrib["_uid"]) for e in root.iter() if "_uid" in e.attrib)
+        assert uids == sorted(int(e.attrib["_uid"]) for e in ref_root.iter() if "_uid" in e.attrib)
+        sub = list(root.iter("SubTree"))
+        assert len(sub) == 1 and sub[0].attrib["_uid"] == next(ref_root.iter("SubTree")).attrib["_uid"]
+        ref_status, our_status = statuses(ref.client.ask("S")[1]), statuses(ours.client.ask("S")[1])
+        assert our_status == ref_status
+        assert ref_status[int(sub[0].attrib["_uid"])] == 2  # the SubTree succeeded, its Fallback reset: 12
+    finally:
+        ours.close()
+        ref.close()

@@ -80,18 +80,22 @@ _HOST = re.compile(r"^(\*|[0-9]{1,3}(\.[0-9]{1,3}){3}|[0-9A-Fa-f:]+|localhost)$"
 class StatusBoard:
     """What the STATUS and GET_TRANSITIONS requests read, computed in the ticking thread.
 
-    ``order`` is the tree's nodes in uid order, with their uid; :meth:`update` walks
-    them once (parents before children) and packs the buffer.
+    One row per uid of the XML, parents before children; :meth:`update` walks them
+    once and packs the buffer. ``wrappers`` (``{SubTree uid: path of the node it wraps}``)
+    are the ``<SubTree>`` elements of the XML: bt_ros inlines subtrees, so such a uid
+    has no node of its own; its row shows the wrapped node's status, as BT.CPP's
+    SubTree node returns its child's, and the wrapped node is shown as its child.
     """
 
-    def __init__(self, tree: Tree, uids: dict[str, int]) -> None:
+    def __init__(self, tree: Tree, uids: dict[str, int], wrappers: dict[int, str] | None = None) -> None:
         self.lock = threading.Lock()
         self.uid_of = {n.path: uids[n.path] for n in tree.nodes if n.path in uids}
+        wrapper_of = {path: uid for uid, path in (wrappers or {}).items() if path in self.uid_of}
         parent_of: dict[int, tuple[Node, int]] = {}
         for node in tree.nodes:
             for i, child in enumerate(node.children):
                 parent_of[id(child)] = (node, i)
-        rows: list[tuple[int, Node, int, int, Node | None]] = []  # (uid, node, parent row, index in it, parent)
+        rows: list[tuple[int, Node, int, int, Any]] = []  # (uid, node, parent row, index in it, parent)
         row_of: dict[int, int] = {}
         for node in tree.nodes:
             if node.path not in self.uid_of:
@@ -100,8 +104,11 @@ class StatusBoard:
             while up is not None and up[0].path not in self.uid_of:  # an ancestor the XML leaves out
                 up = parent_of.get(id(up[0]))
             parent = row_of[id(up[0])] if up is not None else -1
-            rows.append((self.uid_of[node.path], node, parent, up[1] if up is not None else 0,
-                         up[0] if up is not None else None))
+            index, pnode = (up[1], up[0]) if up is not None else (0, None)  # type: tuple[int, Any]
+            if node.path in wrapper_of:  # the SubTree's row first, then the node under it
+                rows.append((wrapper_of[node.path], node, parent, index, pnode))
+                parent, index, pnode = len(rows) - 1, 0, _ONLY_CHILD
+            rows.append((self.uid_of[node.path], node, parent, index, pnode))
             row_of[id(node)] = len(rows) - 1
         self._rows = rows
         self._codes = bytearray(len(rows))
@@ -177,6 +184,17 @@ class StatusBoard:
             out = b"".join(self.transitions)
             self.transitions.clear()
             return out
+
+
+class _OnlyChild:
+    """The parent a SubTree's row stands for: its one child is always the active one."""
+
+    @staticmethod
+    def child_active(index: int) -> bool:
+        return True
+
+
+_ONLY_CHILD = _OnlyChild()
 
 
 def _now_us() -> int:
@@ -268,9 +286,32 @@ class _Published:
     def __init__(self, tree: Tree, xml: str, uids: dict[str, int]) -> None:
         self.tree = tree
         self.xml = xml.encode("utf-8")
-        self.board = StatusBoard(tree, uids)
+        self.board = StatusBoard(tree, uids, _subtree_wrappers(xml, uids))
         self.tree_id = uuid.uuid4().bytes
         self.names = _tree_names(xml)
+
+
+def _subtree_wrappers(xml: str, uids: dict[str, int]) -> dict[int, str]:
+    """``{uid of a <SubTree>: path of the node its <BehaviorTree> holds}`` (instances are
+    told apart by ``_fullpath``, as BT.CPP's metadata writes them). The XML is our own export."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.fromstring(xml)
+    except ET.ParseError:
+        return {}
+    path_of = {uid: path for path, uid in uids.items()}
+    first_uid = {}
+    for bt in root.iter("BehaviorTree"):
+        children = list(bt)
+        if children and "_uid" in children[0].attrib:
+            first_uid[bt.get("_fullpath")] = children[0].get("_uid")
+    out: dict[int, str] = {}
+    for sub in root.iter("SubTree"):
+        uid, inner = sub.get("_uid"), first_uid.get(sub.get("_fullpath"))
+        if uid and inner and uid.isdigit() and inner.isdigit() and int(inner) in path_of and int(uid) not in path_of:
+            out[int(uid)] = path_of[int(inner)]
+    return out
 
 
 def _tree_names(xml: str) -> set[str]:
