@@ -38,6 +38,7 @@ CREATE TABLE steps (
     id INTEGER PRIMARY KEY, load INTEGER NOT NULL, tick INTEGER NOT NULL, t REAL NOT NULL,
     kind INTEGER NOT NULL, pattern INTEGER NOT NULL, root INTEGER NOT NULL);
 CREATE INDEX steps_t ON steps (t);
+CREATE INDEX steps_finished ON steps (t) WHERE root >= 2;
 CREATE TABLE notes (
     id INTEGER PRIMARY KEY, step INTEGER NOT NULL, t REAL NOT NULL, kind TEXT NOT NULL,
     key TEXT NOT NULL, value TEXT);

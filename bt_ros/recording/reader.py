@@ -333,25 +333,21 @@ class Recording:
         return list(out)
 
     def _root_strip(self, n: int) -> list[tuple[float, str]]:
+        # The steps where the root finished are few and have an index of their own
+        # (steps_finished); the status at each slice's end is one index seek.
         t0, t1 = self.span()
         width = (t1 - t0) / n if t1 > t0 else 1.0
-        rows = self._db.execute(
-            "SELECT MIN(CAST((t - ?) / ? AS INTEGER), ?) AS b, MAX(root = 3), MAX(root = 2), MAX(id) FROM steps "
-            "GROUP BY b", (t0, width, n - 1)).fetchall()
-        lasts = dict(self._db.execute(
-            f"SELECT id, root FROM steps WHERE id IN ({','.join(str(int(r[3])) for r in rows) or '0'})").fetchall())
-        rows = [(b, failed, succeeded, lasts.get(last)) for b, failed, succeeded, last in rows]
-        by_bucket = {int(b): (failed, succeeded, last) for b, failed, succeeded, last in rows}
+        failed, succeeded = set(), set()
+        for t, root in self._db.execute("SELECT t, root FROM steps WHERE root >= 2"):
+            b = min(n - 1, max(0, int((t - t0) / width)))
+            (failed if root == 3 else succeeded).add(b)
         out: list[tuple[float, str]] = []
-        current = "IDLE"
         for b in range(n):
-            found = by_bucket.get(b)
-            if found is not None:
-                failed, succeeded, last = found
-                current = STATUS_NAMES[last] if last is not None else current
-                shown = "FAILURE" if failed else "SUCCESS" if succeeded else current
-            else:
-                shown = current
+            end = t0 + (b + 1) * width if b < n - 1 else t1
+            row = self._db.execute("SELECT root FROM steps WHERE t <= ? ORDER BY t DESC, id DESC LIMIT 1",
+                                   (end,)).fetchone()
+            current = STATUS_NAMES[row[0]] if row is not None else "IDLE"
+            shown = "FAILURE" if b in failed else "SUCCESS" if b in succeeded else current
             out.append((t0 + b * width, shown))
         return out
 
