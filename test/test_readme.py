@@ -6,6 +6,8 @@ from the format or from what the commands print.
 * A block whose first line is ``# fragment: ...`` is a list of nodes: each loads as the
   root of a tree, with the blackboard names and the subtrees it only mentions stubbed.
   A fragment with ``{...}`` placeholders (the format overview) is only parsed as YAML.
+* A block whose first line is ``# node library ...`` is a BehaviorTree.CPP node library: it must
+  parse with no problem (``bt_ros.btcpp.library.parse_library``).
 * Every other ```yaml block is an error, so an incomplete snippet cannot pass unmarked.
 * A ```console block whose commands are all ``bt_ros validate/show/tick`` is run (in a
   folder holding the README's ``# NAME.yaml`` snippets and the repository's ``trees/``),
@@ -38,15 +40,17 @@ CONSOLES = re.findall(r"```console\n(.*?)```", README, re.S)
 # Names the fragments read (they show nodes of bigger trees).
 BLACKBOARD = "blackboard: {battery: 1, picked: 0, goal: 3, door_open: false, estop: false, attempts: 0, goal_x: 1.0}\n"
 FRAGMENT = "# fragment:"
+NODE_LIBRARY = "# node library"
 
 
 def _is_fragment(block: str) -> bool:
     return block.startswith(FRAGMENT)
 
 
-WHOLE = [b for b in BLOCKS if not _is_fragment(b) and re.search(r"^root:", b, re.M)]
+LIBRARIES = [b for b in BLOCKS if b.startswith(NODE_LIBRARY)]
+WHOLE = [b for b in BLOCKS if not _is_fragment(b) and b not in LIBRARIES and re.search(r"^root:", b, re.M)]
 FRAGMENTS = [b for b in BLOCKS if _is_fragment(b)]
-UNMARKED = [b for b in BLOCKS if not _is_fragment(b) and b not in WHOLE]
+UNMARKED = [b for b in BLOCKS if not _is_fragment(b) and b not in WHOLE and b not in LIBRARIES]
 SKETCHES = [b for b in FRAGMENTS if "{...}" in b]
 
 
@@ -194,3 +198,18 @@ def test_readme_bad_yaml_file_columns_point_at_the_mistake_inside_the_expression
     first = line.index('"attempts <"') + 2  # 1-based column of the expression's first character
     assert at["syntax"] == (2, first + len("attempts <"))
     assert at["call"] == (2, line.index('"a.up()"') + 2 + len("a."))
+
+
+@pytest.mark.parametrize("block", LIBRARIES, ids=_first_line)
+def test_readme_node_libraries_parse_without_a_problem(block):
+    from bt_ros.btcpp.library import parse_library
+    from bt_ros.registry import default_registry
+
+    problems: list[str] = []
+    nodes = parse_library(block, "README.md", lambda file, mark, message, *rest: problems.append(message),
+                          default_registry())
+    assert not problems and nodes
+
+
+def test_readme_has_a_node_library_example():
+    assert LIBRARIES
