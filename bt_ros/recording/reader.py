@@ -337,7 +337,8 @@ class Recording:
         # (steps_finished); the status at each slice's end is one index seek.
         t0, t1 = self.span()
         width = (t1 - t0) / n if t1 > t0 else 1.0
-        failed, succeeded = set(), set()
+        failed: set[int] = set()
+        succeeded: set[int] = set()
         for t, root in self._db.execute("SELECT t, root FROM steps WHERE root >= 2"):
             b = min(n - 1, max(0, int((t - t0) / width)))
             (failed if root == 3 else succeeded).add(b)
