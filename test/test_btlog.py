@@ -134,3 +134,7 @@ def test_cli_writes_a_btlog(tmp_path, capsys):
     assert bt_ros_main(["log", rec, "--btlog", out, "--load", "3"]) == 1
     assert "no load 3" in capsys.readouterr().err
     assert bt_ros_main(["log", str(tmp_path / "tree.xml"), "--btlog", out]) == 1
+    same_file = tmp_path / "rec.btlog"
+    os.link(rec, same_file)
+    assert bt_ros_main(["log", str(same_file), "--btlog", str(same_file)]) == 2
+    assert "not overwritten" in capsys.readouterr().err

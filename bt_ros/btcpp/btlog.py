@@ -125,12 +125,15 @@ def from_recording(rec_path: str, out_path: str, load: int = -1) -> tuple[int, i
 
 
 def cmd_btlog(rec_path: str, out_path: str, load: int = -1, out: TextIO | None = None) -> int:
-    """``bt_ros log REC --btlog OUT``: 0 written, 1 not a recording or no such load."""
+    """``bt_ros log REC --btlog OUT``: 0 written, 1 not a recording or no such load, 2 a bad OUT."""
     from bt_ros.recording.reader import RecordingError
 
     out = out or sys.stdout
     if not out_path.endswith(".btlog"):
         print(f"bt_ros log: --btlog {out_path}: the file name must end in .btlog (Groot2 opens those)", file=sys.stderr)
+        return 2
+    if os.path.exists(out_path) and os.path.exists(rec_path) and os.path.samefile(rec_path, out_path):
+        print(f"bt_ros log: --btlog {out_path} is the recording itself; not overwritten", file=sys.stderr)
         return 2
     try:
         count, loads = from_recording(rec_path, out_path, load)
