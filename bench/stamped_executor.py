@@ -1,0 +1,105 @@
+#!/usr/bin/env python
+"""Split the reaction latency of bench_executor.py into its hops.
+
+As a wrapper (``--executor``), it runs bt_executor with two time stamps added
+(``time.monotonic_ns()``, the clock the driver stamps with): on entry to the estop_ok
+subscription callback, and on each goal cancel request the tree sends. At exit it appends
+them as one JSON line to ``$BT_ROS_STAMPS`` (default ``stamps.jsonl`` in the working
+directory)::
+
+    python bench/bench_executor.py --only reaction --configs a --executor-type lean,single \\
+        --executor bench/stamped_executor.py --json r.jsonl
+    python bench/stamped_executor.py --split r.jsonl stamps.jsonl
+
+``--split`` pairs each repetition (driver's publish stamp t0, server's cancel stamp t1)
+with the first cancel request in [t0, t1] and the first callback entry after t0, and
+prints the percentiles of: publish -> the executor's callback (DDS hop and the
+executor's wake-up), callback -> cancel request (the executor's own part: early tick and
+halt), cancel request -> the server's cancel_callback (DDS hop and the driver's dispatch).
+"""
+from __future__ import annotations
+
+import atexit
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+
+def _pct(xs: list[float], q: float) -> float:
+    xs = sorted(xs)
+    k = (len(xs) - 1) * q / 100.0
+    lo = int(k)
+    hi = min(lo + 1, len(xs) - 1)
+    return xs[lo] + (xs[hi] - xs[lo]) * (k - lo)
+
+
+def split(results: str, stamps: str) -> None:
+    runs = [json.loads(line) for line in Path(stamps).read_text(encoding="utf-8").splitlines() if line.strip()]
+    rows = [r for r in (json.loads(line) for line in Path(results).read_text(encoding="utf-8").splitlines()
+                        if line.strip()) if r.get("kind") == "reaction"]
+    for stamped, row in zip(runs, rows):  # both in the order the executors ran
+        hops: dict[str, list[float]] = {"publish -> executor's callback": [], "callback -> cancel request": [],
+                                        "cancel request -> server's cancel_callback": [], "total": []}
+        for t0, t1 in row["stamps_ns"]:
+            if t1 is None:
+                continue
+            cancel = next((c for c in stamped["cancels"] if t0 <= c <= t1), None)
+            entry = next((s for s in stamped["subs"] if s >= t0), None)
+            if cancel is None or entry is None or entry > cancel:
+                continue
+            for name, ms in zip(hops, ((entry - t0) / 1e6, (cancel - entry) / 1e6, (t1 - cancel) / 1e6,
+                                       (t1 - t0) / 1e6)):
+                hops[name].append(ms)
+        print(f"{row['label']}, executor:={row.get('executor_type', '?')}: {len(hops['total'])} repetitions (ms)")
+        print("| hop | p50 | p90 | p99 | max |\n|---|---|---|---|---|")
+        for name, xs in hops.items():
+            if xs:
+                print(f"| {name} | {_pct(xs, 50):.2f} | {_pct(xs, 90):.2f} | {_pct(xs, 99):.2f} | {max(xs):.2f} |")
+        print()
+
+
+def run() -> int:
+    import rclpy.node
+    from rclpy.action.client import ClientGoalHandle
+
+    subs: list[int] = []
+    cancels: list[int] = []
+    create_subscription = rclpy.node.Node.create_subscription
+    cancel_goal_async = ClientGoalHandle.cancel_goal_async
+
+    def stamped_subscription(self: Any, msg_type: Any, topic: str, callback: Any, *args: Any, **kwargs: Any) -> Any:
+        if topic.endswith("estop_ok"):
+            inner = callback
+
+            def callback(msg: Any) -> Any:
+                subs.append(time.monotonic_ns())
+                return inner(msg)
+        return create_subscription(self, msg_type, topic, callback, *args, **kwargs)
+
+    def stamped_cancel(self: Any) -> Any:
+        cancels.append(time.monotonic_ns())
+        return cancel_goal_async(self)
+
+    rclpy.node.Node.create_subscription = stamped_subscription  # type: ignore[method-assign]
+    ClientGoalHandle.cancel_goal_async = stamped_cancel  # type: ignore[method-assign]
+
+    def dump() -> None:
+        with open(os.environ.get("BT_ROS_STAMPS", "stamps.jsonl"), "a", encoding="utf-8") as f:
+            f.write(json.dumps({"subs": subs, "cancels": cancels}) + "\n")
+
+    atexit.register(dump)
+    from bt_ros.ros.executor import main
+
+    return main()
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 4 and sys.argv[1] == "--split":
+        split(sys.argv[2], sys.argv[3])
+        sys.exit(0)
+    sys.exit(run())
