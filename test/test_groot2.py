@@ -406,3 +406,36 @@ def test_subtree_uids_and_statuses_agree(tmp_path):
     finally:
         ours.close()
         ref.close()
+
+
+def test_blackboard_encoding_matches_btcpp(tmp_path):
+    """Integers of every width, floats (float32 when exact, else float64), str8: the same bytes."""
+    xml = ('<root BTCPP_format="4" main_tree_to_execute="MainTree"><BehaviorTree ID="MainTree"><Sequence>'
+           "<Script code=\"b:=300; c:=70000; e:=0.1; f:=-2.5; g:=5000000000; "
+           "s:='a string that is longer than thirty-one bytes'\"/>"
+           '<Sleep msec="60000"/></Sequence></BehaviorTree></root>')
+    ref = BtcppSide(xml)
+    ours = InProcessSide(xml, str(tmp_path))
+    try:
+        ref.tree.tick_once()
+        ours.tick()
+        theirs = ref.client.ask("B", b"MainTree")[1]
+        assert ours.client.ask("B", b"MainTree")[1] == theirs
+        assert b"\xcd\x01\x2c" in theirs and b"\xcb" in theirs and b"\xd9" in theirs  # uint16, float64, str8
+    finally:
+        ours.close()
+        ref.close()
+
+
+def test_msgpack_is_bounded():
+    from bt_ros.ros.groot2 import TooLarge, msgpack
+
+    assert msgpack([-1, -32, -33, -129, -40000]) == bytes.fromhex("95ff e0 d0df d1ff7f d2ffff63c0".replace(" ", ""))
+    assert msgpack(float("inf")) == b"\xca\x7f\x80\x00\x00" and msgpack(1e300)[:1] == b"\xcb"
+    big = ["x" * 1000] * 10000
+    with pytest.raises(TooLarge):
+        msgpack([big] * 10000)  # 100 GB if it were written out; refused after the first MBs
+    deep: list = []
+    for _ in range(100):
+        deep = [deep]
+    assert len(msgpack(deep)) < 300  # past 20 levels: text

@@ -49,7 +49,7 @@ from bt_ros.node import Node
 from bt_ros.status import IDLE, RUNNING, Status
 from bt_ros.tree import Tree
 
-__all__ = ["PARAMETERS", "Groot2Server", "StatusBoard", "msgpack", "start_groot2"]
+__all__ = ["PARAMETERS", "Groot2Server", "StatusBoard", "TooLarge", "msgpack", "start_groot2"]
 
 #: (name, default, description, limits) of the Groot2 parameters (all read-only).
 PARAMETERS: tuple[tuple[str, Any, str, Any], ...] = (
@@ -202,43 +202,71 @@ def _now_us() -> int:
 
 
 # -- MessagePack (what nlohmann::json::to_msgpack writes) ----------------------------------
-def msgpack(value: Any, depth: int = 0) -> bytes:
-    """``value`` (JSON-like; others as text) in MessagePack, the smallest form for each
-    number as nlohmann's encoder picks it (a float that fits a float32 exactly is one)."""
-    if value is None:
-        return b"\xc0"
-    if isinstance(value, Status):
-        return _mp_str(value.name)
-    if value is True:
-        return b"\xc3"
-    if value is False:
-        return b"\xc2"
-    if isinstance(value, int):
-        return _mp_int(value)
-    if isinstance(value, float):
-        as32 = struct.pack(">f", value) if abs(value) <= 3.4e38 or value != value else None
-        if as32 is not None and (struct.unpack(">f", as32)[0] == value or value != value):
-            return b"\xca" + as32
-        return b"\xcb" + struct.pack(">d", value)
-    if isinstance(value, str):
-        return _mp_str(value)
-    if depth > 20:
-        return _mp_str(repr(value)[:200])
-    if isinstance(value, dict):
-        items = list(value.items())[:10000]
-        head = _mp_len(len(items), 0x80, b"\xde", b"\xdf", 15)
-        return head + b"".join(_mp_str(str(k)) + msgpack(v, depth + 1) for k, v in items)
-    if isinstance(value, (list, tuple)):
-        items = list(value[:10000])
-        head = _mp_len(len(items), 0x90, b"\xdc", b"\xdd", 15)
-        return head + b"".join(msgpack(v, depth + 1) for v in items)
-    tolist = getattr(value, "tolist", None)  # array.array, numpy arrays (ROS sequences)
-    if callable(tolist):
-        return msgpack(tolist(), depth + 1)
-    fields = getattr(value, "get_fields_and_field_types", None)  # ROS messages
-    if callable(fields):
-        return msgpack({name: getattr(value, name, None) for name in fields()}, depth + 1)
-    return _mp_str(repr(value)[:1000])
+class TooLarge(ValueError):
+    """The encoding would pass its size limit."""
+
+
+def msgpack(value: Any, limit: int = MAX_REPLY) -> bytes:
+    """``value`` (JSON-like; others as text) in MessagePack, each number in the smallest
+    form nlohmann's encoder picks (a float that a float32 holds exactly is one).
+    Bounded: nesting past 20 levels is written as text, containers keep their first
+    10000 items, and :class:`TooLarge` is raised once the output passes ``limit`` bytes
+    (a list holding the same big list many times must not cost memory to find out)."""
+    out: list[bytes] = []
+    size = 0
+
+    def put(data: bytes) -> None:
+        nonlocal size
+        size += len(data)
+        if size > limit:
+            raise TooLarge(f"over {limit} bytes")
+        out.append(data)
+
+    def walk(v: Any, depth: int) -> None:
+        if v is None:
+            put(b"\xc0")
+        elif isinstance(v, Status):
+            put(_mp_str(v.name))
+        elif v is True or v is False:
+            put(b"\xc3" if v else b"\xc2")
+        elif isinstance(v, int):
+            put(_mp_int(v))
+        elif isinstance(v, float):
+            put(_mp_float(v))
+        elif isinstance(v, str):
+            put(_mp_str(v))
+        elif depth > 20:
+            put(_mp_str(repr(v)[:200]))
+        elif isinstance(v, dict):
+            items = list(v.items())[:10000]
+            put(_mp_len(len(items), 0x80, b"\xde", b"\xdf"))
+            for key, item in items:
+                put(_mp_str(str(key)))
+                walk(item, depth + 1)
+        elif isinstance(v, (list, tuple)):
+            seq = list(v[:10000])
+            put(_mp_len(len(seq), 0x90, b"\xdc", b"\xdd"))
+            for item in seq:
+                walk(item, depth + 1)
+        elif callable(getattr(v, "tolist", None)):  # array.array, numpy arrays (ROS sequences)
+            walk(v.tolist(), depth + 1)
+        elif callable(getattr(v, "get_fields_and_field_types", None)):  # ROS messages
+            walk({name: getattr(v, name, None) for name in v.get_fields_and_field_types()}, depth + 1)
+        else:
+            put(_mp_str(repr(v)[:1000]))
+
+    walk(value, 0)
+    return b"".join(out)
+
+
+def _mp_float(v: float) -> bytes:
+    try:
+        as32 = struct.pack(">f", v)
+    except OverflowError:  # finite, beyond float32's range
+        as32 = b""
+    if as32 and struct.unpack(">f", as32)[0] == v:  # exact (inf too; NaN never equals itself)
+        return b"\xca" + as32
+    return b"\xcb" + struct.pack(">d", v)
 
 
 def _mp_int(v: int) -> bytes:
@@ -271,8 +299,8 @@ def _mp_str(s: str) -> bytes:
     return b"\xdb" + struct.pack(">I", n) + data
 
 
-def _mp_len(n: int, fix: int, tag16: bytes, tag32: bytes, fixmax: int) -> bytes:
-    if n <= fixmax:
+def _mp_len(n: int, fix: int, tag16: bytes, tag32: bytes) -> bytes:
+    if n <= 15:
         return bytes([fix | n])
     if n <= 0xFFFF:
         return tag16 + struct.pack(">H", n)
@@ -467,9 +495,10 @@ class Groot2Server:
         if not wanted:
             return [head, msgpack(None)]
         data = published.tree.blackboard.data.copy()  # dict.copy is atomic under the GIL
-        payload = msgpack({name: dict(sorted(data.items(), key=lambda kv: str(kv[0]))) for name in wanted})
-        if len(payload) > MAX_REPLY:
-            return _error(f"blackboard dump is {len(payload)} bytes, over bt_ros's limit of {MAX_REPLY}")
+        try:
+            payload = msgpack({name: dict(sorted(data.items(), key=lambda kv: str(kv[0]))) for name in wanted})
+        except TooLarge:
+            return _error(f"bt_ros: the blackboard dump would be over {MAX_REPLY} bytes")
         return [head, payload]
 
 
