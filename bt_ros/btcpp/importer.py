@@ -114,6 +114,7 @@ class _Import:
     files_seen: set[str] = field(default_factory=set)
     errors: int = 0
     capped: bool = False  # MAX_INSTANCES was reached
+    timed_out: bool = False  # the deadline passed (reported once)
     bodies: dict[str, Any] = field(default_factory=dict)  # definition name -> its root node
     renamed: dict[tuple[str, str], str] = field(default_factory=dict)  # (definition, instance name) -> copy
     used_as_written: set[str] = field(default_factory=set)  # trees some SubTree uses with their own keys
@@ -142,6 +143,8 @@ class _Import:
                                                                "v3 files can be converted with Groot2 or BT.CPP's "
                                                                "convert script)")
             return None
+        if root.has_text:  # BT.CPP ignores it too; say so rather than drop it silently (never quoted)
+            self.report(file, root.mark, "text directly inside <root> is ignored (only elements count)", "warning")
         for attr in root.attrs:
             if attr not in ("BTCPP_format", "main_tree_to_execute"):
                 self.report(file, root.name_mark(attr), f"<root> attribute {attr!r} is ignored"
@@ -240,7 +243,11 @@ class _Import:
             self.models[node_id] = _ModelNode(node.tag.lower(), ports, node.mark, file)
 
     def check_deadline(self, file: str, mark: Mark) -> bool:
+        """False once the deadline has passed; said once, not again for every element left."""
+        if self.timed_out:
+            return False
         if self.deadline is not None and time.monotonic() > self.deadline:
+            self.timed_out = True
             self.report(file, mark, "importing the XML took too long")
             return False
         return True
@@ -975,7 +982,7 @@ def loader_document(loader: Any, text: str, file: str) -> Any:
     imp = _Import(loader.registry, report, loader.resolve, loader.refusal, read_text, libraries,
                   loader.budget.deadline)
     document = _document(imp, text, file, top, loader.library)
-    if imp.capped:  # refused already: building thousands of subtree copies would only spend the deadline
+    if imp.capped or imp.timed_out:  # refused already: building thousands of subtree copies would only spend the deadline
         return None
     return document
 

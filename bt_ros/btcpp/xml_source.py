@@ -30,6 +30,8 @@ MAX_ATTRIBUTES = 200
 _CLOCK_EVERY = 256
 #: One attribute inside a start tag: name, '=', quoted value (expat has checked the syntax).
 _ATTRIBUTE = re.compile(rb"""([^\s=/>]+)\s*=\s*(?:"([^"]*)"|'([^']*)')""")
+#: What ends a stretch of a start tag outside quotes: its '>' or an opening quote.
+_TAG_STOP = re.compile(rb"""[>"']""")
 
 
 class XmlProblem(Exception):
@@ -117,6 +119,11 @@ def parse(text: str, deadline: float | None = None) -> Element:
         before = text[:exc.start]
         raise XmlProblem("a character that is not valid Unicode (a lone surrogate)",
                          Mark(before.count("\n") + 1, exc.start - (before.rfind("\n") + 1) + 1)) from None
+    nul = text.find("\0")
+    if nul >= 0:  # UTF-16 read as UTF-8 looks like this; expat would even guess UTF-16, with wrong columns
+        before = text[:nul]
+        raise XmlProblem("a NUL character (tree files are UTF-8 text; UTF-16 files must be converted)",
+                         Mark(before.count("\n") + 1, nul - (before.rfind("\n") + 1) + 1))
     positions = _Positions(data)
     parser = expat.ParserCreate(encoding="utf-8")  # the text is UTF-8 whatever the declaration says
     parser.SetParamEntityParsing(expat.XML_PARAM_ENTITY_PARSING_NEVER)
@@ -204,18 +211,21 @@ def _attribute_marks(element: Element, data: bytes, offset: int, positions: _Pos
 
 
 def _tag_end(data: bytes, offset: int) -> int:
-    """The offset of the '>' closing the start tag at ``offset`` (quotes respected)."""
-    quote = 0
+    """The offset of the '>' closing the start tag at ``offset`` (quotes respected).
+
+    Jumps from quote to quote with the C-level searches: a Python loop over every byte
+    took seconds for one multi-megabyte attribute, unbounded by the parse's clock."""
     n = len(data)
     i = offset
     while i < n:
-        ch = data[i]
-        if quote:
-            if ch == quote:
-                quote = 0
-        elif ch in (0x22, 0x27):
-            quote = ch
-        elif ch == 0x3E:
-            return i
-        i += 1
+        match = _TAG_STOP.search(data, i)
+        if match is None:
+            return n
+        at = match.start()
+        if data[at] == 0x3E:
+            return at
+        close = data.find(data[at:at + 1], at + 1)
+        if close < 0:
+            return n
+        i = close + 1
     return n

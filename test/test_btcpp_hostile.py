@@ -1,0 +1,130 @@
+"""Hostile BehaviorTree.CPP XML: each case is bounded in time, refused (or warned about)
+with a positioned message, and never echoes the file's content. Pure engine, no ROS."""
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from bt_ros import TreeLoadError, load_string
+from bt_ros.btcpp.importer import xml_document
+from bt_ros.btcpp.xml_source import XmlProblem, parse
+from bt_ros.loader import LoadLimits
+
+HEAD = '<root BTCPP_format="4" main_tree_to_execute="M">'
+
+
+def doc(body: str) -> str:
+    return f'{HEAD}<BehaviorTree ID="M">{body}</BehaviorTree></root>'
+
+
+def load_problems(text: str, **limits) -> tuple[list[str], list[str]]:
+    """(errors, warnings) of loading ``text`` as t.xml."""
+    try:
+        tree = load_string(text, filename="t.xml", limits=LoadLimits(**limits))
+    except TreeLoadError as exc:
+        return [str(d) for d in exc.errors], [str(d) for d in exc.warnings]
+    return [], [str(d) for d in getattr(tree, "warnings", [])]
+
+
+def test_a_multi_megabyte_attribute_is_located_in_linear_time():
+    # The start tag's end was found by a Python loop over every byte: seconds for 6 MB,
+    # and the parse's clock is only looked at between elements.
+    text = doc('<AlwaysSuccess name="' + "n" * 6_000_000 + '" />')
+    start = time.monotonic()
+    root = parse(text)
+    assert time.monotonic() - start < 1.0
+    leaf = root.children[0].children[0]
+    assert (leaf.value_mark("name").line, leaf.value_mark("name").column) == (1, text.index('"n') + 1)
+
+
+def test_quotes_inside_values_do_not_end_the_tag_early():
+    root = parse(doc("""<Script code="x:='a>b'" name='q"uote>' />"""))
+    leaf = root.children[0].children[0]
+    assert leaf.attrs == {"code": "x:='a>b'", "name": 'q"uote>'}
+    text = doc("""<Script code="x:='a>b'" name='q"uote>' />""")
+    assert leaf.name_mark("name").column == text.index("name=") + 1
+
+
+def _late_clock(monkeypatch) -> None:
+    """The clock jumps an hour a few elements into the import, with thousands left."""
+    import bt_ros.btcpp.importer as importer
+
+    real_clock, real_parse = time.monotonic, importer.parse
+    after_parse = [-1]  # clock readings since the parse (-1: still parsing)
+
+    def parse_then_count(text, deadline=None):
+        root = real_parse(text, None)
+        after_parse[0] = 0
+        return root
+
+    def clock() -> float:
+        if after_parse[0] >= 0:
+            after_parse[0] += 1
+        return real_clock() + (3600 if after_parse[0] > 10 else 0)
+
+    monkeypatch.setattr(importer, "parse", parse_then_count)
+    monkeypatch.setattr(importer.time, "monotonic", clock)
+
+
+WIDE = doc("<Sequence>" + "<AlwaysSuccess/>" * 2_000 + "</Sequence>")
+
+
+def test_a_timed_out_load_says_so_once(monkeypatch):
+    _late_clock(monkeypatch)
+    errors, _ = load_problems(WIDE)
+    assert errors, "the load must fail"
+    assert len(errors) <= 2, errors[:5]  # the import's timeout, and the loader's own
+
+
+def test_xml_document_timeout_is_reported_once(monkeypatch):
+    _late_clock(monkeypatch)
+    _, problems = xml_document(WIDE, "t.xml")
+    assert [p.message for p in problems] == ["importing the XML took too long"]
+
+
+@pytest.mark.parametrize("data", [
+    doc("<AlwaysSuccess/>").encode("utf-16-le"),
+    doc("<AlwaysSuccess/>").encode("utf-16-be"),
+])
+def test_utf16_without_bom_is_refused_not_guessed(data):
+    text = data.decode("utf-8")  # valid UTF-8: every other byte is NUL
+    with pytest.raises(XmlProblem) as info:
+        parse(text)
+    assert "NUL" in info.value.message and "UTF-16" in info.value.message
+    assert info.value.mark.line == 1
+
+
+def test_a_nul_after_the_first_line_is_positioned():
+    text = HEAD + '\n<BehaviorTree ID="M">\n  <AlwaysSuccess name="a\0b"/></BehaviorTree></root>'
+    with pytest.raises(XmlProblem) as info:
+        parse(text)
+    assert (info.value.mark.line, info.value.mark.column) == (3, 25)
+
+
+def test_text_inside_root_is_a_warning_and_never_quoted():
+    text = HEAD + 'SECRET_TEXT_abc<BehaviorTree ID="M"><AlwaysSuccess/></BehaviorTree></root>'
+    errors, warnings = load_problems(text)
+    assert not errors
+    assert any("text directly inside <root>" in w and w.startswith("t.xml:1:1:") for w in warnings), warnings
+    assert not any("SECRET" in w for w in warnings)
+
+
+@pytest.mark.parametrize("body, needle", [
+    ('<AlwaysSuccess name="a&#0;b"/>', "invalid character"),
+    ('<AlwaysSuccess name="a&#27;[31mb"/>', "invalid character"),
+    ('<AlwaysSuccess name="a&#xD800;b"/>', "invalid character"),
+    ('<Sleep msec="1" msec="2"/>', "duplicate attribute"),
+    ('<Script code="x:=1"><![CDATA[ SECRET ]]></Script>', "holds text"),
+    ('<AlwaysSuccess>SECRET</AlwaysSuccess>', "holds text"),
+])
+def test_malformed_or_odd_attributes_are_refused_without_echo(body, needle):
+    errors, _ = load_problems(doc(body))
+    assert errors and any(needle in e for e in errors), errors
+    assert all(e.startswith("t.xml:1:") for e in errors), errors
+    assert not any("SECRET" in e or "\x1b" in e for e in errors)
+
+
+def test_a_yaml_file_named_xml_is_a_positioned_syntax_error():
+    errors, _ = load_problems("root:\n  sequence:\n    - SECRET_KEY: hunter2\n")
+    assert errors == ["t.xml:1:1: error: malformed XML: syntax error"]
