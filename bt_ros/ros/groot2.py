@@ -423,7 +423,9 @@ class Groot2Server:
                 parts = self._rep.recv_multipart(zmq.NOBLOCK)
             except zmq.Again:
                 continue
-            except zmq.ZMQError:
+            except zmq.ZMQError as exc:
+                if self._log is not None and not self._stop.is_set():
+                    self._log.error(f"groot2: the server stopped: {exc}")
                 break
             try:
                 reply = self.answer(parts)
