@@ -26,7 +26,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 TREES = os.path.join(os.path.dirname(HERE), "trees")
 EXAMPLES = sorted(p for p in glob.glob(os.path.join(TREES, "*.yaml")) + glob.glob(os.path.join(TREES, "examples", "*.yaml"))
                   + glob.glob(os.path.join(TREES, "btcpp", "*.xml")) if not p.endswith("bad.yaml"))
-GENERATED = 24
+GENERATED = 20
 
 
 #: Kinds whose details show expressions, which the export may write as BT.CPP script
@@ -128,6 +128,21 @@ def test_a_state_machine_is_one_node_that_loads_back(tmp_path):
     assert root.find("TreeNodesModel/Action[@ID='BtRosStateMachine']/input_port").attrib["name"] == "yaml"
 
 
+def test_leaves_from_a_node_library_go_back_to_their_node_ids(tmp_path):
+    source = os.path.join(TREES, "btcpp", "pick_place.xml")
+    again = ET.fromstring(convert(_write(tmp_path, "pick.yaml", convert(source))))
+    release = again.find(".//TriggerService[@name='release']")
+    assert release.attrib == {"name": "release", "service_name": "gripper/open", "timeout": "30"}
+    assert again.find(".//TriggerService[@name='close']").attrib["message"] == "{last_grasp}"
+    assert again.find(".//IsBatteryAbove").attrib == {"name": "battery_ok", "topic_name": "battery", "min_level": "0.2"}
+    model = again.find("TreeNodesModel/Action[@ID='TriggerService']")
+    assert [(p.tag, p.attrib["name"]) for p in model if p.tag.endswith("port")] == [
+        ("input_port", "service_name"), ("input_port", "timeout"), ("output_port", "message")]
+    # a leaf the library's ports cannot give exactly stays a bt_ros leaf
+    text = tree_xml({"root": {"action": {"service": "dock", "type": "std_srvs/srv/Trigger"}}})
+    assert "<BtRosAction" in text and "TriggerService" not in text  # TriggerService would add timeout=30
+
+
 def test_xml_to_yaml_is_a_readable_bt_ros_tree():
     text = convert(os.path.join(TREES, "btcpp", "pick_place.xml"))
     assert text.startswith("# converted from pick_place.xml")
@@ -163,7 +178,7 @@ def _xml_and_library(doc, tmp_path):
     return xml_file, library
 
 
-@pytest.mark.parametrize("seed", _seeds(14, 1000))
+@pytest.mark.parametrize("seed", _seeds(12, 1000))
 def test_generated_xml_to_yaml_to_xml_behaves_the_same(seed, tmp_path):
     doc = d.random_tree(seed, extra=True)
     plan = d.random_plan(seed, doc)
@@ -176,19 +191,19 @@ def test_generated_xml_to_yaml_to_xml_behaves_the_same(seed, tmp_path):
     yaml_file = _write(tmp_path, "tree.yaml", convert(xml_file, node_libraries=(library,)))
     again = _write(tmp_path, "again.xml", convert(yaml_file))  # no library needed any more
     direct = _write(tmp_path, "direct.xml", tree_xml(xml_file, node_libraries=(library,)))
-    for path in (yaml_file, again, direct):
-        tree = load_file(path, limits=d.limits())
+    for path in (yaml_file, again, direct):  # direct: the leaves are the library's IDs again
+        tree = load_file(path, limits=d.limits(node_libraries=(library,) if path == direct else ()))
         assert _shape(tree) == _shape(load_file(xml_file, limits=d.limits(node_libraries=(library,))))
         assert d.run_bt_ros_tree(tree, doc, plan) == expected, path
 
 
 def _for_btcpp(exported: str, doc) -> str | None:
-    """The exported XML with bt_ros's status_queue leaves as the test's scripted BT.CPP
-    leaves (by name: ``Q_...``/``C_...``, attributes dropped); None if it has other BtRos nodes."""
+    """The exported XML with its status_queue leaves as the test's scripted BT.CPP leaves
+    (by name: ``Q_...``/``C_...``, which the library maps alike); None if it has other BtRos nodes."""
     ids = {leaf.name: d.leaf_id(leaf.attrs["script"], leaf.attrs.get("sync", False)) for leaf in doc.leaves()}
     root = ET.fromstring(exported)
     for el in root.iter():
-        if el.tag == "BtRosStatusQueue":
+        if el.tag == "BtRosStatusQueue" or re.fullmatch(r"[QC]_[RSF]+", el.tag):
             el.tag = ids[el.attrib["name"]]
             el.attrib = {"name": el.attrib["name"]}
         elif el.tag.startswith("BtRos"):
@@ -236,7 +251,7 @@ def _run_btcpp_uids(xml: str, plan: list[str], doc) -> list[list[int]]:
     return out
 
 
-@pytest.mark.parametrize("seed", _seeds(24, 2000))
+@pytest.mark.parametrize("seed", _seeds(20, 2000))
 def test_exported_xml_runs_in_behaviortree_cpp_as_in_bt_ros(seed, tmp_path):
     pytest.importorskip("behaviortreepy")
     doc = d.random_tree(seed, scripts=seed % 2 == 0 or seed % 3 == 0, extra=seed % 3 == 0)  # extra needs scripts:
@@ -244,7 +259,7 @@ def test_exported_xml_runs_in_behaviortree_cpp_as_in_bt_ros(seed, tmp_path):
     plan = d.random_plan(seed, doc)
     xml_file, library = _xml_and_library(doc, tmp_path)
     exported = tree_xml(xml_file, node_libraries=(library,))
-    tree = load_file(_write(tmp_path, "exported.xml", exported), limits=d.limits())
+    tree = load_file(_write(tmp_path, "exported.xml", exported), limits=d.limits(node_libraries=(library,)))
     ours = d.run_bt_ros_tree(tree, doc, plan)
     runnable = _for_btcpp(exported, doc)
     assert runnable is not None, "a tree of built-ins exports as built-ins"

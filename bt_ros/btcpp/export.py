@@ -21,8 +21,9 @@ on a blackboard key with text cases. Everything else is a ``BtRos*`` node
 ``repeat``/``retry``/``sequence_with_memory``/``precondition`` with bt_ros's own timing
 (without ``btcpp: true``: BT.CPP's ``Repeat`` loops within one tick, bt_ros's on the
 next, so writing ``<Repeat>`` would change what the tree does). The importer reads
-``BtRos*`` IDs back with no library file. The initial blackboard goes in the main
-tree's ``_bt_ros_blackboard`` attribute.
+``BtRos*`` IDs back with no library file. A leaf a node library describes is written as that
+library's ID when the importer reads the element back to exactly the same fields. The
+initial blackboard goes in the main tree's ``_bt_ros_blackboard`` attribute.
 
 API: :func:`tree_xml` (text or uid-annotated text), :func:`convert` (the
 ``bt_ros convert`` command's work), :func:`yaml_text` (a document as YAML).
@@ -68,6 +69,7 @@ class _Source:
     root: Any
     registry: Any
     file: str
+    node_libraries: tuple[str, ...] = ()
 
 
 # -- reading the tree --------------------------------------------------------------------
@@ -110,7 +112,7 @@ def _source(tree_or_document: Any, registry: Any = None, node_libraries: tuple[s
     root = holder["root"] if holder is not None else None
     if root is None:
         raise ExportError([Diagnostic(file, 1, 1, "the tree has no root: to export")])
-    return _Source(dict(collected.blackboard), dict(collected.subtrees), root, registry, file)
+    return _Source(dict(collected.blackboard), dict(collected.subtrees), root, registry, file, tuple(node_libraries))
 
 
 # -- writing -------------------------------------------------------------------------------
@@ -122,6 +124,18 @@ class _Writer:
         self.uid = 0
         self.paths: dict[str, int] = {}
         self.instances: list[tuple[str, str, _El]] = []  # (tree ID, instance path, its root element)
+        self._libraries: Any = None
+        self._imported: dict[tuple, Any] = {}
+
+    @property
+    def libraries(self) -> Any:
+        """The node libraries of the load (the bundled one first), read once."""
+        if self._libraries is None:
+            from bt_ros.btcpp.library import load_libraries
+            from bt_ros.tree_files import read_text
+
+            self._libraries = load_libraries(self.src.node_libraries, lambda *_: None, self.registry, read_text)
+        return self._libraries
 
     # names, as the loader gives them
     def name_of(self, raw: Any, index: int | None, default_name: str | None) -> tuple[str, bool]:
@@ -151,7 +165,8 @@ class _Writer:
             el = self.native(spec, {}, name, body)
         else:
             options, children = _split(spec, body)
-            el = self.builtin(spec, options, children) or self.native(spec, options, name, None)
+            el = (self.builtin(spec, options, children) or self.library_node(spec, options)
+                  or self.native(spec, options, name, None))
             auto = self.sibling_names(children) if spec.category.value == "control" else {}
             for i, child in enumerate(children):
                 el.children.append(self.node(child, path, i if spec.category.value == "control" else None,
@@ -249,6 +264,41 @@ class _Writer:
             el.attrs["then_skip"] = "false"  # bt_ros's run_once: later activations return the first result
         return el
 
+    def library_node(self, spec: Any, options: dict[str, Any]) -> _El | None:
+        """A leaf as the node-library ID it was imported from (``<TriggerService
+        service_name="dock"/>``): the first library node whose ports, read back by the
+        importer, give exactly this leaf's fields."""
+        if spec.category.value != "leaf" or spec.parse is not None:
+            return None
+        fields = _plain({k: v for k, v in options.items() if k != "name"})
+        for node in self.libraries.nodes.values():
+            if node.kind != spec.kind or not _fixed_fields_agree(node, fields):
+                continue
+            attrs = _library_attrs(node, fields)
+            if attrs is None:
+                continue
+            key = (node.node_id, tuple(sorted(attrs.items())))
+            if key not in self._imported:  # leaves alike but for their names are checked once
+                self._imported[key] = _imports_as(self, node.node_id, attrs, spec.kind)
+            if self._imported[key] == fields:
+                self.library_model(node)
+                return _El(node.node_id, attrs)
+        return None
+
+    def library_model(self, node: Any) -> None:
+        if node.node_id in self.models:
+            return
+        el = _El("Condition" if node.category == "condition" else "Action", {"ID": node.node_id})
+        for port in node.ports.values():
+            attrs = {"name": port.name, "type": port.type or "std::string"}
+            if port.default is not None:
+                attrs["default"] = port.default
+            tag = "output_port" if port.direction == "output" else "input_port"
+            el.children.append(_El(tag, attrs, text=port.doc))
+        if node.description:
+            el.children.append(_El("MetadataFields", children=[_El("Metadata", {"description": node.description})]))
+        self.models[node.node_id] = el
+
     @staticmethod
     def scripted(spec: Any, options: dict[str, Any]) -> _El | None:
         """check / script / precondition as ScriptCondition / Script / Precondition, when
@@ -322,6 +372,102 @@ class _Writer:
         if spec.doc:
             el.children.append(_El("MetadataFields", children=[_El("Metadata", {"description": spec.doc})]))
         self.models[node_id] = el
+
+
+def _port_text(value: Any) -> str | None:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float, str)):
+        return str(value)
+    return None
+
+
+def _fixed_fields_agree(node: Any, fields: dict[str, Any]) -> bool:
+    """A cheap first test: the library's fixed fields that no port changes are the leaf's."""
+    filled = {p.target.split(".")[0] for p in node.ports.values() if p.direction == "input"}
+    if any(p.direction == "output" for p in node.ports.values()):
+        filled.add("store")
+    for key, value in node.fields.items():
+        if key in filled or (isinstance(value, str) and "{" in value):
+            continue
+        if fields.get(key) != value:
+            return False
+    return True
+
+
+def _library_attrs(node: Any, fields: dict[str, Any]) -> dict[str, str] | None:
+    """Candidate attributes of library node ``node`` for a leaf with ``fields`` (checked by the caller)."""
+    import re
+
+    attrs: dict[str, str] = {}
+    for port in node.ports.values():
+        if port.direction == "output":
+            store = fields.get("store") or {}
+            keys = [k for k, v in store.items() if v == port.target] if isinstance(store, dict) else []
+            if keys:
+                attrs[port.name] = "{" + keys[0] + "}"
+            continue
+        if port.direction == "placeholder":
+            for name in ("expr", "success"):
+                template, actual = node.fields.get(name), fields.get(name)
+                if not (isinstance(template, str) and isinstance(actual, str) and "{" + port.name + "}" in template):
+                    continue
+                pattern = re.escape(template)
+                for other in node.ports:
+                    group = f"(?P<{other}>.+?)" if other == port.name else ".+?"
+                    pattern = pattern.replace(re.escape("{" + other + "}"), group, 1)
+                match = re.fullmatch(pattern, actual)
+                if match is None:
+                    return None
+                text = match.group(port.name)
+                if text.isidentifier() and text not in ("true", "false", "True", "False", "None", "null"):
+                    text = "{" + text + "}"
+                elif len(text) >= 2 and text[0] == text[-1] and text[0] in "'\"":
+                    text = text[1:-1]
+                attrs[port.name] = text
+                break
+            continue
+        path = port.target.split(".")
+        value: Any = fields
+        for step in path:
+            value = value.get(step) if isinstance(value, dict) else None
+        if value is None:
+            continue
+        if len(path) > 1 and isinstance(value, str):
+            inner = value[2:-1] if value.startswith("${") and value.endswith("}") else None
+            if inner is not None and inner.isidentifier():
+                attrs[port.name] = "{" + inner + "}"
+                continue
+            value = value.replace("$${", "${")
+        text = _port_text(value)
+        if text is None:
+            return None
+        attrs[port.name] = text
+    return attrs
+
+
+def _imports_as(writer: _Writer, node_id: str, attrs: dict[str, str], kind: str) -> dict[str, Any] | None:
+    """The fields the importer gives ``<node_id attrs/>`` (None when it refuses it)."""
+    from bt_ros.btcpp.importer import _document, _Import
+    from bt_ros.paths import resolve
+    from bt_ros.tree_files import read_text
+
+    errors: list[str] = []
+
+    def report(f: str, mark: Any, message: str, severity: str) -> None:
+        if severity == "error":
+            errors.append(message)
+
+    element = _El("root", {"BTCPP_format": "4"}, [_El("BehaviorTree", {"ID": "T"}, [_El(node_id, attrs)])])
+    imp = _Import(writer.registry, report, resolve, lambda _path: None, read_text, writer.libraries)
+    document = _document(imp, _serialize(element, 0), "<library check>", True, False)
+    if errors or document is None:
+        return None
+    raw = _plain(document["subtrees"]["T"])
+    body = raw.get(kind)
+    if not isinstance(body, dict):
+        return None
+    return {k: v for k, v in body.items() if k != "name"}
 
 
 #: BT.CPP's pre/post-condition attributes and the pre_post fields they are.
