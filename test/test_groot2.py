@@ -439,3 +439,32 @@ def test_msgpack_is_bounded():
     for _ in range(100):
         deep = [deep]
     assert len(msgpack(deep)) < 300  # past 20 levels: text
+
+
+def test_the_lifecycle_executor_serves_groot2_once_configured(tmp_path):
+    """bt_lifecycle_executor takes groot2_port as bt_executor does: Groot2 sees the tree from configure on."""
+    from lifecycle_msgs.msg import Transition
+    from test_lifecycle import LifecycleProcess, Manager
+
+    from ros_helpers import Peer
+
+    tree_path = tmp_path / "running.xml"
+    tree_path.write_text(RUNNING_XML)
+    port = free_port()
+    proc = LifecycleProcess(str(tmp_path), str(tree_path), "-p", f"groot2_port:={port}")
+    ours = Client(port)
+    try:
+        with Peer("groot2_lifecycle_probe") as peer:
+            manager = Manager(peer, "/bt_executor")
+            assert manager.change(Transition.TRANSITION_CONFIGURE), proc.output()
+            ours.sock.setsockopt(zmq.RCVTIMEO, 500)
+            deadline = time.monotonic() + 10
+            while True:
+                reply = ours.raw([struct.pack("<BBI", 2, ord("T"), 1)])
+                if reply is not None and reply[0] != b"error" and b"_uid" in reply[1]:
+                    break
+                assert time.monotonic() < deadline, proc.output()
+            assert b'ID="MainTree"' in reply[1] and b"<Sleep" in reply[1]
+    finally:
+        ours.close()
+        assert proc.stop() == 0, proc.output()

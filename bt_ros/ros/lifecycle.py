@@ -50,6 +50,7 @@ from bt_ros.ros.executor import (
     make_executor,
     safe_text,
 )
+from bt_ros.ros.groot2 import start_groot2
 from bt_ros.ros.process import StopOnSignal, close, spin_until_stopped, wants_help
 from bt_ros.ros.recording_observer import start_recording
 from bt_ros.ros.status_report import ERROR, WARN
@@ -93,6 +94,7 @@ class LifecycleBtExecutor(LifecycleNodeMixin, BtExecutor):
         self._create_tree_topic()
         self._create_control()
         start_recording(self)  # record_file is read at start, as by bt_executor; it records every activation
+        start_groot2(self)  # groot2_port likewise: Groot2 sees the tree from configure on
         #: Why the last configure failed ("" once one succeeded or cleanup ran).
         self._configure_error = ""
         #: Shutdown halted a running tree: the program spins briefly for its cancels.
