@@ -199,13 +199,14 @@ def test_generated_xml_to_yaml_to_xml_behaves_the_same(seed, tmp_path):
 
 def _for_btcpp(exported: str, doc) -> str | None:
     """The exported XML with its status_queue leaves as the test's scripted BT.CPP leaves
-    (by name: ``Q_...``/``C_...``, which the library maps alike); None if it has other BtRos nodes."""
+    (by name: ``Q_...``/``C_...``, which the library maps alike; ports dropped, pre/post
+    conditions kept); None if it has other BtRos nodes."""
     ids = {leaf.name: d.leaf_id(leaf.attrs["script"], leaf.attrs.get("sync", False)) for leaf in doc.leaves()}
     root = ET.fromstring(exported)
     for el in root.iter():
         if el.tag == "BtRosStatusQueue" or re.fullmatch(r"[QC]_[RSF]+", el.tag):
             el.tag = ids[el.attrib["name"]]
-            el.attrib = {"name": el.attrib["name"]}
+            el.attrib = {k: v for k, v in el.attrib.items() if k == "name" or k.startswith("_")}
         elif el.tag.startswith("BtRos"):
             return None
     for model in root.findall("TreeNodesModel"):
@@ -287,6 +288,35 @@ def test_exported_xml_runs_in_behaviortree_cpp_as_in_bt_ros(seed, tmp_path):
             tree.halt() if action == "halt" else tree.tick()
         paths.append(list(step))
     assert [[uids[p] for p in step] for step in paths] == _run_btcpp_uids(runnable, plan, doc)
+
+
+CORPUS = sorted(glob.glob(os.path.join(HERE, "btcpp_corpus", "*.xml")))
+
+
+@pytest.mark.parametrize("path", CORPUS, ids=lambda p: os.path.basename(p)[:-4])
+def test_the_differential_corpus_exported_behaves_as_behaviortree_cpp_on_the_original(path, tmp_path):
+    """Each hand-written corpus tree (every built-in, subtrees, remapping, scripts, pre/post
+    conditions), exported again: bt_ros on the export and BT.CPP on the export (where it
+    has only built-ins and the scripted leaves) both do what BT.CPP does on the original."""
+    pytest.importorskip("behaviortreepy")
+    case = d.corpus_case(path)
+    xml_file = _write(tmp_path, "case.xml", case.xml)
+    library = _write(tmp_path, "queues.yaml", json.dumps(d.library(case.doc, case.xml)))
+    try:
+        theirs = d.run_btcpp(case.doc, case.plan, xml=case.xml)
+    except d.BtcppRefused as exc:
+        pytest.skip(str(exc))
+    exported = tree_xml(xml_file, node_libraries=(library,))
+    back = _write(tmp_path, "exported.xml", exported)
+    ours = d.run_bt_ros_tree(load_file(back, limits=d.limits(node_libraries=(library,))), case.doc, case.plan)
+    if d.first_difference(ours, theirs) is not None:
+        pytest.fail("the exported tree differs from BT.CPP on the original:\n"
+                    + d.explain(case.doc, case.plan, ours, theirs))
+    through_yaml = _write(tmp_path, "case.yaml", convert(xml_file, node_libraries=(library,)))
+    assert d.run_bt_ros_tree(load_file(through_yaml, limits=d.limits()), case.doc, case.plan) == theirs
+    runnable = _for_btcpp(exported, case.doc) if case.doc.leaves() else None
+    if runnable is not None:
+        assert d.run_btcpp(case.doc, case.plan, xml=runnable) == theirs
 
 
 def test_uids_are_btcpp_s_order_and_name_every_node_path():
