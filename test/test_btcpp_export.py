@@ -102,7 +102,7 @@ def test_btcpp_timing_is_a_built_in_and_bt_ros_timing_is_not():
     assert '<Sleep msec="250"/>' in parallel and '<BtRosWait seconds="0.0005"/>' in parallel  # no whole ms
 
 
-def test_expressions_become_btcpp_script_where_the_languages_agree():
+def test_expressions_become_btcpp_script_where_the_languages_agree(tmp_path):
     text = tree_xml({"blackboard": {"a": 0, "b": "x"}, "root": {"sequence": [
         {"pre_post": {"skip_if": "a > 5", "on_success": [{"a": "a + 1"}], "child": {"check": "a - 1 - 1 < 3 and not b == 'y'"}}},
         {"script": {"steps": [{"a": "a * 2"}, {"b": "'done'"}]}},
@@ -118,6 +118,13 @@ def test_expressions_become_btcpp_script_where_the_languages_agree():
     assert seq[2].attrib == {"if": "a >= 0", "else": "SUCCESS"}
     assert seq[4].attrib == {"variable": "{b}", "case_1": "x", "case_2": "y"}
     assert [m.attrib["ID"] for m in root.find("TreeNodesModel")] == ["BtRosCheck"]
+    # BT.CPP's '=' (the key must exist) and RunOnce, in the forms the import gives them, go back
+    source = '''<root BTCPP_format="4"><BehaviorTree ID="M"><Sequence><Script code="a := 1; a = a + 1"/>
+        <RunOnce name="once"><AlwaysSuccess name="init"/></RunOnce></Sequence></BehaviorTree></root>'''
+    again = ET.fromstring(tree_xml(_write(tmp_path, "t.xml", source)))
+    assert again.find(".//Script").attrib["code"] == "a := 1; a = a + 1"
+    assert again.find(".//RunOnce").attrib == {"name": "once"} and again.find(".//RunOnce/AlwaysSuccess") is not None
+    assert "_bt_ros_blackboard" not in again.find("BehaviorTree").attrib  # RunOnce's own flag is not written
 
 
 def test_a_state_machine_is_one_node_that_loads_back(tmp_path):
@@ -197,14 +204,24 @@ def test_generated_xml_to_yaml_to_xml_behaves_the_same(seed, tmp_path):
         assert d.run_bt_ros_tree(tree, doc, plan) == expected, path
 
 
-def _for_btcpp(exported: str, doc) -> str | None:
+def _leaf_ids(xml: str) -> dict[str, str] | None:
+    """{leaf name: its scripted BT.CPP ID} in a test XML (None when one name has two IDs)."""
+    ids: dict[str, str] = {}
+    for node_id, name in re.findall(r'<([QC]_[RSF]+)\s+name="([^"]+)"', xml):
+        if ids.setdefault(name, node_id) != node_id:
+            return None
+    return ids
+
+
+def _for_btcpp(exported: str, ids: dict[str, str] | None) -> str | None:
     """The exported XML with its status_queue leaves as the test's scripted BT.CPP leaves
     (by name: ``Q_...``/``C_...``, which the library maps alike; ports dropped, pre/post
     conditions kept); None if it has other BtRos nodes."""
-    ids = {leaf.name: d.leaf_id(leaf.attrs["script"], leaf.attrs.get("sync", False)) for leaf in doc.leaves()}
+    if ids is None:
+        return None
     root = ET.fromstring(exported)
     for el in root.iter():
-        if el.tag == "BtRosStatusQueue" or re.fullmatch(r"[QC]_[RSF]+", el.tag):
+        if (el.tag == "BtRosStatusQueue" or re.fullmatch(r"[QC]_[RSF]+", el.tag)) and el.attrib.get("name") in ids:
             el.tag = ids[el.attrib["name"]]
             el.attrib = {k: v for k, v in el.attrib.items() if k == "name" or k.startswith("_")}
         elif el.tag.startswith("BtRos"):
@@ -262,7 +279,7 @@ def test_exported_xml_runs_in_behaviortree_cpp_as_in_bt_ros(seed, tmp_path):
     exported = tree_xml(xml_file, node_libraries=(library,))
     tree = load_file(_write(tmp_path, "exported.xml", exported), limits=d.limits(node_libraries=(library,)))
     ours = d.run_bt_ros_tree(tree, doc, plan)
-    runnable = _for_btcpp(exported, doc)
+    runnable = _for_btcpp(exported, _leaf_ids(d.to_xml(doc)))
     assert runnable is not None, "a tree of built-ins exports as built-ins"
     try:
         theirs = d.run_btcpp(doc, plan, xml=runnable)
@@ -314,8 +331,9 @@ def test_the_differential_corpus_exported_behaves_as_behaviortree_cpp_on_the_ori
                     + d.explain(case.doc, case.plan, ours, theirs))
     through_yaml = _write(tmp_path, "case.yaml", convert(xml_file, node_libraries=(library,)))
     assert d.run_bt_ros_tree(load_file(through_yaml, limits=d.limits()), case.doc, case.plan) == theirs
-    runnable = _for_btcpp(exported, case.doc) if case.doc.leaves() else None
-    if runnable is not None:
+    runnable = _for_btcpp(exported, _leaf_ids(case.xml))
+    assert runnable is not None or "BtRos" in exported
+    if runnable is not None and "_bt_ros_blackboard" not in exported:  # BT.CPP gets no initial blackboard
         assert d.run_btcpp(case.doc, case.plan, xml=runnable) == theirs
 
 

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -125,6 +126,8 @@ class _Writer:
         self.paths: dict[str, int] = {}
         self.instances: list[tuple[str, str, _El]] = []  # (tree ID, instance path, its root element)
         self._libraries: Any = None
+        self.flags_written: set[str] = set()  # RunOnce flags now in the XML as RunOnce
+        self.flag_uses = _name_uses(src)
         self._imported: dict[tuple, Any] = {}
 
     @property
@@ -181,6 +184,21 @@ class _Writer:
         """Remember the node path; uids are given afterwards, in BT.CPP's order (_renumber)."""
         el.paths.insert(0, path)
 
+    def run_once(self, options: dict[str, Any], child: Any, name: str, say: bool, path: str) -> _El | None:
+        """The import's form of BT.CPP's ``RunOnce`` (then_skip="true"): a pre_post skipped
+        once a flag of its own (``RunOnce_N__done``, false at first) is set by its post."""
+        flag = options.get("skip_if")
+        if not (isinstance(flag, str) and _RUN_ONCE_FLAG.match(flag)
+                and set(options) - {"name"} == {"skip_if", "post"} and _plain(options["post"]) == [{flag: "true"}]
+                and self.src.blackboard.get(flag) is False and self.flag_uses.get(flag, 0) == 1):
+            return None
+        el = _El("RunOnce", {"name": name} if say else {})
+        el.children.append(self.node(child, path, None))
+        self.flags_written.add(flag)
+        if self.uids:
+            self.number(el, path)
+        return el
+
     def fold(self, body: Any, name: str, say: bool, path: str) -> _El | None:
         """A pre_post as BT.CPP's _skipIf/_onSuccess/... attributes of its child, when the
         scripts translate and the import gives the same paths back (both unnamed, or
@@ -191,6 +209,9 @@ class _Writer:
         child = children[0]
         if not isinstance(child, dict) or "subtree" in child:
             return None
+        run_once = self.run_once(options, child, name, say, path)
+        if run_once is not None:
+            return run_once
         child_name, child_say = self.name_of(child, None, None)
         explicit = isinstance(options.get("name"), str)
         if not ((not explicit and not say and not child_say) or (explicit and _explicit(child) and child_name == name)):
@@ -397,7 +418,6 @@ def _fixed_fields_agree(node: Any, fields: dict[str, Any]) -> bool:
 
 def _library_attrs(node: Any, fields: dict[str, Any]) -> dict[str, str] | None:
     """Candidate attributes of library node ``node`` for a leaf with ``fields`` (checked by the caller)."""
-    import re
 
     attrs: dict[str, str] = {}
     for port in node.ports.values():
@@ -468,6 +488,18 @@ def _imports_as(writer: _Writer, node_id: str, attrs: dict[str, str], kind: str)
     if not isinstance(body, dict):
         return None
     return {k: v for k, v in body.items() if k != "name"}
+
+
+_RUN_ONCE_FLAG = re.compile(r"^RunOnce_[0-9]+__done$")
+
+
+def _name_uses(src: _Source) -> dict[str, int]:
+    """How often each RunOnce-flag-like name appears anywhere in the tree's text."""
+    text = json.dumps(_plain([src.root, *(st.body for st in src.subtrees.values())]), default=str)
+    counts: dict[str, int] = {}
+    for match in re.finditer(r"RunOnce_[0-9]+__done", text):
+        counts[match.group(0)] = counts.get(match.group(0), 0) + 1
+    return {k: v // 2 for k, v in counts.items()}  # each RunOnce names its flag twice (skip_if, post)
 
 
 #: BT.CPP's pre/post-condition attributes and the pre_post fields they are.
@@ -554,8 +586,9 @@ def tree_xml(tree_or_document: Any, uids: bool = False, registry: Any = None,
             if name == main_id:
                 continue
             trees.append(_El("BehaviorTree", {"ID": name}, [writer.node(st.body, "", None)]))
-    if src.blackboard:
-        trees[0].attrs[native.BLACKBOARD_ATTRIBUTE] = native.encode(src.blackboard, None)
+    blackboard = {k: v for k, v in src.blackboard.items() if k not in writer.flags_written}
+    if blackboard:
+        trees[0].attrs[native.BLACKBOARD_ATTRIBUTE] = native.encode(blackboard, None)
     root.children.extend(trees)
     model = _El("TreeNodesModel")
     model.children.extend(writer.models[k] for k in sorted(writer.models))

@@ -124,6 +124,15 @@ def _literal(value: Any) -> str | None:
     return _emit(ast.Constant(value)) if isinstance(value, (bool, int, float, str)) else None
 
 
+def _existing(tree: ast.AST | None, key: str) -> ast.AST | None:
+    """``(key, E)[1]`` (read key, so it must exist, then E) -> E; else None."""
+    if (isinstance(tree, ast.Subscript) and isinstance(tree.value, ast.Tuple) and len(tree.value.elts) == 2
+            and isinstance(tree.value.elts[0], ast.Name) and tree.value.elts[0].id == key
+            and isinstance(tree.slice, ast.Constant) and tree.slice.value == 1 and not isinstance(tree.slice.value, bool)):
+        return tree.value.elts[1]
+    return None
+
+
 def condition_script(expression: Any) -> str | None:
     """A bt_ros condition as BT.CPP script text, or None when there is no faithful one."""
     from bt_ros.btcpp.script import ScriptError, translate_condition
@@ -154,14 +163,18 @@ def steps_script(steps: Any) -> str | None:
         key, value = next(iter(step.items()))
         if not isinstance(key, str) or not _NAME.match(key):
             return None
+        operator = ":="
         if isinstance(value, str):
             tree = _parse(value)
+            existing = _existing(tree, key)
+            if existing is not None:  # BT.CPP's '=' (the key must exist), as the import writes it
+                tree, operator = existing, "="
             text = _emit(tree) if tree is not None else None
         else:
             text = _literal(value)
         if text is None:
             return None
-        statements.append(f"{key} := {text}")
+        statements.append(f"{key} {operator} {text}")
         wanted.append((key, normalized(value)))
     script = "; ".join(statements)
     try:
