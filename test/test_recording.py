@@ -454,3 +454,19 @@ def test_watch_replay_on_a_terminal_steps_with_keys(tmp_path):
             proc.kill()
             proc.wait(timeout=5)
         os.close(master)
+
+
+def test_a_writer_that_fails_stops_the_capture_and_the_tree_runs_on(tmp_path):
+    path = str(tmp_path / "gone.btrec")
+    big = BUSY.replace("blackboard: {n: 0}", 'blackboard: {n: 0, s: "", pad: "abcdefghij"}').replace(
+        'set: {values: {n: "n + 1"}}', 'set: {values: {n: "n + 1", s: "pad * (300 + n % 7)"}}')
+    run = Recorded(big, path, max_mb=0.15)
+    os.mkdir(path + ".1")  # the first rotation cannot move the file there: the writer fails
+    deadline = time.monotonic() + 10
+    while not run.store.failed and time.monotonic() < deadline:
+        run.tick()
+    assert "IsADirectoryError" in run.store.failed or "Errno" in run.store.failed, run.store.failed
+    run.tick(3)
+    assert "tick" not in run.tree.root.__dict__  # the shadows are gone: nothing is paid any more
+    assert run.recorder.tree is None
+    run.recorder.close()

@@ -56,6 +56,8 @@ class Recorder:
 
     # -- observer hooks -----------------------------------------------------------
     def tree_installed(self, tree: Tree, path: str) -> None:
+        if self.store.failed:
+            return
         if self.tree is not None:
             self._flush(HALT, [(HALTED, "", "replaced by a new tree")])
             self._unshadow()
@@ -118,6 +120,10 @@ class Recorder:
     def _flush(self, kind: int, notes: list[tuple[str, str, Any]], wait: float = 0.0) -> None:
         tree = self.tree
         if tree is None:
+            return
+        if self.store.failed:  # the writer stopped (it logged why): stop paying for the capture too
+            self._unshadow()
+            self.tree = None
             return
         codes = self._codes.copy()
         self._codes.clear()
