@@ -377,6 +377,40 @@ class _Done:
         self.returncode, self.stdout, self.stderr = returncode, stdout, stderr
 
 
+def test_hostile_btros_elements_are_refused_with_positions_never_a_crash(tmp_path):
+    """BtRos* elements are untrusted input like any XML: every kind, with values that are
+    not JSON, JSON of the wrong shape, huge, deep, or unknown ports, loads or is refused
+    with positioned errors (TreeLoadError), and nothing else escapes."""
+    import random
+    from xml.sax.saxutils import quoteattr
+
+    from bt_ros.btcpp.native import native_id
+    from bt_ros.registry import default_registry
+
+    registry = default_registry()
+    values = ["[", "{", "}", "null", "1e999", "9" * 5000, "[" * 99 + "]" * 99, '{"a":' * 150, "true", "-1",
+              '["RUNNING"]', '{"x": "y"}', "", "\u0000", "&lt;x/&gt;", "${", "{key}", "[1,2,3]"]
+    rng = random.Random(7)
+    good = json.dumps({"x": 1})
+    refused = 0
+    for i in range(80):
+        kind = rng.choice(registry.kinds())
+        spec = registry.get(kind)
+        ports = [f.name for f in spec.fields] + ["yaml", "bogus"]
+        attrs = " ".join(f"{port}={quoteattr(rng.choice(values))}" for port in rng.sample(ports, rng.randint(0, min(3, len(ports)))))
+        inner = "<AlwaysSuccess/>" * (spec.category.value != "leaf" and spec.parse is None) * rng.randint(0, 2)
+        text = (f'<root BTCPP_format="4"><BehaviorTree ID="M" _bt_ros_blackboard={quoteattr(rng.choice(values) if i % 5 == 0 else good)}>'
+                f"<{native_id(kind)} {attrs}>{inner}</{native_id(kind)}></BehaviorTree></root>")
+        path = _write(tmp_path, f"h{i}.xml", text)
+        try:
+            load_file(path)
+        except TreeLoadError as exc:
+            refused += 1
+            assert all(e.line >= 1 and e.column >= 1 for e in exc.errors)
+            assert not [e for e in exc.errors if "could not load the tree" in e.message], exc  # no internal error
+    assert 20 < refused < 80
+
+
 def _cli(capsys, *args):
     from bt_ros.cli import main
 
