@@ -128,3 +128,38 @@ def test_malformed_or_odd_attributes_are_refused_without_echo(body, needle):
 def test_a_yaml_file_named_xml_is_a_positioned_syntax_error():
     errors, _ = load_problems("root:\n  sequence:\n    - SECRET_KEY: hunter2\n")
     assert errors == ["t.xml:1:1: error: malformed XML: syntax error"]
+
+
+NAV2_TREE = f"""{HEAD}
+  <BehaviorTree ID="M">
+    <RecoveryNode number_of_retries="6" name="NavigateRecovery">
+      <PipelineSequence name="NavigateWithReplanning">
+        <RateController hz="1.0">
+          <AlwaysSuccess/>
+        </RateController>
+        <Sleep msec="oops"/>
+      </PipelineSequence>
+      <RoundRobin name="RecoveryActions">
+        <AlwaysFailure/>
+      </RoundRobin>
+    </RecoveryNode>
+  </BehaviorTree>
+</root>"""
+
+
+def test_nav2_control_nodes_are_named_with_the_built_ins_that_come_closest():
+    # Nav2's RecoveryNode & co. are not BT.CPP built-ins: each says what it is and what to
+    # write instead, and the branch under it is still checked (every problem at once).
+    errors, _ = load_problems(NAV2_TREE)
+    lines = NAV2_TREE.splitlines()
+
+    def at(needle: str) -> str:
+        row = next(i for i, line in enumerate(lines) if needle in line)
+        return f"t.xml:{row + 1}:{lines[row].index(needle) + 1}:"
+
+    for node, hint in [("RecoveryNode", "RetryUntilSuccessful"), ("PipelineSequence", "ReactiveSequence"),
+                       ("RateController", "tick_rate_hz"), ("RoundRobin", "Fallback")]:
+        found = [e for e in errors if f"{node} is a Nav2 node" in e]
+        assert len(found) == 1 and found[0].startswith(at(f"<{node}")) and hint in found[0], (node, errors)
+    assert any(e.startswith(at('oops')) and "msec" in e for e in errors), errors
+    assert len(errors) == 5

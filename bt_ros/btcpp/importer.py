@@ -377,6 +377,12 @@ class _Import:
         if node_id in self.trees:
             self.report(file, el.mark, f"{node_id!r} is a BehaviorTree: use it as <SubTree ID=\"{node_id}\"/>")
             return None, None
+        nav2 = mapping.NAV2_NODES.get(node_id)
+        if nav2 is not None:
+            self.report(file, el.mark, f"{node_id} is a Nav2 node (nav2_behavior_tree), not a BehaviorTree.CPP "
+                                       f"built-in, and bt_ros has no kind for it: {nav2}")
+            self.children(el, file, scope, stack)  # the rest of the branch is checked too: every problem at once
+            return None, None
         known = [*mapping.BUILTINS, *self.libraries.nodes]
         self.report(file, el.mark, f"unknown node ID {node_id!r}{did_you_mean(node_id, known)}: neither a "
                                    "BehaviorTree.CPP built-in nor in a node library (map it in a library file: "

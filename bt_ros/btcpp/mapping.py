@@ -236,6 +236,35 @@ PRECONDITIONS = ("_failureIf", "_successIf", "_skipIf", "_while")
 POSTCONDITIONS = ("_onSuccess", "_onFailure", "_post", "_onHalted")
 #: Other attributes every node may have: its name, and the unique id Groot2 writes.
 COMMON_ATTRIBUTES = ("name", "_uid", "_fullpath", "_description")
+
+#: Nav2's own control and decorator nodes (nav2_behavior_tree plugins, not BehaviorTree.CPP
+#: built-ins): bt_ros has no kind for them, so a Nav2 tree names them and gets, instead of
+#: "unknown node ID", what the node does and the built-ins that come closest.
+NAV2_NODES: dict[str, str] = {
+    "PipelineSequence": "it re-ticks the children before the running one and keeps that one running; closest: "
+                        "ReactiveSequence (which halts a later running child while an earlier one is RUNNING)",
+    "RecoveryNode": "it ticks its first child and, after a failure, its second (the recovery) before trying again, "
+                    "number_of_retries times; closest: <RetryUntilSuccessful num_attempts=\"N+1\"><Fallback>FIRST"
+                    "<Sequence>RECOVERY<AlwaysFailure/></Sequence></Fallback></RetryUntilSuccessful> (it also "
+                    "retries when the recovery fails)",
+    "RoundRobin": "it moves on to the next child after each failure and remembers where it was; closest: a "
+                  "Fallback of the children (which starts again from the first)",
+    "NonblockingSequence": "closest: ReactiveSequence or Parallel with success_count=\"-1\"",
+    "PersistentSequence": "closest: SequenceWithMemory",
+    "PauseResumeController": "closest: a Switch on a blackboard key set by a Script",
+    "RateController": "it ticks its child at most hz times a second and answers RUNNING in between; no built-in "
+                      "throttles (bt_ros ticks the whole tree at tick_rate_hz): drop it, or wrap the child in "
+                      "<Delay delay_msec=...> (a pause each time it starts)",
+    "DistanceController": "it ticks its child each time the robot has moved a distance; map a condition on the "
+                          "robot's pose in a node library, or drop it",
+    "SpeedController": "it ticks its child at a rate scaled with the robot's speed; drop it, or use a fixed "
+                       "tick_rate_hz",
+    "GoalUpdater": "it replaces the goal with one received on a topic; map a topic condition in a node library "
+                   "that writes the goal to the blackboard",
+    "SingleTrigger": "closest: RunOnce",
+    "GoalUpdatedController": "map a condition in a node library, or drop it",
+    "PathLongerOnApproach": "map a condition in a node library, or drop it",
+}
 #: Generic element names that take the node ID from an ``ID`` attribute.
 ELEMENT_SPELLINGS = {"Action": _ACTION, "Condition": _CONDITION, "Control": _CONTROL, "Decorator": _DECORATOR}
 
