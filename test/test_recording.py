@@ -62,9 +62,11 @@ class Recorded:
 
 
 def flat(item: dict, out: dict | None = None) -> dict:
-    """path -> (status, reason, state-machine state) of a snapshot's root."""
+    """path -> (status, reason, state-machine state and details) of a snapshot's root."""
     out = {} if out is None else out
-    out[item["path"]] = (item["status"], item.get("reason"), (item.get("extra") or {}).get("state"))
+    machine = item.get("kind") == "state_machine"
+    out[item["path"]] = (item["status"], item.get("reason"), (item.get("extra") or {}).get("state"),
+                         item.get("details") if machine else None)
     for child in item.get("children") or ():
         flat(child, out)
     return out

@@ -174,6 +174,7 @@ class Recorder:
                                                         "to": str(getattr(fired, "target", "")),
                                                         "trigger": str(getattr(fired, "trigger", ""))}))
                 notes.append((EXTRA, machine.path, _safe_extra(machine)))
+                notes.append((DETAILS, machine.path, _safe_details(machine)))  # "in <state>": at once
                 self._machines[j] = (machine, count)
         for j, (node, last) in enumerate(self._extras):
             extra = _safe_extra(node)
