@@ -118,6 +118,11 @@ def test_expressions_become_btcpp_script_where_the_languages_agree(tmp_path):
     assert seq[2].attrib == {"if": "a >= 0", "else": "SUCCESS"}
     assert seq[4].attrib == {"variable": "{b}", "case_1": "x", "case_2": "y"}
     assert [m.attrib["ID"] for m in root.find("TreeNodesModel")] == ["BtRosCheck"]
+    sets = ET.fromstring(tree_xml({"blackboard": {"o": 1}, "root": {"sequence": [
+        {"set": {"values": {"a": 5}}}, {"set": {"values": {"b": "'abc'"}}}, {"set": {"values": {"c": "o"}}},
+        {"set": {"values": {"d": "true"}}}, {"set": {"values": {"e": "o + 1", "f": 2}}}]}}))
+    assert [(e.tag, e.attrib.get("value")) for e in sets.find("BehaviorTree/Sequence")] == [
+        ("SetBlackboard", "5"), ("SetBlackboard", "abc"), ("SetBlackboard", "{o}"), ("BtRosSet", None), ("BtRosSet", None)]
     # BT.CPP's '=' (the key must exist) and RunOnce, in the forms the import gives them, go back
     source = '''<root BTCPP_format="4"><BehaviorTree ID="M"><Sequence><Script code="a := 1; a = a + 1"/>
         <RunOnce name="once"><AlwaysSuccess name="init"/></RunOnce></Sequence></BehaviorTree></root>'''

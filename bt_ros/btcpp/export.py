@@ -257,6 +257,8 @@ class _Writer:
         scripted = self.scripted(spec, options)
         if scripted is not None or kind in ("check", "script", "precondition", "switch"):
             return scripted
+        if kind == "set":
+            return self.set_blackboard(options)
         node_id = mapping.KIND_TO_ID.get(kind)
         if node_id is None:
             return None
@@ -305,6 +307,27 @@ class _Writer:
                 self.library_model(node)
                 return _El(node.node_id, attrs)
         return None
+
+    def set_blackboard(self, options: dict[str, Any]) -> _El | None:
+        """A set of one value as SetBlackboard (a literal, or ``{key}`` for a copy), when the
+        import reads that element back as exactly this set."""
+        fields = _plain({k: v for k, v in options.items() if k != "name"})
+        values = fields.get("values")
+        if set(fields) != {"values"} or not isinstance(values, dict) or len(values) != 1:
+            return None
+        key, value = next(iter(values.items()))
+        if isinstance(value, str) and value.isidentifier() and value not in ("true", "false", "null", "True", "False", "None"):
+            text: str | None = "{" + value + "}"
+        elif isinstance(value, str) and len(value) >= 2 and value[0] == value[-1] == "'":
+            text = value[1:-1]
+        else:
+            text = _port_text(value)
+        if text is None or not isinstance(key, str):
+            return None
+        attrs = {"value": text, "output_key": key}
+        if _imports_as(self, "SetBlackboard", attrs, "set") != fields:
+            return None
+        return _El("SetBlackboard", attrs)
 
     def library_model(self, node: Any) -> None:
         if node.node_id in self.models:
