@@ -34,9 +34,11 @@ def sim_params(speed: float) -> dict:
 
 
 def shown(item: dict, out: dict | None = None) -> dict:
-    """path -> (status, reason, state-machine state): what a viewer shows of each node."""
+    """path -> (status, reason, state-machine state and details): what a viewer shows of each node."""
     out = {} if out is None else out
-    out[item["path"]] = (item["status"], item.get("reason"), (item.get("extra") or {}).get("state"))
+    machine = item.get("kind") == "state_machine"
+    out[item["path"]] = (item["status"], item.get("reason"), (item.get("extra") or {}).get("state"),
+                         item.get("details") if machine else None)
     for child in item.get("children") or ():
         shown(child, out)
     return out
