@@ -472,3 +472,19 @@ def test_a_writer_that_fails_stops_the_capture_and_the_tree_runs_on(tmp_path):
     assert "tick" not in run.tree.root.__dict__  # the shadows are gone: nothing is paid any more
     assert run.recorder.tree is None
     run.recorder.close()
+
+
+def test_an_age_limit_rotates_by_ros_time(tmp_path):
+    path = str(tmp_path / "age.btrec")
+    run = Recorded(CHAIN, path, max_age_s=1.0)
+    for _ in range(30):  # 3 s of ROS time, in the writer's commits
+        run.tick()
+        time.sleep(0.03)
+    rec = run.close()
+    assert run.store.rotations >= 1
+    t0, t1 = rec.span()
+    assert t1 - t0 <= 1.0 + 0.6  # the newest file: at most the limit plus one commit's worth
+    with Recording.open(path + ".1") as older:
+        assert older.span()[1] <= t0
+    assert flat(rec.state_at(t1)["root"]) == flat(run.snapshots[-1][1]["root"])
+    rec.close()
