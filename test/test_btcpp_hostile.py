@@ -163,3 +163,26 @@ def test_nav2_control_nodes_are_named_with_the_built_ins_that_come_closest():
         assert len(found) == 1 and found[0].startswith(at(f"<{node}")) and hint in found[0], (node, errors)
     assert any(e.startswith(at('oops')) and "msec" in e for e in errors), errors
     assert len(errors) == 5
+
+
+def test_an_include_that_is_not_xml_is_refused_without_being_read(tmp_path, monkeypatch):
+    # <include path="/etc/passwd"/>: refused by its name, and the file is never opened.
+    import bt_ros.tree_files as tree_files
+
+    opened: list[str] = []
+    real_read = tree_files.read_text
+    monkeypatch.setattr(tree_files, "read_text", lambda path: opened.append(path) or real_read(path))
+    secret = tmp_path / "secret.yaml"
+    secret.write_text("SECRET_TOKEN: hunter2\n")
+    main = tmp_path / "main.xml"
+    text = (f'<root BTCPP_format="4" main_tree_to_execute="M"><include path="{secret}"/>'
+            '<BehaviorTree ID="M"><AlwaysSuccess/></BehaviorTree></root>')
+    main.write_text(text)
+    from bt_ros import load_file
+
+    with pytest.raises(TreeLoadError) as info:
+        load_file(str(main))
+    errors = [str(d) for d in info.value.errors]
+    assert errors == [f"{main}:1:{text.index(str(secret))}: error: an <include> in a BehaviorTree.CPP file must "
+                      "name an .xml file (YAML trees include XML, not the other way round)"]
+    assert str(secret) not in opened and opened  # the tree itself was read, the include never

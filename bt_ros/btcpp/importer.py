@@ -208,6 +208,10 @@ class _Import:
             return
         from bt_ros.tree_files import ReadProblem
 
+        if not target.lower().endswith(".xml"):  # before reading: a file that is not a tree is never opened
+            self.report(file, mark, "an <include> in a BehaviorTree.CPP file must name an .xml file (YAML "
+                                    "trees include XML, not the other way round)")
+            return
         try:
             text = self.read(target)
         except ReadProblem as exc:
@@ -215,10 +219,6 @@ class _Import:
                 self.report(target, exc.mark, exc.message)
             else:
                 self.report(file, mark, exc.message)
-            return
-        if not target.lower().endswith(".xml"):
-            self.report(file, mark, "an <include> of a BehaviorTree.CPP file names an XML file; YAML trees "
-                                    "include XML, not the other way round")
             return
         root = self.read_root(text, target)
         if root is not None:
