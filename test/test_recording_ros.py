@@ -10,6 +10,7 @@ import re
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
+from std_srvs.srv import Trigger
 
 from bt_ros.demo import SIM_PARAMS
 from bt_ros.recording import Recording
@@ -50,8 +51,11 @@ def test_a_recorded_demo_run_replays_as_the_executor_ran_it(tmp_path):
     with SimInThread(**sim_params(SPEED)), Peer("recording_probe") as peer:
         peer.node.create_subscription(String, "/bt_executor/tree", lambda m: docs.append(json.loads(m.data)), EVERY)
         ex = ExecutorProcess(str(tmp_path), os.path.join(TREES, "demo.yaml"), "-p", f"record_file:={record}",
-                             "-p", "tree_topic_period:=0.0", "-p", "tick_rate_hz:=10.0")
+                             "-p", "tree_topic_period:=0.0", "-p", "tick_rate_hz:=10.0", "-p", "autostart:=false")
         try:
+            # Start once this probe hears ~/tree (its latched first snapshot): it then sees every tick.
+            peer.spin_until(lambda: docs, timeout=20)
+            assert peer.call(Trigger, "/bt_executor/start").success
             peer.spin_until(lambda: docs and docs[-1].get("last_result") == "SUCCESS"
                             or "tree finished" in ex.output(), timeout=40)
             peer.spin(0.3)

@@ -98,29 +98,49 @@ class Mirror:
             return
         failures = iter(reasons or ())
         pos = self.pos
-        for code in codes:
-            i, new = code >> 2, code & 3
-            if i >= n:
-                continue
-            pos += 1
-            old = status[i]
-            status[i] = new
-            wpos[i] = pos
-            wtick[i] = tick
-            reason = None
-            if new != RUNNING:
-                fin0[i] = fin1[i]
-                fin1[i] = pos
-                if new == FAILURE:
-                    reason = next(failures, None)
-                    if reason:
-                        self.reason[i] = reason
-                    else:
-                        self.reason.pop(i, None)
-            if seen is not None and not (new == RUNNING and old == RUNNING):
-                seen(i, old, new, reason)
+        if codes and max(codes) >> 2 >= n:  # not this tree's (a damaged file): keep what fits
+            codes = [code for code in codes if code >> 2 < n]
+        if seen is None:  # the writer's and a seek's loop: no transitions to report
+            for code in codes:
+                i = code >> 2
+                new = code & 3
+                pos += 1
+                status[i] = new
+                wpos[i] = pos
+                wtick[i] = tick
+                if new != RUNNING:
+                    fin0[i] = fin1[i]
+                    fin1[i] = pos
+                    if new == FAILURE:
+                        reason = next(failures, None)
+                        if reason:
+                            self.reason[i] = reason
+                        else:
+                            self.reason.pop(i, None)
+        else:
+            for code in codes:
+                i = code >> 2
+                new = code & 3
+                pos += 1
+                old = status[i]
+                status[i] = new
+                wpos[i] = pos
+                wtick[i] = tick
+                reason = None
+                if new != RUNNING:
+                    fin0[i] = fin1[i]
+                    fin1[i] = pos
+                    if new == FAILURE:
+                        reason = next(failures, None)
+                        if reason:
+                            self.reason[i] = reason
+                        else:
+                            self.reason.pop(i, None)
+                if not (new == RUNNING and old == RUNNING):
+                    seen(i, old, new, reason)
         self.pos = pos
-        if kind != HALT or status[0] != IDLE:
+        # The root is called last in its tick: its result is worth working out only then.
+        if codes and codes[-1] >> 2 == 0 and (kind != HALT or status[0] != IDLE):
             self._note_result()
 
     def _note_result(self) -> None:
