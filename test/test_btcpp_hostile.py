@@ -186,3 +186,49 @@ def test_an_include_that_is_not_xml_is_refused_without_being_read(tmp_path, monk
     assert errors == [f"{main}:1:{text.index(str(secret))}: error: an <include> in a BehaviorTree.CPP file must "
                       "name an .xml file (YAML trees include XML, not the other way round)"]
     assert str(secret) not in opened and opened  # the tree itself was read, the include never
+
+
+def test_a_script_used_by_many_subtree_instances_is_parsed_once(monkeypatch):
+    # 300 instances of a subtree whose Script is long: parsed once, translated per instance
+    # (its keys are the instance's). Parsing it again per instance spent the load deadline.
+    from bt_ros.btcpp import script
+
+    parsers = [0]
+    real = script._Parser
+
+    def counting(text):
+        parsers[0] += 1
+        return real(text)
+
+    monkeypatch.setattr(script, "_Parser", counting)
+    code = "; ".join(f"k{i} := v + {i}" for i in range(60))
+    uses = "".join(f'<SubTree ID="S" v="{{a{i}}}"/>' for i in range(300))
+    text = (f'{HEAD}<BehaviorTree ID="M"><Sequence><Script code="{"; ".join(f"a{i}:=1" for i in range(60))}"/>'
+            f'<Script code="{"; ".join(f"a{i}:=1" for i in range(60, 100))}"/>'
+            f'<Script code="{"; ".join(f"a{i}:=1" for i in range(100, 160))}"/>'
+            f'<Script code="{"; ".join(f"a{i}:=1" for i in range(160, 220))}"/>'
+            f'<Script code="{"; ".join(f"a{i}:=1" for i in range(220, 280))}"/>'
+            f'<Script code="{"; ".join(f"a{i}:=1" for i in range(280, 300))}"/>'
+            f'{uses}</Sequence></BehaviorTree>'
+            f'<BehaviorTree ID="S"><Script code="{code}"/></BehaviorTree></root>')
+    script._PARSED.clear()
+    tree = load_string(text, filename="t.xml")
+    assert parsers[0] <= 8, parsers[0]  # the 6 scripts of M, S's script (and S as written)
+    values = tree.blackboard.data
+    assert len([k for k in values if k.endswith("__k59")]) == 0  # nothing ran yet: keys are written by ticks
+    from bt_ros import ManualClock
+
+    tree.bind(clock=ManualClock())
+    tree.tick()
+    assert sum(1 for k, v in tree.blackboard.data.items() if k.endswith("__k59") and v == 60) == 300
+
+
+def test_a_bad_script_in_many_instances_is_reported_at_its_place():
+    code = ";".join("x:=1" for _ in range(101))
+    uses = "".join('<SubTree ID="S"/>' for _ in range(50))
+    text = (f'{HEAD}<BehaviorTree ID="M"><Sequence>{uses}</Sequence></BehaviorTree>'
+            f'<BehaviorTree ID="S"><Script code="{code}"/></BehaviorTree></root>')
+    errors, _ = load_problems(text)
+    column = text.index(code) + 1 + 500  # the 101st statement
+    assert errors == [f"t.xml:1:{column}: error: Script: script has more than 100 statements (in its code, "
+                      "at character 501)"]

@@ -460,12 +460,30 @@ def _compiled(expression: str, offset: int) -> str:
     return expression
 
 
-def _parse(text: str) -> list[_Node]:
+#: Parsed scripts by text (or the error parsing gave). A subtree used hundreds of times has
+#: the same scripts in every instance: each is parsed once, not once per instance (a tree of
+#: 2000 instances of a long script spent the whole load deadline parsing it again).
+_PARSED: dict[str, tuple[_Node, ...] | ScriptError] = {}
+_PARSED_MAX = 512
+
+
+def _parse(text: str) -> tuple[_Node, ...]:
     if not isinstance(text, str):
         raise ScriptError(f"a script must be text, not {type(text).__name__}", 0)
     if len(text) > MAX_SCRIPT_LENGTH:
         raise ScriptError(f"script is too long ({len(text)} characters, limit {MAX_SCRIPT_LENGTH})", 0)
-    return _Parser(text).statements()
+    parsed = _PARSED.get(text)
+    if parsed is None:
+        try:
+            parsed = tuple(_Parser(text).statements())
+        except ScriptError as exc:
+            parsed = exc
+        if len(_PARSED) >= _PARSED_MAX:
+            _PARSED.clear()
+        _PARSED[text] = parsed
+    if isinstance(parsed, ScriptError):
+        raise ScriptError(parsed.message, parsed.offset)
+    return parsed
 
 
 def translate_script(
