@@ -398,3 +398,32 @@ def test_long_operator_chains_are_refused_not_a_recursion_error(script):
     with pytest.raises(ScriptError, match="nested too deeply") as caught:
         (translate_script if script.startswith("a :=") else translate_condition)(script)
     assert 0 <= caught.value.offset < len(script)
+
+
+@pytest.mark.parametrize("code, message, at", [
+    ("x:='3'*2", "'*' needs numbers, not text", 7),
+    ("x:=2*'3'", "'*' needs numbers, not text", 5),
+    ("x:=y*'ab'", "'*' needs numbers, not text", 5),
+    ("x:='a'-'b'", "'-' needs numbers, not text", 7),
+    ("x:='a'/2", "'/' needs numbers, not text", 7),
+    ("x:='3'+2", "'+' adds text only to text", 7),
+    ("x:=2 + '3'", "'+' adds text only to text", 6),
+])
+@needs_btcpp
+def test_arithmetic_on_text_is_refused_as_btcpp_refuses_it(code, message, at):
+    # BT.CPP: "Operation not permitted". Translated as written, Python made '3' * 2 into '33'.
+    import behaviortreepy as btcpp
+
+    with pytest.raises(ScriptError) as info:
+        translate_script(code)
+    assert info.value.message.startswith(message) and info.value.offset + 1 == at
+    xml = f'<root BTCPP_format="4"><BehaviorTree ID="M"><Script code="y:=2; {code}"/></BehaviorTree></root>'
+    with pytest.raises(RuntimeError, match="Operation not permitted"):
+        btcpp.BehaviorTreeFactory().create_tree_from_text(xml).tick_once()
+
+
+@pytest.mark.parametrize("code, expected", [
+    ("x:='a'+'b'", "'a' + 'b'"), ("x:=y+'b'", "y + 'b'"), ("x:=y*2", "y * 2"), ("x:='a'..2", "'a' + '2'"),
+])
+def test_text_joined_with_plus_or_dots_still_translates(code, expected):
+    assert translate_script(code) == [("x", expected)]

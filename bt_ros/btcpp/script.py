@@ -401,6 +401,12 @@ class _Translator:
                 return f"({self.text(left)} + {self.text(right)})"
             if op in ("&", "|", "^"):
                 raise ScriptError(f"bitwise operator {op!r} has no bt_ros expression form", node.offset)
+            texts = [_is_text(part) for part in (left, right)]
+            if any(texts) and op != "+":  # BT.CPP: "Operation not permitted"; Python repeats text ('3' * 2 is '33')
+                raise ScriptError(f"{op!r} needs numbers, not text (BT.CPP refuses it too)", node.offset)
+            if any(texts) and not all(texts) and all(part.kind == "literal" for part in (left, right)):
+                raise ScriptError("'+' adds text only to text (BT.CPP refuses '3' + 2 too; '..' joins text and "
+                                  "numbers)", node.offset)
             return f"({self.emit(left)} {op} {self.emit(right)})"
         if kind == "compare":
             ops = node.value
@@ -431,6 +437,11 @@ class _Translator:
         # A key's value is used as it is: text concatenates, a number fails at run time
         # (bt_ros expressions have no number-to-text conversion; README lists this).
         return self.emit(node)
+
+
+def _is_text(node: _Node) -> bool:
+    """A text literal (what arithmetic other than '+' between texts refuses)."""
+    return node.kind == "literal" and isinstance(node.value, str)
 
 
 def _start(node: _Node) -> int:
