@@ -2,6 +2,11 @@
 limited), and ticks at deadlines nodes asked for. Pure code with injected clocks, so
 the rules are tested without ROS; the ROS executor only turns the answers into timers.
 
+The rate limit (``min_interval``) is the shortest gap between two EARLY ticks (requests
+and deadlines): a periodic tick neither delays an early one nor counts toward the limit,
+so a message that lands just after a periodic tick is answered at once. The limit only
+has to bound the early ticks; the periodic ones are bounded by the period.
+
 Two clocks: the rate limit is measured on a steady clock (``steady``), deadlines are
 in the tree's clock (``tree_clock``, ROS time, maybe simulated).
 
@@ -53,7 +58,7 @@ class TickScheduler:
         #: Is this owner still waiting for its deadline? (the executor: node RUNNING)
         self.still_waiting = still_waiting
         self.early_wanted = False
-        self.last_tick = -1e18  # steady time of the last tick of any kind
+        self.last_early_tick = -1e18  # steady time of the last early tick (the rate limit's start)
         self._heap: list[tuple[float, int, Hashable]] = []
         self._live: dict[Hashable, tuple[float, int]] = {}
         self._seq = itertools.count()
@@ -64,7 +69,7 @@ class TickScheduler:
         seconds to wait for the rate limit (the request stays pending until a tick)."""
         if not self.early_enabled:
             return None
-        wait = self.min_interval - (self.steady() - self.last_tick)
+        wait = self.min_interval - (self.steady() - self.last_early_tick)
         if wait <= 0:
             return 0.0
         self.early_wanted = True
@@ -74,11 +79,13 @@ class TickScheduler:
         """Seconds until a pending early tick may run (0 = now), or None if none pending."""
         if not self.early_wanted:
             return None
-        return max(0.0, self.min_interval - (self.steady() - self.last_tick))
+        return max(0.0, self.min_interval - (self.steady() - self.last_early_tick))
 
-    def ticked(self) -> None:
-        """A tick (periodic, early or deadline) ran: it answers every pending request."""
-        self.last_tick = self.steady()
+    def ticked(self, early: bool) -> None:
+        """A tick ran: it answers every pending request. ``early``: it was an early tick
+        (request or deadline), which starts the rate limit; a periodic tick does not."""
+        if early:
+            self.last_early_tick = self.steady()
         self.early_wanted = False
 
     # -- deadlines ---------------------------------------------------------------------

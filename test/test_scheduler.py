@@ -22,19 +22,54 @@ def make(clocks: Clocks, **kwargs) -> TickScheduler:
                          still_waiting=lambda owner: getattr(owner, "running", True), **kwargs)
 
 
-def test_an_early_request_ticks_now_unless_the_last_tick_was_too_recent():
+def test_an_early_request_ticks_now_unless_the_last_early_tick_was_too_recent():
     c = Clocks()
     s = make(c, min_interval=0.002)
     assert s.request() == 0.0 and not s.early_wanted
-    s.ticked()
+    s.ticked(early=True)
     c.steady += 0.0005
     wait = s.request()
     assert wait is not None and abs(wait - 0.0015) < 1e-9
     assert s.early_wanted and abs(s.early_delay() - 0.0015) < 1e-9
     c.steady += 0.002
     assert s.early_delay() == 0.0
-    s.ticked()  # any tick answers the pending request
+    s.ticked(early=True)
     assert not s.early_wanted and s.early_delay() is None
+
+
+def test_a_periodic_tick_does_not_delay_an_early_one_but_answers_pending_requests():
+    c = Clocks()
+    s = make(c, min_interval=0.002)
+    s.ticked(early=False)
+    c.steady += 0.0005  # a message lands just after the periodic tick
+    assert s.request() == 0.0 and not s.early_wanted
+    s.ticked(early=True)
+    c.steady += 0.0005
+    assert s.request() is not None and s.early_wanted  # the limit still holds between early ticks
+    c.steady += 0.0005
+    s.ticked(early=False)  # a periodic tick answers the pending request...
+    assert not s.early_wanted and s.early_delay() is None
+    c.steady += 0.0001
+    wait = s.request()  # ...and does not restart the limit: still measured from the early tick
+    assert wait is not None and abs(wait - 0.0009) < 1e-9
+
+
+def test_early_ticks_stay_rate_limited_between_periodic_ones():
+    """However often requests come, early ticks keep min_interval apart (500 Hz at 2 ms)."""
+    c = Clocks()
+    s = make(c, min_interval=0.002)
+    early = 0
+    step = 0.0001
+    next_periodic = c.steady
+    for _ in range(int(1.0 / step)):  # one second, a request every 0.1 ms
+        c.steady += step
+        if c.steady >= next_periodic:
+            next_periodic += 0.1
+            s.ticked(early=False)
+        if s.request() == 0.0 or s.early_delay() == 0.0:
+            s.ticked(early=True)
+            early += 1
+    assert 495 <= early <= 501
 
 
 def test_early_ticks_off_means_no_early_ticks_and_no_deadlines():
@@ -114,7 +149,7 @@ def test_runaway_mechanism_a_node_restarted_every_tick_never_multiplies_ticks():
             deadline_ticks += 1
             ticks += 1
         for _ in range(ticks):
-            s.ticked()
+            s.ticked(early=False)
             wait_for.running = True  # activated: asks for a tick at its timeout
             s.at(c.tree + 0.5, wait_for)
             wait_for.running = False  # the parallel failed and halted it

@@ -614,7 +614,7 @@ class BtExecutor(RosNode):
             return
         self._ticking = True
         try:
-            self.scheduler.ticked()
+            self.scheduler.ticked(early)
             if self.slot.pending is not None:
                 self._install(*self.slot.pending)
             tree = self.tree
