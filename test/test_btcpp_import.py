@@ -480,6 +480,18 @@ def test_library_errors_are_positioned_in_the_library_file(tmp_path):
     assert any(e.startswith(f"{lib}:11:14:") and "'in' or 'out', not both" in e for e in errors)
 
 
+def test_a_node_whose_library_entry_is_broken_points_at_the_library(tmp_path):
+    # The entry's own errors come first; the tree's use says where the node was meant to come
+    # from, instead of "unknown node ID ... neither a built-in nor in a node library".
+    lib = tmp_path / "bad.yaml"
+    lib.write_text("nodes:\n  Beep:\n    topic: beep\n    typ: std_msgs/msg/String\n")
+    text = xml('<BehaviorTree ID="Main"><Beep/></BehaviorTree>')
+    errors = errors_of(text, node_libraries=(str(lib),))
+    assert errors[0].startswith(f"{lib}:4:5:") and "has no field 'typ'" in errors[0]
+    assert errors[1:] == [f"t.xml:{where(text, '<Beep')}: error: node 'Beep' comes from the node library {lib}, "
+                          "whose entry for it has errors (reported there): fix the library"]
+
+
 def test_bundled_libraries_have_the_library_shape():
     registry = default_registry()
     problems: list = []

@@ -377,6 +377,11 @@ class _Import:
         if node_id in self.trees:
             self.report(file, el.mark, f"{node_id!r} is a BehaviorTree: use it as <SubTree ID=\"{node_id}\"/>")
             return None, None
+        library_file = self.libraries.broken.get(node_id)
+        if library_file is not None:
+            self.report(file, el.mark, f"node {node_id!r} comes from the node library {library_file}, whose entry for "
+                                       "it has errors (reported there): fix the library")
+            return None, None
         nav2 = mapping.NAV2_NODES.get(node_id)
         if nav2 is not None:
             self.report(file, el.mark, f"{node_id} is a Nav2 node (nav2_behavior_tree), not a BehaviorTree.CPP "

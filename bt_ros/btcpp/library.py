@@ -99,6 +99,9 @@ class Libraries:
 
     nodes: dict[str, LibraryNode] = field(default_factory=dict)
     files: list[str] = field(default_factory=list)
+    #: IDs whose library entry has errors (reported there) -> that library file: a tree
+    #: using one hears about the entry, not "unknown node ID".
+    broken: dict[str, str] = field(default_factory=dict)
 
     def get(self, node_id: str) -> LibraryNode | None:
         return self.nodes.get(node_id)
@@ -122,7 +125,8 @@ def load_libraries(paths: tuple[str, ...] | list[str], report: Report, registry:
         except ReadProblem as exc:
             report(path, exc.mark or Mark(1, 1), f"node library: {exc.message}")
             continue
-        for node in parse_library(text, path, report, registry):
+        broken: set[str] = set()
+        for node in parse_library(text, path, report, registry, broken):
             previous = owner.get(node.node_id)
             if previous is not None and previous != path and not _is_bundled(previous):
                 report(path, node.mark, f"node {node.node_id!r} is defined in two node libraries "
@@ -130,6 +134,8 @@ def load_libraries(paths: tuple[str, ...] | list[str], report: Report, registry:
                 continue
             out.nodes[node.node_id] = node
             owner[node.node_id] = path
+        for node_id in broken - set(out.nodes):
+            out.broken.setdefault(node_id, path)
         out.files.append(path)
     return out
 
@@ -138,8 +144,10 @@ def _is_bundled(path: str) -> bool:
     return path in BUNDLED
 
 
-def parse_library(text: str, file: str, report: Report, registry: Any) -> list[LibraryNode]:
-    """The nodes of one library file; every problem reported at its place."""
+def parse_library(text: str, file: str, report: Report, registry: Any,
+                  broken: set[str] | None = None) -> list[LibraryNode]:
+    """The nodes of one library file; every problem reported at its place (the IDs of
+    entries refused for them added to ``broken``)."""
     try:
         data, duplicates = parse(text, ("nodes",))
     except NotATreeFile:
@@ -164,6 +172,8 @@ def parse_library(text: str, file: str, report: Report, registry: Any) -> list[L
         node = _node(node_id, body, nodes.key_mark(node_id), nodes.value_mark(node_id), file, report, registry)
         if node is not None:
             out.append(node)
+        elif broken is not None and isinstance(node_id, str):
+            broken.add(node_id)
     return out
 
 
