@@ -65,7 +65,7 @@ class Fib(ActionLeaf):
 
 class Switch(ServiceLeaf):
     """Turns something on or off through std_srvs/srv/SetBool."""
-    KIND = "switch"
+    KIND = "power_switch"
     SERVICE_TYPE = "std_srvs/srv/SetBool"
     SERVICE_NAME = "switch"
     WAIT_TIMEOUT = 3.0
@@ -96,7 +96,7 @@ with open(os.path.join(REPO, "README.md"), encoding="utf-8") as _readme:
 @pytest.fixture()
 def plugin(tmp_path, monkeypatch):
     install_distribution(tmp_path, "my-ros-leaves", {"my_ros_leaves": PLUGIN, "readme_example": README_EXAMPLE}, {
-        "fib": "my_ros_leaves:Fib", "switch": "my_ros_leaves:Switch",
+        "fib": "my_ros_leaves:Fib", "power_switch": "my_ros_leaves:Switch",
         "unknown_action": "my_ros_leaves:Unknown", "fibonacci": "readme_example:Fibonacci"})
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.setattr(bt_ros.registry, "_default", None)  # rebuilt with this distribution
@@ -169,8 +169,8 @@ root:
   sequence:
     name: main
     children:
-      - switch: {name: on, on: 1}
-      - switch: {name: off, on: 0, timeout: 2}
+      - power_switch: {name: on, on: 1}
+      - power_switch: {name: off, on: 0, timeout: 2}
 """
     with RosHarness(tree, tick_rate_hz=20.0, autostart=False) as h:
         h.peer.create_service(SetBool, "switch", serve)
@@ -181,7 +181,7 @@ root:
 
 
 def test_plugins_service_leaf_fails_through_on_failure_without_a_server(plugin):
-    tree = "root: {switch: {name: s, on: 1, service: nobody, wait_timeout: 0.2}}"
+    tree = "root: {power_switch: {name: s, on: 1, service: nobody, wait_timeout: 0.2}}"
     with RosHarness(tree, tick_rate_hz=20.0) as h:
         started = time.monotonic()
         assert _finished(h) is FAILURE
@@ -196,7 +196,7 @@ def test_plugins_ros_leaf_fields_and_interface_are_checked_at_load_time(plugin):
     assert any("'order': must be at least 1" in m for m in messages), messages
     assert any("'9lives'" in m and "not a valid ROS name" in m for m in messages), messages
     assert any("Unknown.ACTION_TYPE" in m and "Fibonacci" in m for m in messages), messages
-    tree = load_string("root: {switch: {on: 1}}")
+    tree = load_string("root: {power_switch: {on: 1}}")
     assert tree.root.service == "switch" and tree.root.timeout == 30.0
 
 
