@@ -232,3 +232,15 @@ def test_a_bad_script_in_many_instances_is_reported_at_its_place():
     column = text.index(code) + 1 + 500  # the 101st statement
     assert errors == [f"t.xml:1:{column}: error: Script: script has more than 100 statements (in its code, "
                       "at character 501)"]
+
+
+def test_the_parse_clock_counts_attributes_too():
+    # Elements with 199 attributes each cost ~200 times an empty one: the clock is read after
+    # every 256 attributes' worth of work, not only every 256 elements.
+    attrs = " ".join(f'a{i}="1"' for i in range(199))
+    text = doc("<Sequence>" + f"<AlwaysSuccess {attrs}/>" * 300 + "</Sequence>")
+    with pytest.raises(XmlProblem) as info:
+        parse(text, deadline=time.monotonic() - 1)
+    assert info.value.message == "reading the XML took too long"
+    third = text.index("<AlwaysSuccess", text.index("<AlwaysSuccess", text.index("<AlwaysSuccess") + 1) + 1)
+    assert info.value.mark.line == 1 and info.value.mark.column <= third + 1

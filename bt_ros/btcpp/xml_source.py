@@ -130,7 +130,7 @@ def parse(text: str, deadline: float | None = None) -> Element:
     parser.buffer_text = True
     stack: list[Element] = []
     top: list[Element] = []
-    count = [0]
+    count = [0, 0]  # elements, and work since the clock was last read (an element plus its attributes)
 
     def here() -> Mark:
         return positions.mark(parser.CurrentByteIndex)
@@ -153,8 +153,11 @@ def parse(text: str, deadline: float | None = None) -> Element:
             raise XmlProblem(f"elements nested deeper than {MAX_DEPTH} levels", positions.mark(offset))
         if len(attrs) > MAX_ATTRIBUTES:
             raise XmlProblem(f"an element with more than {MAX_ATTRIBUTES} attributes", positions.mark(offset))
-        if deadline is not None and count[0] % _CLOCK_EVERY == 0 and time.monotonic() > deadline:
-            raise XmlProblem("reading the XML took too long", positions.mark(offset))
+        count[1] += 1 + len(attrs)  # each attribute costs about what an element does (its marks)
+        if count[1] >= _CLOCK_EVERY:
+            count[1] = 0
+            if deadline is not None and time.monotonic() > deadline:
+                raise XmlProblem("reading the XML took too long", positions.mark(offset))
         element = Element(tag, attrs, positions.mark(offset))
         if attrs:
             _attribute_marks(element, data, offset + 1 + len(tag.encode("utf-8")), positions)
