@@ -244,3 +244,32 @@ def test_the_parse_clock_counts_attributes_too():
     assert info.value.message == "reading the XML took too long"
     third = text.index("<AlwaysSuccess", text.index("<AlwaysSuccess", text.index("<AlwaysSuccess") + 1) + 1)
     assert info.value.mark.line == 1 and info.value.mark.column <= third + 1
+
+
+def _chain(n: int, leaf: str = "<AlwaysSuccess/>", main_last: bool = False) -> str:
+    trees = [f'<BehaviorTree ID="L{i}"><Inverter><SubTree ID="L{i + 1}"/></Inverter></BehaviorTree>' for i in range(n)]
+    trees.append(f'<BehaviorTree ID="L{n}">{leaf}</BehaviorTree>')
+    if main_last:
+        trees.reverse()
+    return '<root BTCPP_format="4" main_tree_to_execute="L0">' + "".join(trees) + "</root>"
+
+
+def test_a_chain_of_subtrees_counts_each_instance_once():
+    # Every tree was walked again as written with all it uses: 64 chained SubTrees counted
+    # 64 * 65 / 2 = 2080 instances and were refused as "more than 2000 subtree instances".
+    from bt_ros import ManualClock
+
+    tree = load_string(_chain(64), filename="t.xml")
+    tree.bind(clock=ManualClock())
+    assert tree.tick().name == "SUCCESS"  # 64 inverters over a success
+
+
+def test_subtrees_nested_past_the_bound_are_refused_at_the_subtree():
+    # 1500 chained SubTrees: Python's recursion limit ended the import with "nested too
+    # deeply to load" at 1:1; now the element that passes 200 levels is named.
+    text = _chain(1500)
+    errors, _ = load_problems(text)
+    opening = '<BehaviorTree ID="L100">'
+    at = text.index(opening) + len(opening)  # L_i's Inverter is level 2i + 1: L100's is level 201
+    assert errors == [f"t.xml:1:{at + 1}: error: the tree is nested deeper than 200 levels, counting through "
+                      "SubTrees (L0 -> L1 -> L2 -> ... -> L99 -> L100)"]

@@ -39,6 +39,8 @@ from bt_ros.yaml_source import Mark, MarkedDict, MarkedList
 #: Elements a <root> may hold.
 ROOT_CHILDREN = ("BehaviorTree", "include", "TreeNodesModel")
 MAX_INCLUDE_DEPTH = 32
+#: Elements nested in one another, counting through SubTrees (the loader's bound on node depth).
+MAX_NESTING = 200
 #: Subtree instances one import may create (each is a renamed copy of a tree).
 MAX_INSTANCES = 2_000
 _MODEL_PORTS = {"input_port": "input", "output_port": "output", "inout_port": "inout"}
@@ -115,6 +117,8 @@ class _Import:
     errors: int = 0
     capped: bool = False  # MAX_INSTANCES was reached
     timed_out: bool = False  # the deadline passed (reported once)
+    depth: int = 0  # elements open now, through SubTrees
+    too_deep: bool = False  # MAX_NESTING was passed (reported once)
     bodies: dict[str, Any] = field(default_factory=dict)  # definition name -> its root node
     renamed: dict[tuple[str, str], str] = field(default_factory=dict)  # (definition, instance name) -> copy
     used_as_written: set[str] = field(default_factory=set)  # trees some SubTree uses with their own keys
@@ -297,32 +301,47 @@ class _Import:
         body["tree"] = renamed
 
     def node(self, el: Element, file: str, scope: _Scope, stack: tuple[str, ...]) -> tuple[MarkedDict | None, str | None]:
-        """One element as a document node, and the name it asks for (None: the kind's default)."""
-        if not self.check_deadline(file, el.mark):
-            return None, None
-        attrs = dict(el.attrs)
-        node_id = el.tag
-        if el.tag in mapping.ELEMENT_SPELLINGS:
-            node_id = attrs.pop("ID", "")
-            if not node_id:
-                self.report(file, el.mark, f"<{el.tag}> needs an ID (the node it is)")
+        """One element as a document node, and the name it asks for (None: the kind's default).
+
+        Nesting is counted through SubTrees too (each file's own depth is bounded by the
+        parser; a chain of SubTrees is not), so a deep chain is refused here, at its
+        element, rather than by Python's recursion limit with no position."""
+        self.depth += 1
+        try:
+            if self.depth > MAX_NESTING:
+                if not self.too_deep:
+                    self.too_deep = True
+                    chain = " -> ".join([*stack[:3], "...", *stack[-2:]] if len(stack) > 6 else stack)
+                    self.report(file, el.mark, f"the tree is nested deeper than {MAX_NESTING} levels, counting "
+                                               f"through SubTrees ({chain})")
                 return None, None
-        if el.has_text:
-            self.report(file, el.mark, f"<{el.tag}> holds text; BehaviorTree.CPP nodes take attributes and child elements")
-        name = attrs.pop("name", None)
-        for attr in mapping.COMMON_ATTRIBUTES:
-            attrs.pop(attr, None)
-        conditions = {a: attrs.pop(a) for a in list(attrs) if a in mapping.PRECONDITIONS or a in mapping.POSTCONDITIONS}
-        raw, name = self._bare_node(node_id, el, attrs, name, file, scope, stack)
-        if not conditions:
-            return raw, name
-        wrapper = self._pre_post(conditions, el, file, scope)
-        if raw is None or wrapper is None:
-            return None, None
-        if name is not None:  # the node keeps its name; the wrapper takes it too (its path: name/name)
-            _set_name(raw, _clean_name(name), el.mark)
-        _put(wrapper, "child", raw, el.mark, el.mark)
-        return _node_of("pre_post", wrapper, el.mark), name
+            if not self.check_deadline(file, el.mark):
+                return None, None
+            attrs = dict(el.attrs)
+            node_id = el.tag
+            if el.tag in mapping.ELEMENT_SPELLINGS:
+                node_id = attrs.pop("ID", "")
+                if not node_id:
+                    self.report(file, el.mark, f"<{el.tag}> needs an ID (the node it is)")
+                    return None, None
+            if el.has_text:
+                self.report(file, el.mark, f"<{el.tag}> holds text; BehaviorTree.CPP nodes take attributes and child elements")
+            name = attrs.pop("name", None)
+            for attr in mapping.COMMON_ATTRIBUTES:
+                attrs.pop(attr, None)
+            conditions = {a: attrs.pop(a) for a in list(attrs) if a in mapping.PRECONDITIONS or a in mapping.POSTCONDITIONS}
+            raw, name = self._bare_node(node_id, el, attrs, name, file, scope, stack)
+            if not conditions:
+                return raw, name
+            wrapper = self._pre_post(conditions, el, file, scope)
+            if raw is None or wrapper is None:
+                return None, None
+            if name is not None:  # the node keeps its name; the wrapper takes it too (its path: name/name)
+                _set_name(raw, _clean_name(name), el.mark)
+            _put(wrapper, "child", raw, el.mark, el.mark)
+            return _node_of("pre_post", wrapper, el.mark), name
+        finally:  # one frame per level: a second method here cost the recursion limit 200 frames
+            self.depth -= 1
 
     def _pre_post(self, conditions: dict[str, str], el: Element, file: str, scope: _Scope) -> MarkedDict | None:
         """BT.CPP's _skipIf ... _onHalted attributes as the fields of a pre_post decorator."""
@@ -947,15 +966,21 @@ def _document(imp: _Import, text: str, file: str, top: bool, library: bool) -> M
             main = own[0]  # a stand-in (the load fails), so no "missing root" follows
         elif not own and not library:
             imp.report(file, root.mark, "the file has no <BehaviorTree>")
-    for tree_id, tree in imp.trees.items():  # each once as written (its keys as they are), so all are checked
-        raw = imp.tree_body(tree_id, _Scope(imp), ())
+    # Each tree once as written (its keys as they are), so all are checked; the main tree first.
+    # A tree its users already built as written is taken as built, and (top) one used only
+    # through renamed instances needs no copy (its keys are no one's): walking every tree
+    # again with all it uses made a chain of 64 SubTrees count 2080 instances.
+    order = [main] if top and main in imp.trees else []
+    for tree_id in [*order, *(t for t in imp.trees if t not in order)]:
+        tree = imp.trees[tree_id]
+        raw = imp.bodies.get(tree_id) if tree_id in imp.used_as_written else None
+        if raw is None and top and tree_id != main and tree_id in imp.counters:
+            continue
+        if raw is None:
+            raw = imp.tree_body(tree_id, _Scope(imp), ())
         if raw is None:  # its errors are reported; a stand-in keeps its uses from being "unknown"
             raw = _node_of("always_failure", MarkedDict(), tree.element.mark)
         _put(imp.subtrees, tree_id, raw, tree.element.value_mark("ID"), tree.element.mark)
-    if top:  # a tree used only through renamed instances needs no copy as written (its keys are no one's)
-        for tree_id in list(imp.trees):
-            if tree_id != main and tree_id in imp.counters and tree_id not in imp.used_as_written:
-                del imp.subtrees[tree_id]
     main_tree = imp.trees.get(main) if main is not None and top else None
     initial = native.import_blackboard(imp, main_tree.element, main_tree.file) if main_tree is not None else None
     for key, value in (initial or {}).items():  # the initial blackboard bt_ros's export wrote
