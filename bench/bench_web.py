@@ -9,7 +9,7 @@ executor's ``~/tree`` snapshot, to the DOM change, and the part in between (SSE,
 drawing). There is no peer to compare with (Groot2's live view is closed source): the
 ``--period`` option shows what ``tree_topic_period`` costs.
 
-    python bench/bench_web.py                 # 40 changes, tree_topic_period 0.1 (the default)
+    python bench/bench_web.py                 # 40 changes, tree_topic_period 0.05 (the default)
     python bench/bench_web.py --period 0 --changes 100
 """
 from __future__ import annotations
@@ -72,7 +72,7 @@ def pct(values: list[float], q: float) -> float:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--changes", type=int, default=40)
-    ap.add_argument("--period", type=float, default=0.1, help="the executor's tree_topic_period (default 0.1)")
+    ap.add_argument("--period", type=float, default=0.05, help="the executor's tree_topic_period (default 0.05)")
     ap.add_argument("--chromium", default=shutil.which("chromium") or "/usr/bin/chromium")
     args = ap.parse_args()
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

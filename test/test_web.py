@@ -305,7 +305,7 @@ def test_update_latency_hot_reload_and_hostile_names(web, page, tmp_path):
             latencies.sort()
             median, worst = latencies[len(latencies) // 2], latencies[-1]
             print(f"\nweb view latency, message to the executor -> DOM change: median {median:.0f} ms, "
-                  f"worst {worst:.0f} ms over {len(latencies)} changes (tree_topic_period 0.1 s)")
+                  f"worst {worst:.0f} ms over {len(latencies)} changes (tree_topic_period 0.05 s, the default)")
             assert median < 100, latencies
             assert worst < 400, latencies
 

@@ -164,7 +164,7 @@ PARAMETERS: tuple[tuple[str, Any, str, Any, bool], ...] = (
      "next period.", None, False),
     ("early_tick_min_interval", 0.002, "Shortest gap between two ticks caused by early-tick requests, seconds (rate "
      "limit).", (0.0, 1.0), False),
-    ("tree_topic_period", 0.1, "Shortest gap between two ~/tree snapshots, seconds (published only on change).",
+    ("tree_topic_period", 0.05, "Shortest gap between two ~/tree snapshots, seconds (published only on change).",
      (0.0, 10.0), False),
     ("diagnostics_node_statuses", True, "List every node's status by path in the /diagnostics values.", None, False),
     ("startup_timeout", 5.0, "Before the first tick of a new tree, wait up to this many seconds for the first message "
@@ -902,7 +902,7 @@ TREE may be a path or package://PKG/path. Parameters (ros2 param describe shows 
   tree_file (.yaml, or BehaviorTree.CPP v4 .xml), allowed_tree_dirs (start-up file's directory + package
   shares; ['/'] = any), node_libraries (node library files for .xml trees),
   tick_rate_hz (10), autostart (true), on_finish (stop|restart), status_period (1.0),
-  early_ticks (true), early_tick_min_interval (0.002), tree_topic_period (0.1),
+  early_ticks (true), early_tick_min_interval (0.002), tree_topic_period (0.05),
   diagnostics_node_statuses (true), startup_timeout (5.0), executor (lean|single|events), use_sim_time,
   record_file ('' = off), record_max_mb (100), record_max_age_s (0 = none)
 Publishes /diagnostics and ~/tree; services ~/start, ~/stop, ~/reload (std_srvs/Trigger).
