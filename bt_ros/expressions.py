@@ -920,6 +920,19 @@ class Expression:
         except Exception as exc:  # noqa: BLE001
             raise self._error(exc) from (None if isinstance(exc, _Fault) else exc)
 
+    @property
+    def compiled(self) -> Evaluator:
+        """The bare evaluator, for the hottest loops (check, set): call it with the
+        blackboard's dict and turn what it raises into an error with :meth:`failure`."""
+        return self._fn
+
+    def failure(self, exc: Exception) -> EvaluationError:
+        """The EvaluationError that evaluate() and holds() raise for ``exc`` from :attr:`compiled`."""
+        error = self._error(exc)
+        error.__cause__ = None if isinstance(exc, _Fault) else exc
+        error.__suppress_context__ = True
+        return error
+
     def _error(self, exc: Exception) -> EvaluationError:
         if isinstance(exc, _Fault):
             return EvaluationError(exc.message, self.source)

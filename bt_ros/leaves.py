@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any, Mapping, Sequence
 
 from bt_ros.blackboard import BlackboardValueError, refused
-from bt_ros.bounds import encodable
+from bt_ros.bounds import MAX_INT_BITS, encodable
 from bt_ros.clock import EPSILON
 from bt_ros.expressions import EvaluationError, Expression
 from bt_ros.fields import ASSIGNMENTS, EXPRESSION, SECONDS, STATUS, STATUS_LIST, STRING, TEMPLATE, Field
@@ -75,13 +75,15 @@ class Check(Node):
     def bind(self, ctx: Context) -> None:
         super().bind(ctx)
         self._data = ctx.blackboard.data
-        self._holds = self.expr.holds
+        self._fn = self.expr.compiled  # Expression.holds without its frame
 
     def tick(self) -> Status:
         try:
-            ok = self._holds(self._data)
-        except EvaluationError as exc:
-            self.reason = str(exc)
+            ok = self._fn(self._data)
+            if ok is not True and ok is not False:
+                ok = bool(ok)  # a value without a truth value (numpy array) raises: FAILURE
+        except Exception as exc:  # noqa: BLE001 - as Expression.holds: every failure is an EvaluationError
+            self.reason = str(self.expr.failure(exc))
             self.status = FAILURE
             return FAILURE
         if ok:
@@ -116,6 +118,9 @@ class SetValues(Node):
         super().__init__(name)
         self.values = dict(values)
         self._one = next(iter(self.values.items())) if len(self.values) == 1 else None
+        one = self._one[1] if self._one is not None else None
+        #: The one value's bare evaluator (None: a literal or several values).
+        self._one_fn = one.compiled if one.__class__ is Expression else None
 
     def bind(self, ctx: Context) -> None:
         super().bind(ctx)
@@ -124,15 +129,34 @@ class SetValues(Node):
     def tick(self) -> Status:
         bb = self._bb
         data = bb.data
+        fn = self._one_fn
+        if fn is not None:  # the commonest case: one key, an expression; no dict, no extra frames
+            key, expr = self._one  # type: ignore[misc]
+            try:
+                result = fn(data)
+            except Exception as exc:  # noqa: BLE001 - as Expression.evaluate
+                self.reason = f"cannot set {key!r}: {expr.failure(exc)}"
+                self.status = FAILURE
+                return FAILURE
+            # The bounds Blackboard.set enforces; a small int (a counter) needs no call.
+            if result.__class__ is not int or result.bit_length() > MAX_INT_BITS:
+                error = refused(key, result)
+                if error is not None:
+                    self.reason = f"cannot set {key!r}: its value {error.problem}"
+                    self.status = FAILURE
+                    return FAILURE
+            data[key] = result
+            bb.revision += 1
+            self.status = SUCCESS
+            return SUCCESS
         key = ""
         try:
-            if self._one is not None:  # the common case, without building a dict
+            if self._one is not None:  # one literal value, without building a dict
                 key, value = self._one
-                result = value.evaluate(data) if value.__class__ is Expression else value
-                error = refused(key, result)  # the bounds Blackboard.set enforces, inline
+                error = refused(key, value)  # the bounds Blackboard.set enforces, inline
                 if error is not None:
                     raise error
-                data[key] = result
+                data[key] = value
                 bb.revision += 1
             else:
                 results = {}
