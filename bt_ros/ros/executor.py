@@ -80,6 +80,14 @@ CLOCK_STALL_MIN_S = 1.0
 #: Identical "tree finished" lines (on_finish:=restart with a tree that fails at once):
 #: the first is logged, then at most one per this many seconds with the count.
 REPEAT_LOG_INTERVAL = 10.0
+#: /diagnostics KeyValue messages kept for reuse, keyed by (key, value), beyond twice
+#: the values of one report (rebuilding 1000 of them with safe_text cost ~10 ms).
+KEY_VALUE_CACHE_SLACK = 256
+#: While nobody watches ~/tree, its latched snapshot (what a late joiner such as
+#: ``bt_ros list`` or ``watch --once`` reads first) is refreshed by the status timer when
+#: a status or the executor's state changed, and for its tick stats at least this often
+#: (rebuilding a 1000-node snapshot every status_period cost ~6 ms a second).
+TREE_LATCH_REFRESH_S = 10.0
 
 
 class ParameterError(ValueError):
@@ -258,10 +266,12 @@ class BtExecutor(RosNode):
         #: Recording, Groot2 and other watchers of the running tree (see observers.py).
         self.observers = Observers(self._log)
         self._last_headline: tuple[Any, ...] = ()
+        self._key_values: dict[tuple[str, str], KeyValue] = {}
         self._tree_period = float(self._param("tree_topic_period"))
         self._ticking = False
         self._last_tree_check = -1e9
         self._tree_signature: Any = None
+        self._tree_published_at = -1e9
         #: Whether ~/tree had a subscriber at the last check, and the one-shot timer that
         #: publishes a change held back by tree_topic_period (only while watched).
         self._tree_watched = False
@@ -728,7 +738,7 @@ class BtExecutor(RosNode):
         if self._cleanup_at is not None and now >= self._cleanup_at:
             self._cleanup_at = None
             self.binding.retain_used()
-        self.publish_status(force=True)
+        self.publish_status(force=True, tree_force=self._tree_refresh_due(now))
 
     def _check_clock(self, now: float) -> None:
         """With use_sim_time, notice ROS time standing still (no /clock yet, or a paused
@@ -751,12 +761,13 @@ class BtExecutor(RosNode):
             if first:
                 self._log.warning(f"{self.state.clock_wait}: the tree ticks on ROS time, so it waits")
 
-    def publish_status(self, force: bool = False) -> None:
-        """Publish /diagnostics (on change, or ``force``) and ~/tree; never raises (a
-        plugin's details() or unencodable text must not stop the tree)."""
+    def publish_status(self, force: bool = False, tree_force: bool | None = None) -> None:
+        """Publish /diagnostics (on change, or ``force``) and ~/tree (on change, or
+        ``tree_force``, default ``force``); never raises (a plugin's details() or
+        unencodable text must not stop the tree)."""
         try:
             self._publish_diagnostics(force)
-            self._publish_tree(force)
+            self._publish_tree(force if tree_force is None else tree_force)
             self._report_failed = False
         except Exception as exc:  # noqa: BLE001
             if not self._report_failed:  # once per streak, not at every tick
@@ -772,7 +783,17 @@ class BtExecutor(RosNode):
         self._last_headline = key
         name = safe_text(self.state.name)
         status = DiagnosticStatus(level=level, name=name, message=safe_text(message), hardware_id=name)
-        status.values = [KeyValue(key=safe_text(k), value=safe_text(v)) for k, v in self._diagnostic_values(tree)]
+        values = self._diagnostic_values(tree)
+        cache = self._key_values
+        if len(cache) > 2 * len(values) + KEY_VALUE_CACHE_SLACK:
+            cache.clear()
+        kvs = []
+        for pair in values:  # most pairs (node paths and statuses) repeat from report to report
+            kv = cache.get(pair)
+            if kv is None:
+                kv = cache[pair] = KeyValue(key=safe_text(pair[0]), value=safe_text(pair[1]))
+            kvs.append(kv)
+        status.values = kvs
         array = DiagnosticArray(status=[status])
         array.header.stamp = self._clock_ros.now().to_msg()
         self._diag_pub.publish(array)
@@ -788,6 +809,25 @@ class BtExecutor(RosNode):
             self.destroy_timer(self._tree_timer)
             self._tree_timer = None
         self.publish_status()
+
+    def _tree_refresh_due(self, now: float) -> bool:
+        """Whether the status timer refreshes ~/tree: every time while watched, else see
+        TREE_LATCH_REFRESH_S."""
+        if self._tree_pub is None:
+            return False
+        if self._tree_pub.get_subscription_count() > 0 or now - self._tree_published_at >= TREE_LATCH_REFRESH_S:
+            return True
+        tree = self.tree
+        return self._tree_signature_of(tree, None if tree is None else tree.statuses()) != self._tree_signature
+
+    def _tree_signature_of(self, tree: Tree | None, statuses: dict[str, Any] | None) -> Any:
+        """What a viewer of ~/tree sees change: statuses, blackboard revision, executor state."""
+        st = self.state
+        return (
+            id(tree), st.running, st.last_result, st.refused, st.refused_file, st.loading, st.waiting, st.clock_wait,
+            st.stopped_by, st.loaded_at,
+            None if tree is None else (tree.blackboard.revision, tuple(statuses.values())),  # type: ignore[union-attr]
+        )
 
     def _publish_tree(self, force: bool) -> None:
         """Publish ~/tree when something a viewer would see changed, at most every period.
@@ -808,16 +848,13 @@ class BtExecutor(RosNode):
                 return
             self._tree_watched = self._tree_pub.get_subscription_count() > 0
             if not self._tree_watched:
+                self._last_tree_check = now  # asked again after a period, not at every tick
                 return
         self._last_tree_check = now
         tree = self.tree
         statuses = None if tree is None else tree.statuses()
         st = self.state
-        signature = (
-            id(tree), st.running, st.last_result, st.refused, st.refused_file, st.loading, st.waiting, st.clock_wait,
-            st.stopped_by, st.loaded_at,
-            None if tree is None else (tree.blackboard.revision, tuple(statuses.values())),  # type: ignore[union-attr]
-        )
+        signature = self._tree_signature_of(tree, statuses)
         if signature == self._tree_signature and not force:
             return
         self._tree_signature = signature
@@ -827,6 +864,7 @@ class BtExecutor(RosNode):
                         "tick_ms_last": round(stats.last_ms, 3), "tick_ms_worst": round(stats.worst_ms, 3),
                         "overruns": stats.overruns, "early_ticks": stats.early}
         self._tree_pub.publish(String(data=tree_json(doc)))
+        self._tree_published_at = now
 
     # -- control services ---------------------------------------------------------------
     def _srv_start(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
