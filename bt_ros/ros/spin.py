@@ -69,6 +69,9 @@ class LeanExecutor(Executor):
     """Runs every callback on the calling thread, like ``SingleThreadedExecutor``,
     with the wait set cached between wake-ups (see the module docstring)."""
 
+    #: rclpy's pending tasks, (task, entity, node); declared for mypy, which may see no rclpy.
+    _tasks: list[tuple[Any, Any, Any]]
+
     def __init__(self, *, context: Any = None) -> None:
         super().__init__(context=context)
         self._stale = True
