@@ -36,6 +36,7 @@ from bt_ros.yaml_source import (
     NotATreeFile,
     YamlProblem,
     parse,
+    plain,
     timeout_message,
 )
 
@@ -259,12 +260,12 @@ class _Loader:
                     except FieldError as exc:
                         self.error(file, board.key_mark(key), exc.message)
                         continue
-                    plain = _plain(value)
-                    refusal = refused_value(key, plain)
+                    bare = plain(value)
+                    refusal = refused_value(key, bare)
                     if refusal is not None:  # over a bound the blackboard enforces (bt_ros.bounds)
                         self.error(file, board.value_mark(key), f"initial blackboard {refusal}")
                         continue
-                    out.blackboard[key] = plain
+                    out.blackboard[key] = bare
         if "subtrees" in data:
             subs = data["subtrees"]
             if subs is None:
@@ -552,7 +553,7 @@ class _Loader:
                 ok = False
                 continue
             try:
-                value = spec.convert(_plain(options[key]))
+                value = spec.convert(plain(options[key]))
             except FieldError as exc:
                 self.error(file, _column(options.value_mark(key), exc.column), f"{key!r}: {exc.message}", path)
                 ok = False
@@ -642,7 +643,7 @@ class NodeBuilder:
     def convert(self, spec: Any, container: MarkedDict, key: str) -> tuple[bool, Any]:
         """Convert ``container[key]`` with a Field; (ok, value), errors reported."""
         try:
-            return True, spec.convert(_plain(container[key]))
+            return True, spec.convert(plain(container[key]))
         except FieldError as exc:
             self.error(_column(container.value_mark(key), exc.column), f"{key!r}: {exc.message}")
             return False, None
@@ -880,10 +881,3 @@ def _kind_of(value: Any) -> str:
     return f"{type(value).__name__} {value!r}"
 
 
-def _plain(value: Any) -> Any:
-    """Strip position bookkeeping from YAML data (blackboard values)."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_plain(v) for v in value]
-    return value

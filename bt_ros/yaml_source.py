@@ -131,6 +131,15 @@ class Budget:
     timeout_s: float = 0.0
 
 
+def plain(value: Any) -> Any:
+    """The data without position bookkeeping: marked mappings and lists as plain dicts and lists."""
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [plain(v) for v in value]
+    return value
+
+
 def timeout_message(seconds: float) -> str:
     return f"loading took longer than {seconds:g} s (the file is too large or too complex)"
 

@@ -38,6 +38,7 @@ from typing import Any
 
 from bt_ros.btcpp import mapping, native
 from bt_ros.diagnostics import Diagnostic, TreeLoadError
+from bt_ros.yaml_source import plain
 
 __all__ = ["ExportError", "convert", "tree_xml", "yaml_text"]
 
@@ -98,7 +99,7 @@ def _source(tree_or_document: Any, registry: Any = None, node_libraries: tuple[s
         file = "<document>"
         data = tree_or_document if isinstance(tree_or_document, MarkedDict) else native._marked(tree_or_document, None)
         try:
-            load_string(json.dumps(_plain(tree_or_document), default=str), file, registry=registry, limits=limits)
+            load_string(json.dumps(plain(tree_or_document), default=str), file, registry=registry, limits=limits)
         except TreeLoadError as exc:
             raise ExportError(exc.errors) from None
     else:
@@ -189,7 +190,7 @@ class _Writer:
         once a flag of its own (``RunOnce_N__done``, false at first) is set by its post."""
         flag = options.get("skip_if")
         if not (isinstance(flag, str) and _RUN_ONCE_FLAG.match(flag)
-                and set(options) - {"name"} == {"skip_if", "post"} and _plain(options["post"]) == [{flag: "true"}]
+                and set(options) - {"name"} == {"skip_if", "post"} and plain(options["post"]) == [{flag: "true"}]
                 and self.src.blackboard.get(flag) is False and self.flag_uses.get(flag, 0) == 1):
             return None
         el = _El("RunOnce", {"name": name} if say else {})
@@ -221,7 +222,7 @@ class _Writer:
             if field_name not in options:
                 continue
             value = options[field_name]
-            text = condition_script(value) if attr in mapping.PRECONDITIONS else steps_script(_plain(value))
+            text = condition_script(value) if attr in mapping.PRECONDITIONS else steps_script(plain(value))
             if text is None:
                 return None
             attrs[attr] = text
@@ -293,7 +294,7 @@ class _Writer:
         importer, give exactly this leaf's fields."""
         if spec.category.value != "leaf" or spec.parse is not None:
             return None
-        fields = _plain({k: v for k, v in options.items() if k != "name"})
+        fields = plain({k: v for k, v in options.items() if k != "name"})
         for node in self.libraries.nodes.values():
             if node.kind != spec.kind or not _fixed_fields_agree(node, fields):
                 continue
@@ -311,7 +312,7 @@ class _Writer:
     def set_blackboard(self, options: dict[str, Any]) -> _El | None:
         """A set of one value as SetBlackboard (a literal, or ``{key}`` for a copy), when the
         import reads that element back as exactly this set."""
-        fields = _plain({k: v for k, v in options.items() if k != "name"})
+        fields = plain({k: v for k, v in options.items() if k != "name"})
         values = fields.get("values")
         if set(fields) != {"values"} or not isinstance(values, dict) or len(values) != 1:
             return None
@@ -354,7 +355,7 @@ class _Writer:
             code = condition_script(fields["expr"])
             return _El("ScriptCondition", {"code": code}) if code is not None else None
         if spec.kind == "script" and set(fields) == {"steps"}:
-            code = steps_script(_plain(fields["steps"]))
+            code = steps_script(plain(fields["steps"]))
             return _El("Script", {"code": code}) if code is not None else None
         if spec.kind == "precondition" and fields.get("btcpp") is True and set(fields) <= {"if", "else", "btcpp"}:
             code = condition_script(fields.get("if"))
@@ -363,7 +364,7 @@ class _Writer:
                 return None
             return _El("Precondition", {"if": code, "else": status})
         if spec.kind == "switch" and set(fields) == {"variable", "cases"}:
-            variable, cases = fields["variable"], _plain(fields["cases"])
+            variable, cases = fields["variable"], plain(fields["cases"])
             if not (isinstance(variable, str) and variable.isidentifier() and isinstance(cases, list)
                     and 2 <= len(cases) <= 6 and all(isinstance(c, str) for c in cases)):
                 return None
@@ -506,7 +507,7 @@ def _imports_as(writer: _Writer, node_id: str, attrs: dict[str, str], kind: str)
     document = _document(imp, _serialize(element, 0), "<library check>", True, False)
     if errors or document is None:
         return None
-    raw = _plain(document["subtrees"]["T"])
+    raw = plain(document["subtrees"]["T"])
     body = raw.get(kind)
     if not isinstance(body, dict):
         return None
@@ -518,7 +519,7 @@ _RUN_ONCE_FLAG = re.compile(r"^RunOnce_[0-9]+__done$")
 
 def _name_uses(src: _Source) -> dict[str, int]:
     """How often each RunOnce-flag-like name appears anywhere in the tree's text."""
-    text = json.dumps(_plain([src.root, *(st.body for st in src.subtrees.values())]), default=str)
+    text = json.dumps(plain([src.root, *(st.body for st in src.subtrees.values())]), default=str)
     counts: dict[str, int] = {}
     for match in re.finditer(r"RunOnce_[0-9]+__done", text):
         counts[match.group(0)] = counts.get(match.group(0), 0) + 1
@@ -552,12 +553,6 @@ def _split(spec: Any, body: Any) -> tuple[dict[str, Any], list[Any]]:
     return {required[0]: body}, []
 
 
-def _plain(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_plain(v) for v in value]
-    return value
 
 
 def _unused_id(wanted: str, taken: Any) -> str:

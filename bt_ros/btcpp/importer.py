@@ -34,7 +34,7 @@ from bt_ros.btcpp.xml_source import Element, XmlProblem, parse
 from bt_ros.diagnostics import Diagnostic
 from bt_ros.fields import FieldError, check_key
 from bt_ros.suggest import did_you_mean
-from bt_ros.yaml_source import Mark, MarkedDict, MarkedList
+from bt_ros.yaml_source import Mark, MarkedDict, MarkedList, plain
 
 #: Elements a <root> may hold.
 ROOT_CHILDREN = ("BehaviorTree", "include", "TreeNodesModel")
@@ -696,7 +696,7 @@ class _Import:
             ok = False
         spec = self.registry.get(library.kind)
         by_name = {f.name: f for f in spec.fields} if spec is not None else {}
-        fields: dict[str, Any] = _copy(library.fields)
+        fields: dict[str, Any] = plain(library.fields)
         marks: dict[str, Mark] = {}
         store: dict[str, str] = {}
         placeholders: dict[str, str] = {}
@@ -937,12 +937,6 @@ def _typed(text: str, type_name: str) -> Any:
     return mapping.literal(text)
 
 
-def _copy(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _copy(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_copy(v) for v in value]
-    return value
 
 
 # -- entry points ------------------------------------------------------------------------

@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 from bt_ros.suggest import did_you_mean
-from bt_ros.yaml_source import Mark, MarkedDict, NotATreeFile, YamlProblem, parse
+from bt_ros.yaml_source import Mark, MarkedDict, NotATreeFile, YamlProblem, parse, plain
 
 BUNDLED_DIR = os.path.join(os.path.dirname(__file__), "libraries")
 #: Always loaded first.
@@ -207,7 +207,7 @@ def _node(node_id: Any, body: Any, mark: Mark, vmark: Mark, file: str, report: R
                                              f"{did_you_mean(key, allowed)} (fields: {', '.join(allowed)})")
             ok = False
             continue
-        fixed[key] = _plain(body[key])
+        fixed[key] = plain(body[key])
     ports: dict[str, LibraryPort] = {}
     raw_ports = body.get("ports")
     if raw_ports is not None and not isinstance(raw_ports, MarkedDict):
@@ -309,9 +309,3 @@ def _port(node_id: str, kind: str, name: Any, body: Any, container: MarkedDict, 
     return LibraryPort(name, "placeholder", "", default, doc, mark, body.get("type", ""))
 
 
-def _plain(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_plain(v) for v in value]
-    return value
