@@ -35,18 +35,20 @@ class _Ordered(Control):
         go_on = self.GO_ON
         children = self.children
         if self.KEEP_PLACE:
-            start = 0 if self.status is go_on else max(self.index, 0)
+            i = 0 if self.status is go_on else max(self.index, 0)
             n_skip = self.n_skipped if self.status is RUNNING else 0
         else:
-            start = self.index if self.status is RUNNING else 0
-            n_skip = self.n_skipped if start else 0  # resuming: the skips before the running child
+            i = self.index if self.status is RUNNING else 0
+            n_skip = self.n_skipped if i else 0  # resuming: the skips before the running child
         n = len(children)
-        for i in range(start, n):  # faster than a while loop with i += 1
+        while i < n:
             status = children[i].tick()
             if status is go_on:
+                i += 1
                 continue
             if status is SKIPPED:
                 n_skip += 1
+                i += 1
                 continue
             self.index = i
             self.n_skipped = n_skip
