@@ -976,23 +976,31 @@ def main(args: list[str] | None = None) -> int:
     Exit status 0 after SIGINT/SIGTERM, 2 for bad arguments or parameters (one line on
     stderr). The tree is halted (goals cancelled) on every way out of the spin.
     """
-    argv = args if args is not None else sys.argv
+    return run_node(args if args is not None else sys.argv, "bt_executor", USAGE, BtExecutor,
+                    before_halt="shutting down: halting the tree")
+
+
+def run_node(argv: list[str], program: str, usage: str, node_class: Any, stop_when: Any = None,
+             before_halt: str | None = None, after_halt: str | None = None) -> int:
+    """What ``bt_executor`` and ``bt_lifecycle_executor`` do: check the arguments (one line
+    and exit 2 when bad), build the node, spin until a signal (or ``stop_when(stop, node)``
+    says so), and halt the tree on every way out."""
     if wants_help(argv):
-        print(USAGE)
+        print(usage)
         return 0
     missing = _missing_params_file(argv)
     if missing is not None:
-        print(f"bt_executor: --params-file {missing}: no such file", file=sys.stderr)
+        print(f"{program}: --params-file {missing}: no such file", file=sys.stderr)
         return 2
     try:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 - rcl's RCLError: bad --ros-args
-        print(f"bt_executor: bad ROS arguments: {str(exc).splitlines()[0]}", file=sys.stderr)
+        print(f"{program}: bad ROS arguments: {str(exc).splitlines()[0]}", file=sys.stderr)
         return 2
     try:
-        node = BtExecutor()
+        node = node_class()
     except ParameterError as exc:
-        print(f"bt_executor: bad parameter: {exc}", file=sys.stderr)
+        print(f"{program}: bad parameter: {exc}", file=sys.stderr)
         rclpy.shutdown()
         return 2
     executor = make_executor(node)
@@ -1000,10 +1008,14 @@ def main(args: list[str] | None = None) -> int:
     try:
         with StopOnSignal() as stop:
             try:
-                spin_until_stopped(executor, stop, on_error=_report_callback_error(node))
+                spin_until_stopped(executor, stop if stop_when is None else stop_when(stop, node),
+                                   on_error=_report_callback_error(node))
             finally:
-                node.get_logger().info("shutting down: halting the tree")
+                if before_halt:
+                    node.get_logger().info(before_halt)
                 node.shutdown_tree(executor)
+                if after_halt:
+                    node.get_logger().info(after_halt)
     finally:
         close(executor, node)
     return 0

@@ -33,25 +33,20 @@ import traceback
 from collections.abc import Callable
 from typing import Any
 
-import rclpy
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.lifecycle import LifecycleNodeMixin, TransitionCallbackReturn
 from rclpy.node import Node as RosNode
 from rclpy.parameter import Parameter
-from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 from bt_ros.ros.executor import (
     CLEANUP_DELAY,
     BtExecutor,
-    ParameterError,
-    _missing_params_file,
-    _report_callback_error,
-    make_executor,
+    run_node,
     safe_text,
 )
 from bt_ros.ros.groot2 import start_groot2
-from bt_ros.ros.process import StopOnSignal, close, spin_until_stopped, wants_help
+from bt_ros.ros.process import StopOnSignal
 from bt_ros.ros.recording_observer import start_recording
 from bt_ros.ros.status_report import ERROR, WARN
 from bt_ros.status import RUNNING
@@ -307,38 +302,8 @@ active (unconfigured: tree_file is kept for configure). Reaching finalized (shut
 def main(args: list[str] | None = None) -> int:
     """Console script ``bt_lifecycle_executor``; exit status as ``bt_executor``'s (0 after
     a signal or the shutdown transition, 2 for bad arguments or parameters)."""
-    argv = args if args is not None else sys.argv
-    if wants_help(argv):
-        print(USAGE)
-        return 0
-    missing = _missing_params_file(argv)
-    if missing is not None:
-        print(f"bt_lifecycle_executor: --params-file {missing}: no such file", file=sys.stderr)
-        return 2
-    try:
-        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    except Exception as exc:  # noqa: BLE001 - rcl's RCLError: bad --ros-args
-        print(f"bt_lifecycle_executor: bad ROS arguments: {str(exc).splitlines()[0]}", file=sys.stderr)
-        return 2
-    try:
-        node = LifecycleBtExecutor()
-    except ParameterError as exc:
-        print(f"bt_lifecycle_executor: bad parameter: {exc}", file=sys.stderr)
-        rclpy.shutdown()
-        return 2
-    executor = make_executor(node)
-    executor.add_node(node)
-    try:
-        with StopOnSignal() as stop:
-            try:
-                spin_until_stopped(executor, _StopOrFinalized(stop, node),  # type: ignore[arg-type]
-                                   on_error=_report_callback_error(node))
-            finally:
-                node.shutdown_tree(executor)
-                node.get_logger().info("finalized: exiting")
-    finally:
-        close(executor, node)
-    return 0
+    return run_node(args if args is not None else sys.argv, "bt_lifecycle_executor", USAGE, LifecycleBtExecutor,
+                    stop_when=_StopOrFinalized, after_halt="finalized: exiting")
 
 
 if __name__ == "__main__":  # pragma: no cover
