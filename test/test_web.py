@@ -25,6 +25,8 @@ import pytest
 from conftest import REPO, TREES
 
 CHROMIUM = os.environ.get("BT_ROS_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
+if not os.path.exists(CHROMIUM) and os.environ.get("BT_ROS_REQUIRE_BROWSER") == "1":  # set by .ci/run
+    pytest.fail(f"BT_ROS_REQUIRE_BROWSER=1 and no Chromium at {CHROMIUM}: the web view must be tested", pytrace=False)
 if not os.path.exists(CHROMIUM):
     pytest.skip("no Chromium for the web view tests: install it with 'apt-get install -y chromium' "
                 "(Debian) and set BT_ROS_CHROMIUM if it is elsewhere", allow_module_level=True)
