@@ -268,3 +268,17 @@ def test_bad_startup_tree_file_says_no_tree_on_diagnostics_until_tree_file_is_se
         h.spin_until(lambda: docs[-1]["tree_file"] == str(good) and docs[-1]["loaded_at"], timeout=5)
         assert abs(docs[-1]["loaded_at"] - time.time()) < 10 and docs[-1]["refused_file"] == ""
 
+
+
+def test_a_refusal_while_stopped_says_it_keeps_the_tree_not_that_it_still_runs(tmp_path, capfd):
+    """A stopped (or inactive lifecycle) node is not running its tree: the refusal says "keeping"."""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("root: {wiat: {seconds: 1}}\n")
+    with RosHarness("root: {wait: {name: good, seconds: 1000}}\n", autostart=False) as h:
+        assert not h.bt.state.running
+        h.bt.set_parameters([Parameter("tree_file", value=str(bad))])
+        h.spin_until(lambda: h.bt.state.refused, timeout=10)
+        h.spin(0.2)
+    err = capfd.readouterr().err
+    assert f"refused the new tree from {bad}; keeping " in err, err
+    assert "still running" not in err

@@ -484,12 +484,14 @@ class BtExecutor(RosNode):
         if self.tree is not None:
             # Name the version still running: after a refused reload of the same file,
             # the file on disk is the refused one.
-            self._log.error(f"refused the new tree from {path}; still running {self.state.tree_file} "
+            # "still running" only when it ticks (a stopped or inactive node keeps its tree, idle).
+            verb = "still running" if self.state.running else "keeping"
+            self._log.error(f"refused the new tree from {path}; {verb} {self.state.tree_file} "
                             f"loaded at {clock_text(self.state.loaded_at)}")
             if put_back and self.slot.loading is None:
                 self._show_tree_file(self.slot.path)  # so that ros2 param get tells the truth
         elif self.slot.loading is None:
-            self._log.error("running with no tree: set the tree_file parameter to load one")
+            self._log.error("no tree loaded: set the tree_file parameter to load one")
         self.publish_status(force=True)
 
     def _show_tree_file(self, path: str) -> None:
