@@ -443,3 +443,11 @@ def test_convert_command(tmp_path, capsys):
     bad = _cli(capsys, os.path.join(TREES, "examples", "bad.yaml"), "-o", str(tmp_path / "bad.xml"))
     assert bad.returncode == 1 and re.search(r"bad\.yaml:\d+:\d+: error", bad.stderr)
     assert not (tmp_path / "bad.xml").exists()
+
+
+def test_convert_prints_the_warnings_validate_would(tmp_path, capsys):
+    source = tmp_path / "stray.xml"
+    source.write_text('<root BTCPP_format="4">stray text<BehaviorTree ID="T"><AlwaysSuccess/></BehaviorTree></root>\n')
+    done = _cli(capsys, str(source), "-o", str(tmp_path / "stray.yaml"))
+    assert done.returncode == 0, done.stderr
+    assert "warning: text directly inside <root> is ignored" in done.stderr, done.stderr

@@ -747,18 +747,22 @@ def _readable(value: Any) -> Any:
     return value
 
 
-def convert(source: str, registry: Any = None, node_libraries: tuple[str, ...] = ()) -> str:
+def convert(source: str, registry: Any = None, node_libraries: tuple[str, ...] = (),
+            warnings: list[Diagnostic] | None = None) -> str:
     """``bt_ros convert``: a .yaml tree as XML, a .xml tree as YAML (ExportError with
-    positioned diagnostics when the input does not load)."""
+    positioned diagnostics when the input does not load). The load's warnings, which
+    ``bt_ros validate`` would print, are appended to ``warnings`` when given."""
+    from bt_ros.loader import LoadLimits, load_file
+
+    try:  # everything the load would refuse, refused here too
+        loaded = load_file(source, registry=registry, limits=LoadLimits(node_libraries=tuple(node_libraries)))
+    except TreeLoadError as exc:
+        raise ExportError(exc.errors) from None
+    if warnings is not None and loaded is not None:
+        warnings.extend(loaded.warnings)
     if source.lower().endswith(".xml"):
         from bt_ros.btcpp.importer import xml_document
 
-        try:  # everything the load would refuse, refused here too
-            from bt_ros.loader import LoadLimits, load_file
-
-            load_file(source, registry=registry, limits=LoadLimits(node_libraries=tuple(node_libraries)))
-        except TreeLoadError as exc:
-            raise ExportError(exc.errors) from None
         document, problems = xml_document(source, registry=registry, node_libraries=tuple(node_libraries))
         errors = [d for d in problems if d.severity == "error"]
         if document is None or errors:
@@ -782,12 +786,15 @@ def cmd_convert(args: Any) -> int:
         print(f"{out}: bt_ros convert writes {'XML' if to_xml else 'YAML'} for {source}; name the output "
               f"{' or '.join('*' + w for w in wanted)} (or -o - for stdout)", file=sys.stderr)
         return 2
+    warnings: list[Diagnostic] = []
     try:
-        text = convert(source, node_libraries=tuple(getattr(args, "library", None) or ()))
+        text = convert(source, node_libraries=tuple(getattr(args, "library", None) or ()), warnings=warnings)
     except ExportError as exc:
         for d in exc.diagnostics:
             print(d, file=sys.stderr)
         return 1
+    for d in warnings:
+        print(d, file=sys.stderr)
     if out == "-":
         sys.stdout.write(text)
         return 0
