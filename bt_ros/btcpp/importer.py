@@ -413,6 +413,31 @@ class _Import:
                                    "--library FILE, or the executor's node_libraries)")
         return None, None
 
+    def attach_children(self, el: Element, file: str, scope: Any, stack: Any, body: MarkedDict, node_id: str,
+                        category: str) -> bool | None:
+        """Put a control's ``children`` or a decorator's ``child`` into ``body``: True when
+        every child imported, False when one failed (or a leaf has child elements), None when
+        the element itself is refused (no child, or a decorator with several)."""
+        if category in ("control", "decorator"):
+            if not el.children:
+                self.report(file, el.mark, f"{node_id} needs {'children' if category == 'control' else 'a child'}")
+                return None
+            kids, kids_ok = self.children(el, file, scope, stack)
+            if category == "decorator":
+                if len(el.children) != 1:
+                    self.report(file, el.mark, f"{node_id} is a decorator: it takes exactly one child, "
+                                               f"it has {len(el.children)}")
+                    return None
+                if kids_ok:
+                    _put(body, "child", kids[0], el.mark, el.children[0].mark)
+            elif kids_ok:
+                _put(body, "children", kids, el.mark, el.mark)
+            return kids_ok
+        if el.children:
+            self.report(file, el.children[0].mark, f"{node_id} is a leaf and takes no child elements")
+            return False
+        return True
+
     def children(self, el: Element, file: str, scope: _Scope, stack: tuple[str, ...]) -> tuple[MarkedList, bool]:
         out = MarkedList()
         out.mark = el.mark
@@ -492,25 +517,10 @@ class _Import:
             if values is None:
                 return None
             _put(body, "values", values, el.mark, el.mark)
-        category = builtin.category
-        if category in ("control", "decorator"):
-            kids, kids_ok = self.children(el, file, scope, stack)
-            if not el.children:
-                self.report(file, el.mark, f"{node_id} needs {'children' if category == 'control' else 'a child'}")
-                return None
-            if category == "decorator":
-                if len(el.children) != 1:
-                    self.report(file, el.mark, f"{node_id} is a decorator: it takes exactly one child, "
-                                               f"it has {len(el.children)}")
-                    return None
-                if kids_ok:
-                    _put(body, "child", kids[0], el.mark, el.children[0].mark)
-            elif kids_ok:
-                _put(body, "children", kids, el.mark, el.mark)
-            ok = ok and kids_ok
-        elif el.children:
-            self.report(file, el.children[0].mark, f"{node_id} is a leaf and takes no child elements")
-            ok = False
+        attached = self.attach_children(el, file, scope, stack, body, node_id, builtin.category)
+        if attached is None:
+            return None
+        ok = ok and attached
         spec = self.registry.get(kind)
         if ok and spec is not None and any(f.name == "btcpp" for f in spec.fields):
             _put(body, "btcpp", True, el.mark, el.mark)  # BehaviorTree.CPP's timing for trees written for it

@@ -163,25 +163,10 @@ def import_node(imp: Any, kind: str, el: Any, attrs: dict[str, str], file: str, 
             ok = False
             continue
         _put(body, attr, _marked(value, el.value_mark(attr)), el.name_mark(attr), el.value_mark(attr))
-    category = spec.category.value
-    if category in ("control", "decorator"):
-        if not el.children:
-            imp.report(file, el.mark, f"{node_id} needs {'children' if category == 'control' else 'a child'}")
-            return None
-        kids, kids_ok = imp.children(el, file, scope, stack)
-        if category == "decorator":
-            if len(el.children) != 1:
-                imp.report(file, el.mark, f"{node_id} is a decorator: it takes exactly one child, "
-                                          f"it has {len(el.children)}")
-                return None
-            if kids_ok:
-                _put(body, "child", kids[0], el.mark, el.children[0].mark)
-        elif kids_ok:
-            _put(body, "children", kids, el.mark, el.mark)
-        ok = ok and kids_ok
-    elif el.children:
-        imp.report(file, el.children[0].mark, f"{node_id} is a leaf and takes no child elements")
-        ok = False
+    attached = imp.attach_children(el, file, scope, stack, body, node_id, spec.category.value)
+    if attached is None:
+        return None
+    ok = ok and attached
     return _node_of(kind, body, el.mark) if ok else None
 
 
