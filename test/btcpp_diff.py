@@ -749,7 +749,7 @@ def from_xml(xml: str) -> Doc:
             if set(attrs) != {"ID", "_autoremap"} or attrs["_autoremap"] != "true":
                 raise Unsupported(f"SubTree {name}: port remapping needs the XML importer")
         if tag == "RunOnce" and attrs.get("then_skip", "true") != "false":
-            raise Unsupported("RunOnce then_skip=true returns SKIPPED, which bt_ros has not")
+            raise Unsupported("RunOnce then_skip=true has no bt_ros kind of its own (the importer writes a pre_post with a flag)")
         if tag == "Script":
             watch.extend(key for key, _ in assignments_of(attrs["code"]) if key not in watch)
         if tag == "ScriptCondition":
