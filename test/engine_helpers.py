@@ -246,3 +246,38 @@ def install_distribution(where: Any, name: str, modules: dict[str, str], entry_p
     (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}\nVersion: 1.0\n")
     lines = "".join(f"{key} = {value}\n" for key, value in entry_points.items())
     (info / "entry_points.txt").write_text(f"[{ENTRY_POINT_GROUP}]\n{lines}")
+
+
+class ScriptedBtcpp:
+    """A BehaviorTree.CPP factory (behaviortreepy) whose ``Q_<name>`` leaves return a script of
+    statuses ("S", "F", "R"), like bt_ros's ``status_queue``: the position carries over across
+    activations. Stateful leaves (StatefulActionNode) report their halts; ``sync`` leaves are
+    simple actions (ticked whenever their parent ticks them). ``ticked``/``halted`` collect
+    names in order; clear them between ticks."""
+
+    def __init__(self, leaves: dict[str, list[str]], sync: Iterable[str] = ()) -> None:
+        import behaviortreepy as btcpp
+
+        self.status_of = {"S": btcpp.NodeStatus.SUCCESS, "F": btcpp.NodeStatus.FAILURE,
+                          "R": btcpp.NodeStatus.RUNNING}
+        self.letter = {v: k for k, v in self.status_of.items()}
+        self.factory = btcpp.BehaviorTreeFactory()
+        self.ticked: list[str] = []
+        self.halted: list[str] = []
+        self._position = dict.fromkeys(leaves, 0)
+        synchronous = set(sync)
+        for name, script in leaves.items():
+            step = self._stepper(name, script)
+            if name in synchronous:
+                self.factory.register_simple_action(f"Q_{name}", step)
+            else:
+                self.factory.register_simple_stateful_action(f"Q_{name}", step, step,
+                                                             lambda node, name=name: self.halted.append(name))
+
+    def _stepper(self, name: str, script: list[str]) -> Any:
+        def step(node: object) -> object:
+            self.ticked.append(name)
+            index = self._position[name]
+            self._position[name] += 1
+            return self.status_of[script[min(index, len(script) - 1)]]
+        return step

@@ -21,7 +21,7 @@ from bt_ros import RUNNING, Status, load_string
 from bt_ros.btcpp.script import translate_condition, translate_script
 from bt_ros.status import IDLE, SKIPPED
 
-from engine_helpers import load_errors
+from engine_helpers import ScriptedBtcpp, load_errors
 
 needs_btcpp = pytest.mark.skipif(
     importlib.util.find_spec("behaviortreepy") is None, reason="behaviortreepy (BehaviorTree.CPP 4.8) not installed"
@@ -33,37 +33,9 @@ Step = tuple[str, list[str], list[str], dict[str, Any]]
 
 def run_btcpp(body: str, leaves: dict[str, str], plan: list[Any], blackboard: dict[str, Any],
               watch: tuple[str, ...] = ()) -> list[Step]:
-    import behaviortreepy as btcpp
-
-    status_of = {"S": btcpp.NodeStatus.SUCCESS, "F": btcpp.NodeStatus.FAILURE, "R": btcpp.NodeStatus.RUNNING}
-    factory = btcpp.BehaviorTreeFactory()
-    position = dict.fromkeys(leaves, 0)
-    ticked: list[str] = []
-    halted: list[str] = []
-
-    def register(name: str, script: list[str]) -> None:
-        def step(node: object) -> object:  # like status_queue: the position carries over
-            ticked.append(name)
-            index = position[name]
-            position[name] += 1
-            return status_of[script[min(index, len(script) - 1)]]
-
-        factory.register_simple_stateful_action(f"Q_{name}", step, step, lambda node: halted.append(name))
-
-    def register_sync(name: str, script: list[str]) -> None:
-        def step(node: object) -> object:
-            ticked.append(name)
-            index = position[name]
-            position[name] += 1
-            return status_of[script[min(index, len(script) - 1)]]
-
-        factory.register_simple_action(f"Q_{name}", step)
-
-    for name, script in leaves.items():
-        if "R" in script:
-            register(name, script.split())
-        else:  # a synchronous leaf, ticked whenever its parent ticks it (a condition)
-            register_sync(name, script.split())
+    bt = ScriptedBtcpp({name: script.split() for name, script in leaves.items()},
+                       sync=[name for name, script in leaves.items() if "R" not in script])
+    factory, ticked, halted = bt.factory, bt.ticked, bt.halted
     tree = factory.create_tree_from_text(
         f'<root BTCPP_format="4"><BehaviorTree ID="Main">{body}</BehaviorTree></root>')
     board = tree.root_blackboard()

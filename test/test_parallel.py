@@ -15,7 +15,7 @@ import pytest
 
 from bt_ros import FAILURE, RUNNING, SUCCESS
 
-from engine_helpers import Harness, control, load_errors, queue
+from engine_helpers import Harness, ScriptedBtcpp, control, load_errors, queue
 
 
 def par(*children: str, **thresholds) -> Harness:
@@ -297,26 +297,10 @@ def test_parallel_is_running_until_a_threshold_is_met_with_children_still_runnin
 # ---------------------------------------------------------------------------------
 
 def _btcpp_run(scripts: list[str], m: int, f: int, ticks: int) -> list[tuple[str, list[str], list[str]]]:
-    btcpp = pytest.importorskip("behaviortreepy")
-    status_of = {"S": btcpp.NodeStatus.SUCCESS, "F": btcpp.NodeStatus.FAILURE, "R": btcpp.NodeStatus.RUNNING}
-    letter = {btcpp.NodeStatus.SUCCESS: "S", btcpp.NodeStatus.FAILURE: "F", btcpp.NodeStatus.RUNNING: "R"}
-    factory = btcpp.BehaviorTreeFactory()
+    pytest.importorskip("behaviortreepy")
     names = [f"c{i}" for i in range(len(scripts))]
-    position = dict.fromkeys(names, 0)
-    ticked: list[str] = []
-    halted: list[str] = []
-
-    def register(name: str, script: list[str]) -> None:
-        def step(node: object) -> object:  # like status_queue: the position carries over
-            ticked.append(name)
-            index = position[name]
-            position[name] += 1
-            return status_of[script[min(index, len(script) - 1)]]
-
-        factory.register_simple_stateful_action(f"Q_{name}", step, step, lambda node: halted.append(name))
-
-    for name, script in zip(names, scripts):
-        register(name, script.split())
+    bt = ScriptedBtcpp({name: script.split() for name, script in zip(names, scripts)})
+    factory, ticked, halted, letter = bt.factory, bt.ticked, bt.halted, bt.letter
     leaves = "".join(f"<Q_{name}/>" for name in names)
     tree = factory.create_tree_from_text(
         '<root BTCPP_format="4"><BehaviorTree ID="Main">'
