@@ -262,9 +262,12 @@ class SlowAcceptingServer:
         self.node = rclpy.create_node("slow_server", context=self.context)
         self.accepted: list[bytes] = []
         self.cancels: list[bytes] = []
+        #: Goal requests received (the acceptance comes ``delay`` later).
+        self.requested: list[float] = []
         self._done: dict = {}
 
         def on_goal(request):
+            self.requested.append(time.monotonic())
             time.sleep(delay)  # this server's own thread: the executor under test is another process
             return GoalResponse.ACCEPT
 
@@ -313,13 +316,15 @@ def test_a_cleanup_right_after_deactivate_still_cancels_a_goal_accepted_after_th
     before, whose acceptance arrives after both, must still be cancelled."""
     tree = write(tmp_path, "goal.yaml", GOAL_TREE)
     process = LifecycleProcess(str(tmp_path), tree, "-r", "__ns:=/lc_slow")
-    server = SlowAcceptingServer("/lc_slow/work", delay=1.0)
+    server = SlowAcceptingServer("/lc_slow/work", delay=2.0)
     try:
         with Peer("lc_manager") as peer:
             m = Manager(peer, "/lc_slow/bt_executor")
             assert m.change(Transition.TRANSITION_CONFIGURE) is True
-            peer.spin(0.5)  # the action server is discovered: activate sends the goal at once
             assert m.change(Transition.TRANSITION_ACTIVATE) is True
+            # The goal request has reached the server (discovery can take a while on a busy
+            # machine), which now takes 2 s to accept it: deactivate and cleanup come first.
+            peer.spin_until(lambda: server.requested, 10.0)
             assert m.change(Transition.TRANSITION_DEACTIVATE) is True
             assert m.change(Transition.TRANSITION_CLEANUP) is True
             assert server.accepted == []  # still deciding: both transitions came first
