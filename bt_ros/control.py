@@ -193,8 +193,8 @@ class Session:
         self.node.create_subscription(DiagnosticArray, "/diagnostics", on_msg, 50)
         return reports
 
-    def close(self) -> None:
-        self.executor.shutdown(timeout_sec=2.0)
+    def close(self, timeout: float = 2.0) -> None:
+        self.executor.shutdown(timeout_sec=timeout)
         self.node.destroy_node()
         if self.context.ok():
             self._rclpy.shutdown(context=self.context)

@@ -12,12 +12,11 @@ Nothing here calls a service or blocks: the view is read-only.
 from __future__ import annotations
 
 import json
-import os
 import threading
 import time
 from typing import Any
 
-from bt_ros.control import qualified
+from bt_ros.control import Session, qualified
 from bt_ros.web.hub import Hub
 
 #: Seconds between two looks at the ROS graph for executors that appeared or vanished.
@@ -71,20 +70,10 @@ class WebFeed:
     """
 
     def __init__(self, hub: Hub, targets: list[str] | None = None) -> None:
-        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.signals import SignalHandlerOptions
-
         self.hub = hub
         self.targets = [qualified(t) for t in targets] if targets else None
-        self._rclpy = rclpy
-        self.context = Context()
-        rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node(f"bt_ros_web_{os.getpid()}", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        self.session = Session("bt_ros_web")  # its own context, node and executor, as bt_ros's verbs use
+        self.context, self.node, self.executor = self.session.context, self.session.node, self.session.executor
         self.lock = threading.Lock()
         self.followed: dict[str, Followed] = {}
         for name in self.targets or []:
@@ -118,10 +107,7 @@ class WebFeed:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout=2.0)
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        if self.context.ok():
-            self._rclpy.shutdown(context=self.context)
+        self.session.close(timeout=1.0)
 
     # -- what the page is sent --------------------------------------------------------
     def fleet(self) -> list[dict[str, Any]]:
