@@ -944,7 +944,7 @@ TREE may be a path or package://PKG/path. Parameters (ros2 param describe shows 
   tick_rate_hz (10), autostart (true), on_finish (stop|restart), status_period (1.0),
   early_ticks (true), early_tick_min_interval (0.002), tree_topic_period (0.05),
   diagnostics_node_statuses (true), startup_timeout (5.0), executor (lean|single|events), use_sim_time,
-  record_file ('' = off), record_max_mb (100), record_max_age_s (0 = none)
+  record_file ('' = off), record_max_mb (100), record_max_age_s (0 = none), groot2_port (0 = off), groot2_host (127.0.0.1)
 Publishes /diagnostics and ~/tree; services ~/start, ~/stop, ~/reload (std_srvs/Trigger).
 Watch and control it with: bt_ros status / bt_ros watch / bt_ros stop|start|reload|load (or ros2 topic echo /diagnostics)"""
 
