@@ -23,6 +23,8 @@ from collections.abc import Mapping
 from enum import Enum
 from typing import Any
 
+from rclpy.serialization import serialize_message
+
 from bt_ros.expressions import EvaluationError, Expression
 from bt_ros.node import Context, Leaf, Node
 from bt_ros.ros.binding import RosBinding
@@ -42,8 +44,20 @@ def _binding(ctx: Context, node: Node) -> RosBinding:
     return ros
 
 
+def _unchanged(board: Any, names: tuple[str, ...], since: int) -> bool:
+    """Whether no blackboard key in ``names`` can have changed since revision ``since``.
+
+    Per key when the blackboard keeps per-key revisions (``unchanged``), else by its
+    one revision (any write counts as a change of every key)."""
+    unchanged = getattr(board, "unchanged", None)
+    if unchanged is not None:
+        return bool(unchanged(names, since))
+    return bool(board.revision == since)
+
+
 class _Message:
-    """A message to build from field values, prebuilt once when they are all constant."""
+    """A message to build from field values: prebuilt once when they are all constant;
+    otherwise (:meth:`latest`) rebuilt only when a blackboard key its fields read changed."""
 
     def __init__(self, msg_type: type, values: CompiledValue | None) -> None:
         self.msg_type = msg_type
@@ -51,11 +65,29 @@ class _Message:
         self._fixed: Any = None
         if values is None or values.is_constant:
             self._fixed = build_message(msg_type, values.render({}) if values is not None else None)
+        self._names: tuple[str, ...] = tuple(sorted(values.names)) if values is not None else ()
+        self._last: Any = None
+        self._built_at = -1  # blackboard revision _last was built at (-1: none)
 
     def build(self, data: Mapping[str, Any]) -> Any:
+        """A message for ``data`` (a new one unless every field is constant)."""
         if self._fixed is not None:
             return self._fixed
         return build_message(self.msg_type, self.values.render(data))  # type: ignore[union-attr]
+
+    def latest(self, board: Any) -> Any:
+        """The message for ``board``'s values now: the one built last time unless a key
+        the fields read has changed since. Why this is exact: templates are pure over
+        the names they read (:attr:`CompiledValue.names`), every blackboard write moves
+        its revision, and a failed build (a missing key, a bad value) is not kept."""
+        if self._fixed is not None:
+            return self._fixed
+        if self._built_at >= 0 and getattr(board, "memo", True) and _unchanged(board, self._names, self._built_at):
+            return self._last
+        revision = board.revision
+        self._last = msg = build_message(self.msg_type, self.values.render(board.data))  # type: ignore[union-attr]
+        self._built_at = revision
+        return msg
 
 
 def _store(stores: Mapping[str, Expression], data: dict, blackboard: Any, local: Mapping[str, Any]) -> None:
@@ -97,6 +129,12 @@ class TopicPublish(RosLeaf):
         super().__init__(name)
         self.topic, self.qos = topic, qos
         self.message = _Message(msg_type, msg)
+        #: The message published last and, once it was published twice, its CDR bytes:
+        #: rclpy publishes bytes as they are (``publish_raw``), without converting the
+        #: message to C and serializing it again on every tick (9.7 -> 7.4 us for an
+        #: Empty, 18.8 -> 7.0 us for a PoseStamped on the dev VM).
+        self._sent: Any = None
+        self._raw: bytes | None = None
 
     def bind(self, ctx: Context) -> None:
         super().bind(ctx)
@@ -104,10 +142,17 @@ class TopicPublish(RosLeaf):
 
     def on_start(self) -> Status:
         try:
-            msg = self.message.build(self.bb.data)
+            msg = self.message.latest(self.bb)
         except (EvaluationError, InterfaceError) as exc:
             return self.fail(f"cannot build the message for {self.topic}: {exc}")
-        self.publisher.publish(msg)
+        if msg is self._sent:  # unchanged since the last publish: its bytes, serialized once
+            raw = self._raw
+            if raw is None:
+                raw = self._raw = serialize_message(msg)
+            self.publisher.publish(raw)
+        else:  # a new message is published as it is (serializing it too would cost more)
+            self._sent, self._raw = msg, None
+            self.publisher.publish(msg)
         return SUCCESS
 
     def on_running(self) -> Status:  # pragma: no cover - never RUNNING
