@@ -106,7 +106,15 @@ def _value(value: Any) -> Any:
         raise FieldError(str(exc)) from None
 
 
+#: The usual spellings of the results, found without parse_status's case folding.
+_RESULT_SPELLINGS = {**{s.name: s for s in RESULTS}, **{s.name.lower(): s for s in RESULTS}}
+
+
 def _status(value: Any) -> Any:
+    if value.__class__ is str:
+        status = _RESULT_SPELLINGS.get(value)
+        if status is not None:
+            return status
     try:
         return parse_status(value, RESULTS)
     except ValueError as exc:

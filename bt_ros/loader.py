@@ -15,14 +15,14 @@ import gc
 import os
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, TypeVar
+from typing import Any, Callable, Container, Iterable, TypeVar
 
 from bt_ros.blackboard import refused as refused_value
 from bt_ros.diagnostics import Diagnostic, TreeLoadError
-from bt_ros.fields import NAME, FieldError, check_key
+from bt_ros.fields import ANY, BOOLEAN, INTEGER, MAPPING, NAME, NUMBER, STATUS, STATUS_LIST, STRING, Field, FieldError, check_key
 from bt_ros.node import Node
 from bt_ros.registry import Registry, default_registry
-from bt_ros.spec import Category, NodeKind, Problem, problems_of
+from bt_ros.spec import Category, DirectCreate, NodeKind, Problem, no_problems, problems_of, writes_nothing
 from bt_ros.suggest import did_you_mean
 from bt_ros.tree import Tree
 from bt_ros.tree_files import ReadProblem, is_inside, path_problem, read_text
@@ -124,6 +124,77 @@ class _Collected:
     subtrees: dict[str, _Subtree] = field(default_factory=dict)
 
 
+#: Field types whose values are plain data: never an expression that reads the blackboard.
+_NAMELESS_TYPES = (STRING, NUMBER, INTEGER, BOOLEAN, STATUS, STATUS_LIST, MAPPING, ANY)
+#: Entries of :attr:`_KindPlan.keys` that are not fields.
+_NAME_KEY = object()
+_STRUCTURE_KEY = object()
+#: What the fast path returns when the general one must build the node instead.
+_SLOW: Any = object()
+_NO_NAMES: dict[int, str] = {}
+_LEAF, _CONTROL = Category.LEAF, Category.CONTROL
+#: Bodies that are one field's value (``wait: 2``, ``check: 'x > 1'``): what the YAML reader makes.
+_SCALARS = (str, int, float, bool)
+#: Whether :meth:`_Loader.build` may take its fast path (off: the general path only, for tests).
+FAST_PATH = True
+
+
+class _KindPlan:
+    """One kind's tables for the loader's fast path, worked out once per load.
+
+    ``keys`` maps every key a body of this kind may hold when all is well to a field's
+    (argument, converter, may it read names) or to a marker (``name``, or the key that
+    holds the children); any other key sends the node to the general path.
+    """
+
+    __slots__ = ("spec", "kind", "category", "keys", "required", "default_fields", "defaults", "check",
+                 "writes", "construct", "needs_ros", "shorthand", "shorthand_given", "_indexed")
+
+    def __init__(self, spec: NodeKind, kind: str) -> None:
+        self.spec = spec
+        self.kind = kind  # as written: an alias names its nodes kind_0, kind_1, ... too
+        self.category = spec.category
+        self.needs_ros = spec.needs_ros
+        keys: dict[str, Any] = {"name": _NAME_KEY}
+        if spec.category is Category.CONTROL:
+            keys["children"] = _STRUCTURE_KEY
+        elif spec.category is Category.DECORATOR:
+            keys["child"] = _STRUCTURE_KEY
+        for f in spec.fields:
+            keys[f.name] = (f.argument or f.name, _converter(f), f.type is not STATUS_LIST,
+                            not any(f.type is t for t in _NAMELESS_TYPES))
+        self.keys = keys
+        self.required = tuple(f.name for f in spec.fields if f.required)
+        #: (field, argument, default) of each field with a default, and as the values of a body without them.
+        self.default_fields = tuple((f.name, f.argument or f.name, f.default) for f in spec.fields
+                                    if not f.required and f.default is not None)
+        self.defaults: dict[str, Any] = {}
+        for _, argument, default in self.default_fields:
+            self.defaults.setdefault(argument, default)
+        self.check = None if spec.check is no_problems else spec.check
+        self.writes = None if spec.writes is writes_nothing else spec.writes
+        #: The class to call directly (a trusted class that keeps Node.create), else None.
+        self.construct = spec.create.cls if type(spec.create) is DirectCreate else None
+        self.shorthand = _shorthand(spec) if spec.category is Category.LEAF else None
+        self.shorthand_given = (self.shorthand,)
+        self._indexed: list[str] = []
+
+    def indexed_name(self, index: int) -> str:
+        """``kind_<index>``, the default name of a control's child, made once per index."""
+        names = self._indexed
+        if index < len(names):
+            return names[index]
+        names.extend(f"{self.kind}_{i}" for i in range(len(names), index + 1))
+        return names[index]
+
+
+def _converter(f: Field) -> Callable[[Any], Any]:
+    """The field's conversion: its type's alone when the Field adds no bound or choice."""
+    if type(f) is Field and f.minimum is None and not f.special and not f.choices:
+        return f.type.convert
+    return f.convert
+
+
 class _Loader:
     def __init__(self, registry: Registry, resolve: Resolver) -> None:
         self.library = False
@@ -143,6 +214,9 @@ class _Loader:
         self._files_read = 0
         #: Each kind's fields by name (by id of its spec, which the registry keeps alive).
         self._fields_of: dict[int, dict[str, Any]] = {}
+        #: Each kind's fast-path plan by the key written (None: the general path builds it).
+        self._plans: dict[str, _KindPlan | None] = {}
+        self.fast = FAST_PATH
 
     # -- reporting ---------------------------------------------------------------
     def error(self, file: str, mark: Mark, message: str, path: str = "", severity: str = "error") -> None:
@@ -348,17 +422,229 @@ class _Loader:
         """Build one node (and its children); None when it has errors (reported).
 
         ``exact_path`` replaces the usual parent/name path (state bodies: ``m[state]``).
+        A node of a registered kind, in its kind's usual layout and with valid values, is
+        built by :meth:`_build_fast`; every other node, and any with a problem, by
+        :meth:`_build_general`, which reports every problem.
         """
-        self.check_deadline(file, mark)
-        where = parent_path or "root"
+        deadline = self.budget.deadline
+        if deadline is not None and time.monotonic() > deadline:
+            self.check_deadline(file, mark)  # reports the timeout and unwinds
         if depth > MAX_DEPTH:
-            self.error(file, mark, f"tree nested deeper than {MAX_DEPTH} levels", where)
+            self.error(file, mark, f"tree nested deeper than {MAX_DEPTH} levels", parent_path or "root")
             return None
         self.node_count += 1
         if self.node_count > MAX_NODES:
             if self.node_count == MAX_NODES + 1:
-                self.error(file, mark, f"tree has more than {MAX_NODES} nodes", where)
+                self.error(file, mark, f"tree has more than {MAX_NODES} nodes", parent_path or "root")
             return None
+        if raw.__class__ is MarkedDict and len(raw) == 1 and self.fast:
+            kind, body = next(iter(raw.items()))
+            plan = self._plans.get(kind, _SLOW)
+            if plan is _SLOW:
+                plan = self._plan(kind)
+            if plan is not None:
+                node = self._build_fast(plan, raw, kind, body, file, parent_path, index, subtrees, expanding,
+                                        depth, default_name, exact_path)
+                if node is not _SLOW:
+                    return node
+        return self._build_general(raw, mark, file, parent_path, index, subtrees, expanding, depth,
+                                   default_name, exact_path)
+
+    def _plan(self, kind: Any) -> _KindPlan | None:
+        """The fast-path plan of the kind written ``kind`` (None: unknown, ``subtree``, or
+        a structured kind, which the general path builds)."""
+        spec = self.registry.get(kind) if isinstance(kind, str) else None
+        plan = _KindPlan(spec, kind) if spec is not None and spec.parse is None else None
+        self._plans[kind] = plan
+        return plan
+
+    def _build_fast(self, plan: _KindPlan, raw: MarkedDict, kind: str, body: Any, file: str,
+                    parent_path: str, index: int | None, subtrees: dict[str, _Subtree],
+                    expanding: tuple[str, ...], depth: int, default_name: str | None,
+                    exact_path: str | None) -> Node | None:
+        """:meth:`build` for a node whose body holds only its kind's keys, all valid.
+
+        At the first thing that is not so it returns ``_SLOW`` before anything shows (an
+        error, a read, a child built), and :meth:`_build_general` builds the node again
+        and reports exactly what it always did. Errors found only once the children are
+        built (two children named alike, a failing constructor) are reported here, with
+        the general path's words.
+        """
+        category = plan.category
+        options: MarkedDict | None = None
+        kids: Any = ()
+        shorthand: tuple[tuple[str, Any]] | None = None
+        if category is _LEAF:
+            if body.__class__ is MarkedDict:
+                options = body
+            elif body.__class__ in _SCALARS and plan.shorthand is not None:
+                shorthand = ((plan.shorthand, body),)  # kind: value, as {field: value}
+            elif body is not None:
+                return _SLOW
+        elif category is _CONTROL:
+            if body.__class__ is MarkedList:
+                kids = body
+            elif body.__class__ is MarkedDict:
+                options = body
+                kids = body.get("children")
+                if kids.__class__ is not MarkedList:
+                    return _SLOW
+            else:
+                return _SLOW
+            if not kids:
+                return _SLOW
+        else:
+            if body.__class__ is not MarkedDict or "child" not in body:
+                return _SLOW
+            options = body
+            kids = None  # the one child under 'child:'
+        if default_name:
+            name = default_name
+        elif index is None:
+            name = kind
+        else:
+            name = plan.indexed_name(index)
+        if options:
+            fast = self._fast_values(plan, options.items(), options)
+        elif shorthand is not None:
+            fast = self._fast_values(plan, shorthand, plan.shorthand_given)
+        elif plan.required:
+            return _SLOW
+        else:  # no options at all
+            fast = (dict(plan.defaults), None, None)
+        if fast is _SLOW:
+            return _SLOW
+        values, reads, given_name = fast
+        if given_name is not None:
+            name = given_name
+        check = plan.check
+        if check is not None:
+            try:
+                problems = check(values, 1 if kids is None else len(kids))
+            except Exception:  # noqa: BLE001 - the general path checks again and reports
+                return _SLOW
+            if problems.__class__ is not list or problems:
+                return _SLOW
+        # -- from here on the node is built: nothing returns _SLOW any more
+        path = exact_path or (f"{parent_path}/{name}" if parent_path else name)
+        if reads is not None:
+            locals_ = plan.spec.locals
+            for names, key in reads:
+                if options is not None:
+                    vmark = options.value_mark(key)
+                else:  # the shorthand: the body's own position
+                    vmark = raw.value_marks.get(kind, raw.key_marks.get(kind, raw.mark))
+                self.reads.append((names, locals_, file, vmark, path))
+        children: list[Node] = []
+        if kids is None or kids:
+            built = self._fast_children(body, kids, file, path, subtrees, expanding, depth)
+            if built is None:
+                return None
+            children = built
+        spec = plan.spec
+        try:
+            cls = plan.construct
+            if cls is None:
+                node = spec.create(name, values, children)
+            elif category is _LEAF:
+                node = cls(name, **values)
+            elif category is _CONTROL:
+                node = cls(name, children, **values)  # type: ignore[call-arg]
+            else:
+                node = cls(name, children[0], **values)  # type: ignore[call-arg]
+            writes = None if plan.writes is None else plan.writes(values)
+            if not isinstance(node, Node):
+                raise TypeError(f"create returned {type(node).__name__}, not a bt_ros Node")
+        except Exception as exc:  # noqa: BLE001 - plugin constructors must not crash loading
+            kmark = raw.key_marks.get(kind, raw.mark)
+            self.error(file, kmark, f"{kind} could not be created: {type(exc).__name__}: {exc}", path)
+            return None
+        if plan.needs_ros and not node.NEEDS_ROS:  # Tree.needs_ros() asks the nodes
+            node.NEEDS_ROS = True  # type: ignore[misc]  # this node only
+        node.path = path
+        if writes is not None:
+            self.writes |= writes
+        return node
+
+    @staticmethod
+    def _fast_values(plan: _KindPlan, items: Iterable[tuple[Any, Any]], given: Container[Any]) -> Any:
+        """(values, reads, name given or None) of a body whose keys are all valid, else _SLOW.
+
+        ``items`` are the body's (key, value) pairs, ``given`` its keys. ``values`` is what
+        the general path's :meth:`_fields` makes: converted values in the body's order,
+        then the defaults of the fields not given.
+        """
+        values: dict[str, Any] = {}
+        reads: list[tuple[frozenset[str], str]] | None = None
+        name = None
+        keys = plan.keys
+        for key, raw_value in items:
+            entry = keys.get(key)
+            if entry is None:
+                return _SLOW  # an unknown key, or children under a leaf
+            if entry is _STRUCTURE_KEY:
+                continue
+            if entry is _NAME_KEY:
+                if raw_value.__class__ is not str or _name_problem(raw_value) is not None:
+                    return _SLOW
+                name = raw_value
+                continue
+            argument, convert, needs_plain, may_read = entry
+            if needs_plain and isinstance(raw_value, (dict, list)):
+                raw_value = plain(raw_value)
+            try:
+                value = convert(raw_value)
+            except Exception:  # noqa: BLE001 - the general path converts it again and reports
+                return _SLOW
+            values[argument] = value
+            if may_read:
+                names = _names_of(value)
+                if names:
+                    if reads is None:
+                        reads = []
+                    reads.append((names, key))
+        for required in plan.required:
+            if required not in given:
+                return _SLOW
+        for field_name, argument, default in plan.default_fields:
+            if field_name not in given:
+                values.setdefault(argument, default)
+        return values, reads, name
+
+    def _fast_children(self, body: Any, kids: Any, file: str, path: str, subtrees: dict[str, _Subtree],
+                       expanding: tuple[str, ...], depth: int) -> list[Node] | None:
+        """The children of a node on the fast path (None when one has errors, reported)."""
+        if kids is None:  # a decorator's child
+            child = self.build(body["child"], body.value_mark("child"), file, path, None, subtrees,
+                               expanding, depth + 1)
+            return None if child is None else [child]
+        auto = _sibling_names(kids, subtrees) if subtrees else _NO_NAMES
+        marks = kids.item_marks
+        if len(marks) != len(kids):
+            marks = [kids.item_mark(i) for i in range(len(kids))]
+        children: list[Node] = []
+        seen: set[str] = set()
+        ok = True
+        build = self.build
+        for i, child_raw in enumerate(kids):
+            cmark = marks[i]
+            child = build(child_raw, cmark, file, path, i, subtrees, expanding, depth + 1,
+                          auto.get(i) if auto else None)
+            if child is None:
+                ok = False
+                continue
+            if child.name in seen:
+                self.error(file, cmark, f"two children of {path!r} are named {child.name!r}; sibling names must differ", path)
+                ok = False
+            seen.add(child.name)
+            children.append(child)
+        return children if ok else None
+
+    def _build_general(self, raw: Any, mark: Mark, file: str, parent_path: str, index: int | None,
+                       subtrees: dict[str, _Subtree], expanding: tuple[str, ...], depth: int,
+                       default_name: str | None, exact_path: str | None) -> Node | None:
+        """:meth:`build` for any node: every layout, every problem reported."""
+        where = parent_path or "root"
         if not isinstance(raw, MarkedDict) or len(raw) != 1:
             self._bad_node_shape(raw, mark, file, where)
             return None
@@ -863,12 +1149,22 @@ def _column(mark: Mark, offset: int | None) -> Mark:
 
 
 def _names_of(value: Any) -> frozenset[str]:
-    names = getattr(value, "names", None)
-    if isinstance(names, frozenset):
-        return names
-    if isinstance(value, dict):
-        return frozenset().union(*(_names_of(v) for v in value.values())) if value else frozenset()
-    return frozenset()
+    """The blackboard names a converted value reads (an expression's, a mapping's values')."""
+    if value.__class__ is not dict:  # a plain dict has no .names: skip the failing lookup
+        names = getattr(value, "names", None)
+        if isinstance(names, frozenset):
+            return names
+        if not isinstance(value, dict):
+            return _NO_READS
+    out = _NO_READS
+    for item in value.values():
+        names = _names_of(item)
+        if names:
+            out = out | names if out else names
+    return out
+
+
+_NO_READS: frozenset[str] = frozenset()
 
 
 def _kind_of(value: Any) -> str:

@@ -142,19 +142,42 @@ def spec_of(cls: type[Node], trusted: bool = False) -> NodeKind:
     def writes(values: dict[str, Any]) -> set[str]:
         return set(cls.writes(values))
 
+    # Hooks the class does not override become the shared no-op ones and a trusted class
+    # that keeps Node.create a DirectCreate, so the loader can tell they need no call.
     return NodeKind(
         kind=cls.KIND,
         category=category,
-        create=create,
+        create=DirectCreate(cls) if trusted and _inherited(cls, "create") else create,
         fields=cls.FIELDS,
         aliases=tuple(cls.ALIASES),
         needs_ros=bool(cls.NEEDS_ROS),
         locals=frozenset(cls.LOCALS),
         doc=doc,
-        check=check,
-        writes=writes,
+        check=no_problems if _inherited(cls, "check") else check,
+        writes=writes_nothing if _inherited(cls, "writes") else writes,
         node_class=cls,
     )
+
+
+class DirectCreate:
+    """``create`` of a trusted class that keeps :meth:`Node.create`: the class's own constructor.
+
+    Calling it is ``cls.create(name, values, children)``; the loader, seeing one, calls
+    the constructor itself (two calls fewer for each of a large tree's nodes).
+    """
+
+    __slots__ = ("cls",)
+
+    def __init__(self, cls: type[Node]) -> None:
+        self.cls = cls
+
+    def __call__(self, name: str, values: dict[str, Any], children: list[Node]) -> Node:
+        return self.cls.create(name, values, children)
+
+
+def _inherited(cls: type[Node], hook: str) -> bool:
+    """Whether ``cls`` keeps Node's own classmethod ``hook`` (check, create, writes)."""
+    return getattr(getattr(cls, hook, None), "__func__", None) is getattr(Node, hook).__func__
 
 
 def specs_of(classes: Iterable[type[Node]]) -> tuple[NodeKind, ...]:
@@ -218,4 +241,4 @@ def _guarded_class(cls: type[Node]) -> type[Node]:
     })
 
 
-__all__ = ["Category", "NodeKind", "Problem", "first_paragraph", "guard", "problems_of", "spec_of", "specs_of"]
+__all__ = ["Category", "DirectCreate", "NodeKind", "Problem", "first_paragraph", "guard", "problems_of", "spec_of", "specs_of"]
