@@ -12,10 +12,11 @@ import array
 import ast
 import collections
 import itertools
+import keyword
 import operator
 import re
 import warnings
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any, cast
 
 from bt_ros.bounds import MAX_INT_BITS, MAX_ITEMS, MAX_TEXT_LENGTH, expanded_items, text_problem, value_problem
@@ -546,6 +547,112 @@ def _call(name: str, args: list[Evaluator]) -> Evaluator:
     return call_many
 
 
+# --- node builders (shared by the AST compiler and the fast parser) ----------------
+#
+# Each takes its children already compiled and returns the node's closure, or its
+# value when every child is constant. A _Refusal (constants crossing a bound) goes
+# up to the caller, which knows where the node is and reports it there.
+
+
+def _folded(fn: Evaluator, children: Sequence[_Compiled]) -> _Compiled:
+    """Evaluate once now when every input is constant."""
+    for child in children:  # (a loop, not all(...): this runs for every node)
+        if type(child) is not _Const:
+            return fn
+    try:
+        return _Const(fn(_NO_NAMES))
+    except _Refusal:
+        raise
+    except Exception:  # e.g. 1/0: like Python, fail when (if ever) evaluated
+        return fn
+
+
+def _getter_key(compiled: _Compiled) -> str:
+    """The name that a bare name's itemgetter (see visit_Name) reads."""
+    return cast(str, cast(Any, compiled).__reduce__()[1][0])
+
+
+def _build_binop(op_type: type[ast.operator], left: _Compiled, right: _Compiled) -> _Compiled:
+    if (type(left) is operator.itemgetter and type(right) is _Const
+            and type(right.value) in (int, float) and (op_type is ast.Add or op_type is ast.Sub)
+            and abs(right.value) < 2**64):
+        # ``count + 1``: adding a small number cannot blow up, so no bound check is due.
+        return _step(_getter_key(left), right.value if op_type is ast.Add else -right.value)
+    return _folded(_binary(_BINARY_OPS[op_type], left, right), (left, right))
+
+
+def _build_unary(op: Callable[[Any], Any], operand: _Compiled) -> _Compiled:
+    operand_fn = _as_fn(operand)
+
+    def unary(ns: Mapping[str, Any]) -> Any:
+        return op(operand_fn(ns))
+    return _folded(unary, (operand,))
+
+
+def _build_boolop(is_and: bool, values: list[_Compiled]) -> _Compiled:
+    combine = _and if is_and else _or
+    return _folded(combine([_as_fn(value) for value in values]), values)
+
+
+def _build_compare(op_types: list[type[ast.cmpop]], operands: list[_Compiled]) -> _Compiled:
+    ops = [_COMPARE_OPS[op_type] for op_type in op_types]
+    left, right = operands[0], operands[-1]
+    fast = None
+    if len(ops) == 1 and type(left) is operator.itemgetter and type(right) is _Const:
+        fast = _name_against_constant(op_types[0], _getter_key(left), right.value)
+    if fast is not None:
+        fn = fast
+    elif len(ops) > 1:
+        fn = _chain(ops, [_as_fn(operand) for operand in operands])
+    else:
+        fn = _binary(ops[0], operands[0], operands[1])
+    return _folded(fn, operands)
+
+
+def _build_ifexp(test_part: _Compiled, body_part: _Compiled, orelse_part: _Compiled) -> _Compiled:
+    test, body, orelse = _as_fn(test_part), _as_fn(body_part), _as_fn(orelse_part)
+
+    def choose(ns: Mapping[str, Any]) -> Any:
+        return body(ns) if test(ns) else orelse(ns)
+    return _folded(choose, (test_part, body_part, orelse_part))
+
+
+def _build_call(name: str, args: list[_Compiled]) -> _Compiled:
+    return _folded(_call(name, [_as_fn(arg) for arg in args]), args)
+
+
+def _build_attribute(value: _Compiled, attr: str, what: str) -> _Compiled:
+    return _folded(_attribute(_as_fn(value), attr, what), (value,))
+
+
+def _build_index(container: _Compiled, index: _Compiled, what: str) -> _Compiled:
+    return _folded(_index(_as_fn(container), index, what), (container, index))
+
+
+def _build_slice(
+    container: _Compiled, lower: _Compiled | None, upper: _Compiled | None, step: _Compiled | None
+) -> _Compiled:
+    bounds = (lower, upper, step)
+    fn = _slice(_as_fn(container), *(_none if b is None else _as_fn(b) for b in bounds))
+    return _folded(fn, [container, *(b for b in bounds if b is not None)])
+
+
+def _build_list(items: list[_Compiled]) -> _Compiled:
+    fns = [_as_fn(item) for item in items]
+
+    def build_list(ns: Mapping[str, Any]) -> list[Any]:
+        return _check_built([fn(ns) for fn in fns])
+    return _folded(build_list, items)
+
+
+def _build_tuple(items: list[_Compiled]) -> _Compiled:
+    fns = [_as_fn(item) for item in items]
+
+    def build_tuple(ns: Mapping[str, Any]) -> tuple[Any, ...]:
+        return _check_built(tuple([fn(ns) for fn in fns]))
+    return _folded(build_tuple, items)
+
+
 # --- compiler --------------------------------------------------------------------
 
 def _refused_node(compiler: _Compiler, node: ast.expr) -> _Compiled:
@@ -667,15 +774,10 @@ class _Compiler:
 
     def fold(self, fn: Evaluator, children: list[_Compiled], at: ast.AST | int) -> _Compiled:
         """Evaluate once now when every input is constant; bounds become compile errors."""
-        for child in children:  # (a loop, not all(...): this runs for every node)
-            if not isinstance(child, _Const):
-                return fn
         try:
-            return _Const(fn(_NO_NAMES))
+            return _folded(fn, children)
         except _Refusal as exc:
             raise self.error(exc.message, at) from None
-        except Exception:  # e.g. 1/0: like Python, fail when (if ever) evaluated
-            return fn
 
     def visit(self, node: ast.expr) -> _Compiled:
         key = (type(self), type(node))
@@ -717,79 +819,74 @@ class _Compiler:
                 f"attribute {node.attr!r} is not allowed (names starting with '_' are private)",
                 self.end(node) - len(node.attr),
             )
-        fn = _attribute(_as_fn(value), node.attr, self.segment(node.value))
-        return self.fold(fn, [value], node)
+        try:
+            return _build_attribute(value, node.attr, self.segment(node.value))
+        except _Refusal as exc:
+            raise self.error(exc.message, node) from None
 
     def visit_Subscript(self, node: ast.Subscript) -> _Compiled:
         container = self.visit(node.value)
-        if isinstance(node.slice, ast.Slice):
-            bounds = [
-                None if part is None else self.visit(part)
-                for part in (node.slice.lower, node.slice.upper, node.slice.step)
-            ]
-            fn = _slice(_as_fn(container), *(_none if b is None else _as_fn(b) for b in bounds))
-            children = [container, *(b for b in bounds if b is not None)]
-        else:
+        try:
+            if isinstance(node.slice, ast.Slice):
+                lower, upper, step = (
+                    None if part is None else self.visit(part)
+                    for part in (node.slice.lower, node.slice.upper, node.slice.step)
+                )
+                return _build_slice(container, lower, upper, step)
             index = self.visit(node.slice)
-            fn = _index(_as_fn(container), index, self.segment(node.value))
-            children = [container, index]
-        return self.fold(fn, children, node)
+            return _build_index(container, index, self.segment(node.value))
+        except _Refusal as exc:
+            raise self.error(exc.message, node) from None
+
+    def operator_at(self, node: ast.BinOp) -> int:
+        """Where a binary operator's symbol is: searched only for an error message."""
+        symbol = _BINARY_SYMBOLS[type(node.op)]
+        found = self.text.find(symbol, self.end(node.left), self.start(node.right))
+        return found if found >= 0 else self.start(node)
 
     def visit_BinOp(self, node: ast.BinOp) -> _Compiled:
         left = self.visit(node.left)
-        symbol = _BINARY_SYMBOLS[type(node.op)]
-        found = self.text.find(symbol, self.end(node.left), self.start(node.right))
-        at = found if found >= 0 else self.start(node)
-        op = _BINARY_OPS.get(type(node.op))
-        if op is None:
-            raise self.error(f"operator {symbol!r} is not allowed", at)
+        op_type = type(node.op)
+        if op_type not in _BINARY_OPS:
+            raise self.error(f"operator {_BINARY_SYMBOLS[op_type]!r} is not allowed", self.operator_at(node))
         right = self.visit(node.right)
-        if op is _mod and isinstance(left, _Const) and isinstance(left.value, str):
-            raise self.error("string formatting with '%' is not allowed", at)
-        if (type(left) is operator.itemgetter and isinstance(right, _Const) and type(right.value) in (int, float)
-                and isinstance(node.op, (ast.Add, ast.Sub)) and abs(right.value) < 2**64):
-            # ``count + 1``: adding a small number cannot blow up, so no bound check is due.
-            return _step(node.left.id, right.value if isinstance(node.op, ast.Add) else -right.value)  # type: ignore[attr-defined]
-        return self.fold(_binary(op, left, right), [left, right], at)
+        if op_type is ast.Mod and type(left) is _Const and isinstance(left.value, str):
+            raise self.error("string formatting with '%' is not allowed", self.operator_at(node))
+        try:
+            return _build_binop(op_type, left, right)
+        except _Refusal as exc:
+            raise self.error(exc.message, self.operator_at(node)) from None
 
     def visit_UnaryOp(self, node: ast.UnaryOp) -> _Compiled:
         op = _UNARY_OPS.get(type(node.op))
         if op is None:
             raise self.error("operator '~' is not allowed", node)
         operand = self.visit(node.operand)
-        operand_fn = _as_fn(operand)
-
-        def unary(ns: Mapping[str, Any]) -> Any:
-            return op(operand_fn(ns))
-        return self.fold(unary, [operand], node)
+        try:
+            return _build_unary(op, operand)
+        except _Refusal as exc:
+            raise self.error(exc.message, node) from None
 
     def visit_BoolOp(self, node: ast.BoolOp) -> _Compiled:
         values = [self.visit(value) for value in node.values]
-        combine = _and if isinstance(node.op, ast.And) else _or
-        return self.fold(combine([_as_fn(value) for value in values]), values, node)
+        try:
+            return _build_boolop(isinstance(node.op, ast.And), values)
+        except _Refusal as exc:
+            raise self.error(exc.message, node) from None
 
     def visit_Compare(self, node: ast.Compare) -> _Compiled:
         operands = [self.visit(node.left), *(self.visit(c) for c in node.comparators)]
-        ops = [_COMPARE_OPS[type(op)] for op in node.ops]
-        left, right = operands[0], operands[-1]
-        fast = None
-        if len(ops) == 1 and type(left) is operator.itemgetter and isinstance(right, _Const):
-            fast = _name_against_constant(type(node.ops[0]), node.left.id, right.value)  # type: ignore[attr-defined]
-        if fast is not None:
-            fn = fast
-        elif len(ops) > 1:
-            fn = _chain(ops, [_as_fn(operand) for operand in operands])
-        else:
-            fn = _binary(ops[0], operands[0], operands[1])
-        return self.fold(fn, operands, node)
+        try:
+            return _build_compare([type(op) for op in node.ops], operands)
+        except _Refusal as exc:
+            raise self.error(exc.message, node) from None
 
     def visit_IfExp(self, node: ast.IfExp) -> _Compiled:
-        parts = [self.visit(node.test), self.visit(node.body), self.visit(node.orelse)]
-        test, body, orelse = (_as_fn(part) for part in parts)
-
-        def choose(ns: Mapping[str, Any]) -> Any:
-            return body(ns) if test(ns) else orelse(ns)
-        return self.fold(choose, parts, node)
+        test, body, orelse = self.visit(node.test), self.visit(node.body), self.visit(node.orelse)
+        try:
+            return _build_ifexp(test, body, orelse)
+        except _Refusal as exc:
+            raise self.error(exc.message, node) from None
 
     def visit_Call(self, node: ast.Call) -> _Compiled:
         func = node.func
@@ -814,30 +911,31 @@ class _Compiler:
             if isinstance(arg, ast.Starred):
                 raise self.error(f"'*' argument is not allowed in {name}()", arg)
         args = [self.visit(arg) for arg in node.args]
-        for keyword in node.keywords:
-            what = "'**' argument" if keyword.arg is None else f"keyword argument {keyword.arg!r}"
-            raise self.error(f"{what} is not allowed in {name}()", keyword)
+        for keyword_node in node.keywords:
+            what = "'**' argument" if keyword_node.arg is None else f"keyword argument {keyword_node.arg!r}"
+            raise self.error(f"{what} is not allowed in {name}()", keyword_node)
         least, most, expected = _ARITY[name]
         given = len(node.args)
         if given < least or (most is not None and given > most):
             raise self.error(f"{name}() takes {expected}, {given} given", func)
-        return self.fold(_call(name, [_as_fn(arg) for arg in args]), args, node)
+        try:
+            return _build_call(name, args)
+        except _Refusal as exc:
+            raise self.error(exc.message, node) from None
 
     def visit_List(self, node: ast.List) -> _Compiled:
         items = [self.visit(item) for item in node.elts]
-        fns = [_as_fn(item) for item in items]
-
-        def build_list(ns: Mapping[str, Any]) -> list[Any]:
-            return _check_built([fn(ns) for fn in fns])
-        return self.fold(build_list, items, node)
+        try:
+            return _build_list(items)
+        except _Refusal as exc:
+            raise self.error(exc.message, node) from None
 
     def visit_Tuple(self, node: ast.Tuple) -> _Compiled:
         items = [self.visit(item) for item in node.elts]
-        fns = [_as_fn(item) for item in items]
-
-        def build_tuple(ns: Mapping[str, Any]) -> tuple[Any, ...]:
-            return _check_built(tuple([fn(ns) for fn in fns]))
-        return self.fold(build_tuple, items, node)
+        try:
+            return _build_tuple(items)
+        except _Refusal as exc:
+            raise self.error(exc.message, node) from None
 
     def visit_Set(self, node: ast.Set) -> _Compiled:
         items = [self.visit(item) for item in node.elts]
@@ -862,6 +960,344 @@ class _Compiler:
             _check_built(items)  # before hashing the keys
             return dict(items)
         return self.fold(build_dict, keys + values, node)
+
+
+# --- fast parser -------------------------------------------------------------------
+#
+# ast.parse alone costs about as much as the whole compile should (8 µs for
+# ``x >= -5 and x < 5 + 1000000``), and a tree file holds thousands of distinct
+# expressions. So the plain ASCII expressions trees are made of are parsed here, by
+# recursive descent over Python's grammar for them, straight into the node builders the
+# AST compiler uses: same closures, same folding, same names. It only ever says "not
+# mine" (_Fallback): a text with anything else in it, or with a problem of any kind, is
+# compiled by the AST compiler, so every error message comes from there.
+
+# Numbers cannot run into a letter, digit or '.' (``1_000``, ``0x1f``, ``1.e5``, ``1j``,
+# ``1if`` are the AST compiler's), strings have no backslash, control character or
+# prefix, and operators outside the language (``@``, ``&``, ``<<``, ``=``, ``~``, ...)
+# are no tokens, so a text holding one is not covered by its tokens and blanks.
+_FAST_TOKEN = re.compile(  # (commonest first: the alternatives are tried in turn)
+    r"[A-Za-z_]\w*"
+    r"|\*\*|//|==|!=|<=|>=|[-+*/%<>()\[\],.:]"
+    r"|\d+(?:\.\d+)?(?:[eE][-+]?\d+)?(?![\w.])"  # (an int with leading zeros: see primary)
+    r"|'[ -&(-\[\]-~]*'|\"[ !#-\[\]-~]*\"",  # printable ASCII but the quote and backslash
+    re.ASCII,
+)
+# Every AST node owns at least one token, so this many tokens hold at most this many
+# nodes nested at most this deep (and as few brackets): check_size and check_brackets
+# have nothing to refuse.
+_FAST_MAX_TOKENS = min(MAX_DEPTH, MAX_NODES)
+_KEYWORDS = frozenset(keyword.kwlist)  # hard keywords: never a name or an attribute
+_PYTHON_CONSTANTS: dict[str, Any] = {"True": True, "False": False, "None": None}
+_FAST_COMPARE: dict[str, type[ast.cmpop]] = {
+    "<": ast.Lt, ">": ast.Gt, "==": ast.Eq, "!=": ast.NotEq, "<=": ast.LtE, ">=": ast.GtE,
+    "in": ast.In,
+}
+_FAST_COMPARE_START = frozenset({*_FAST_COMPARE, "not", "is"})
+# binary operator -> (binding power, node type); ``**`` binds tighter than a sign on its
+# left (``-2 ** 2`` is -4) and is right-associative.
+_UNARY_POWER = 30
+_FAST_BINARY: dict[str, tuple[int, type[ast.operator]]] = {
+    "+": (10, ast.Add), "-": (10, ast.Sub),
+    "*": (20, ast.Mult), "/": (20, ast.Div), "//": (20, ast.FloorDiv), "%": (20, ast.Mod),
+    "**": (40, ast.Pow),
+}
+_FAST_UNARY: dict[str, Callable[[Any], Any]] = {"-": operator.neg, "+": operator.pos}
+
+
+class _Fallback(Exception):
+    """The fast parser does not take this text; the AST compiler will."""
+
+
+class _FastParser:
+    """One expression's tokens as a stack: ``toks[-1]`` is the next, "" the end."""
+
+    __slots__ = ("text", "toks", "count", "names", "groups", "starts")
+
+    def __init__(self, text: str, tokens: list[str]) -> None:
+        self.text = text
+        self.count = len(tokens)
+        tokens.append("")
+        tokens.append("")  # two ends, so one token of lookahead never runs out
+        tokens.reverse()
+        self.toks = tokens
+        self.names: set[str] = set()
+        self.groups: dict[int, int] | None = None  # '(' -> ')' (token numbers) of a parenthesised expression
+        self.starts: list[int] | None = None  # where each token starts, once a segment is needed
+
+    def segment(self, first: int, last: int) -> str:
+        """The text of tokens first..last (places counted from the end of the stack, as
+        ``len(toks)`` was before each was taken): what runtime errors call a value."""
+        starts = self.starts
+        if starts is None:
+            starts = self.starts = [match.start() for match in _FAST_TOKEN.finditer(self.text)]
+        count = self.count + 2
+        end = _FAST_TOKEN.match(self.text, starts[count - last])
+        return self.text[starts[count - first]:cast(re.Match[str], end).end()]
+
+    def top(self) -> _Compiled:
+        value = self.expression()
+        toks = self.toks
+        if toks[-1] == ",":  # ``a, b``: a tuple
+            items = [value]
+            while toks[-1] == ",":
+                toks.pop()
+                if toks[-1] == "":
+                    break
+                items.append(self.expression())
+            value = _build_tuple(items)
+        if toks[-1] != "":
+            raise _Fallback
+        return value
+
+    def expression(self) -> _Compiled:
+        body = self.disjunction()
+        toks = self.toks
+        if toks[-1] != "if":
+            return body
+        toks.pop()
+        test = self.disjunction()
+        if toks.pop() != "else":
+            raise _Fallback
+        return _build_ifexp(test, body, self.expression())
+
+    def disjunction(self) -> _Compiled:
+        first = self.conjunction()
+        toks = self.toks
+        if toks[-1] != "or":
+            return first
+        values = [first]
+        while toks[-1] == "or":
+            toks.pop()
+            values.append(self.conjunction())
+        return _build_boolop(False, values)
+
+    def conjunction(self) -> _Compiled:
+        first = self.inversion()
+        toks = self.toks
+        if toks[-1] != "and":
+            return first
+        values = [first]
+        while toks[-1] == "and":
+            toks.pop()
+            values.append(self.inversion())
+        return _build_boolop(True, values)
+
+    def inversion(self) -> _Compiled:
+        """``not a``, or a comparison (chained: ``a < b <= c``), or one operand."""
+        toks = self.toks
+        if toks[-1] == "not":
+            toks.pop()
+            return _build_unary(operator.not_, self.inversion())
+        left = self.arithmetic(0)
+        if toks[-1] not in _FAST_COMPARE_START:
+            return left
+        op_types: list[type[ast.cmpop]] = []
+        operands = [left]
+        while True:
+            token = toks[-1]
+            op_type = _FAST_COMPARE.get(token)
+            if op_type is not None:
+                toks.pop()
+            elif token == "not" and toks[-2] == "in":
+                op_type = ast.NotIn
+                del toks[-2:]
+            elif token == "is":
+                toks.pop()
+                if toks[-1] == "not":
+                    op_type = ast.IsNot
+                    toks.pop()
+                else:
+                    op_type = ast.Is
+            else:
+                break
+            op_types.append(op_type)
+            operands.append(self.arithmetic(0))
+        if not op_types:
+            return left
+        return _build_compare(op_types, operands)
+
+    def arithmetic(self, floor: int) -> _Compiled:
+        """Signs and binary operators binding tighter than ``floor`` (precedence climbing)."""
+        toks = self.toks
+        sign = _FAST_UNARY.get(toks[-1])
+        left: _Compiled
+        if sign is not None:
+            toks.pop()
+            operand = self.arithmetic(_UNARY_POWER)
+            if type(operand) is _Const and type(operand.value) in (int, float):
+                left = _Const(sign(operand.value))  # ``-5``: what folding gives, sooner
+            else:
+                left = _build_unary(sign, operand)
+        else:
+            left = self.primary()
+        while True:
+            binary = _FAST_BINARY.get(toks[-1])
+            if binary is None or binary[0] <= floor:
+                return left
+            power, op_type = binary
+            if op_type is ast.Mod and type(left) is _Const and isinstance(left.value, str):
+                raise _Fallback  # refused string formatting
+            toks.pop()
+            right = self.arithmetic(power - 1 if op_type is ast.Pow else power)
+            if (type(left) is _Const and type(right) is _Const and type(left.value) in (int, float)
+                    and type(right.value) in (int, float)):
+                try:  # ``N + 1000000``: folded, as _build_binop would, without its closures
+                    left = _Const(_BINARY_OPS[op_type](left.value, right.value))
+                    continue
+                except _Refusal:
+                    raise
+                except Exception:  # noqa: BLE001 - ``1 / 0``: left to fail when evaluated
+                    pass
+            left = _build_binop(op_type, left, right)
+
+    def primary(self) -> _Compiled:
+        toks = self.toks
+        first = len(toks)  # the token's place, counted from the end
+        token = toks.pop()
+        head = token[:1]
+        value: _Compiled
+        if head.isalpha() or head == "_":
+            if token in _KEYWORDS:
+                if token not in _PYTHON_CONSTANTS:
+                    raise _Fallback
+                value = _Const(_PYTHON_CONSTANTS[token])
+            elif head == "_":
+                raise _Fallback  # private name
+            elif toks[-1] == "(":
+                value = self.call(token)
+            elif token in _NAMED_CONSTANTS:
+                value = _Const(_NAMED_CONSTANTS[token])
+            else:
+                self.names.add(token)
+                value = operator.itemgetter(token)
+        elif head.isdigit():
+            if not token.isdigit():
+                value = _Const(float(token))
+            elif head == "0" and token.strip("0"):
+                raise _Fallback  # ``0123``: Python refuses leading zeros (``00`` is 0)
+            else:
+                value = _Const(int(token))
+        elif head == "'" or head == '"':
+            value = _Const(token[1:-1])
+        elif token == "(":
+            value = self.parenthesised(first)
+        elif token == "[":
+            value = _build_list(self.items("]"))
+        else:
+            raise _Fallback
+        if toks[-1] != "." and toks[-1] != "[":
+            if toks[-1] == "(":
+                raise _Fallback  # calling something that is not a function's name
+            return value
+        # The value's own text, as AST positions give it: without its enclosing brackets.
+        start, last = first, len(toks) + 1
+        groups = self.groups
+        if groups is not None:
+            while groups.get(start) == last:
+                start -= 1
+                last += 1
+        while True:
+            token = toks[-1]
+            if token == ".":
+                attr = toks[-2]
+                if not attr[:1].isalpha() or attr in _KEYWORDS:  # '_' (private) is not alpha
+                    raise _Fallback
+                what = self.segment(start, last)
+                del toks[-2:]
+                value = _build_attribute(value, attr, what)
+            elif token == "[":
+                what = self.segment(start, last)
+                toks.pop()
+                value = self.subscript(value, what)
+            elif token == "(":
+                raise _Fallback
+            else:
+                return value
+            start, last = first, len(toks) + 1  # ``(a).b`` starts at its '('
+
+    def call(self, name: str) -> _Compiled:
+        if name not in ALLOWED_FUNCTIONS:
+            raise _Fallback
+        self.toks.pop()  # '('
+        args = self.items(")")
+        least, most, _ = _ARITY[name]
+        if len(args) < least or (most is not None and len(args) > most):
+            raise _Fallback
+        return _build_call(name, args)
+
+    def items(self, closing: str) -> list[_Compiled]:
+        """``a, b,`` up to ``closing``, which is consumed (the opening bracket was)."""
+        toks = self.toks
+        items: list[_Compiled] = []
+        while toks[-1] != closing:
+            items.append(self.expression())
+            token = toks[-1]
+            if token == ",":
+                toks.pop()
+            elif token != closing:
+                raise _Fallback
+        toks.pop()
+        return items
+
+    def parenthesised(self, first: int) -> _Compiled:
+        """``(a)`` (the expression itself), ``()``, ``(a,)``, ``(a, b)`` (tuples); '(' consumed."""
+        toks = self.toks
+        if toks[-1] == ")":
+            toks.pop()
+            return _build_tuple([])
+        inner = self.expression()
+        if toks[-1] == ")":
+            if self.groups is None:
+                self.groups = {}
+            self.groups[first] = len(toks)
+            toks.pop()
+            return inner
+        if toks.pop() != ",":
+            raise _Fallback
+        return _build_tuple([inner, *self.items(")")])
+
+    def subscript(self, container: _Compiled, what: str) -> _Compiled:
+        """``[i]`` or ``[lower:upper:step]`` after ``container`` ('[' consumed)."""
+        toks = self.toks
+        lower = upper = step = None
+        if toks[-1] != ":":
+            lower = self.expression()
+            if toks[-1] == "]":
+                toks.pop()
+                return _build_index(container, lower, what)
+            if toks[-1] != ":":
+                raise _Fallback  # ``x[a, b]`` and the like
+        toks.pop()
+        if toks[-1] != ":" and toks[-1] != "]":
+            upper = self.expression()
+        if toks[-1] == ":":
+            toks.pop()
+            if toks[-1] != "]":
+                step = self.expression()
+        if toks.pop() != "]":
+            raise _Fallback
+        return _build_slice(container, lower, upper, step)
+
+
+def _compile_fast(text: str) -> tuple[Evaluator, set[str]] | None:
+    """``text``'s evaluator and names, or None for the AST compiler to compile it."""
+    if not text.isascii():  # (then a character is a byte: ast's columns are ours)
+        return None
+    body = text.rstrip(" \t")
+    tokens = _FAST_TOKEN.findall(body)
+    if len(tokens) > _FAST_MAX_TOKENS:
+        return None  # too many to skip the size checks
+    joined = "".join(tokens)
+    # Tokens and the blanks between them cover the text: only blanks were skipped.
+    if len(joined) + body.count(" ") - joined.count(" ") + body.count("\t") - joined.count("\t") != len(body):
+        return None
+    parser = _FastParser(body, tokens)
+    try:
+        value = parser.top()
+    except Exception:  # noqa: BLE001 - _Fallback, a _Refusal, RecursionError, int() of 5,000 digits...
+        return None
+    return _as_fn(value), parser.names
 
 
 # --- public API ------------------------------------------------------------------
@@ -977,12 +1413,16 @@ def compile_expression(source: str) -> Expression:
     text = source.lstrip()  # ast.parse refuses leading indentation
     if not text.strip():
         raise ExpressionError("expression is empty", source)
-    compiler = _Compiler(source, text, len(source) - len(text))
-    compiler.check_brackets()
-    root = compiler.parse()
-    compiler.check_size(root)
-    fn = _as_fn(compiler.visit(root))
-    compiled = Expression(source, fn, frozenset(compiler.names))
+    fast = _compile_fast(text)
+    if fast is not None:
+        fn, names = fast
+    else:
+        compiler = _Compiler(source, text, len(source) - len(text))
+        compiler.check_brackets()
+        root = compiler.parse()
+        compiler.check_size(root)
+        fn, names = _as_fn(compiler.visit(root)), compiler.names
+    compiled = Expression(source, fn, frozenset(names))
     if len(source) <= _COMPILED_MAX_LENGTH:
         if len(_COMPILED) >= _COMPILED_MAX:
             _COMPILED.clear()
