@@ -44,6 +44,7 @@ from bt_ros.ros.binding import RosBinding
 from bt_ros.ros.groot2 import PARAMETERS as GROOT2_PARAMETERS
 from bt_ros.ros.groot2 import start_groot2
 from bt_ros.ros.observers import Observers
+from bt_ros.ros.periodic import Periodic
 from bt_ros.ros.process import StopOnSignal, close, spin_until_stopped, wants_help
 from bt_ros.ros.qos import latched_profile
 from bt_ros.ros.recording_observer import PARAMETERS as RECORDING_PARAMETERS
@@ -70,6 +71,10 @@ EXECUTORS = ("lean", "single", "events")
 CLEANUP_DELAY = 2.0
 #: How often the executor thread looks for the outcome of a load in flight (seconds).
 LOAD_POLL_PERIOD = 0.02
+#: With executor:=lean, the longest a request to one of the node's services (parameters,
+#: ~/start, ~/stop, ~/reload) waits before the executor looks: services are then left
+#: out of most waits at high tick rates (10 of the ~14 handles a wait holds).
+SERVICE_PERIOD = 0.05
 #: Errors of a refused tree written to the log (the rest are counted).
 MAX_LOGGED_ERRORS = 50
 #: With use_sim_time, ROS time standing still for this many tick periods (and at least
@@ -292,14 +297,18 @@ class BtExecutor(RosNode):
         #: ROS time last seen by the clock check, and the steady time it was first seen.
         self._ros_seen, self._ros_seen_at = self.now_s(), self.now_wall()
         self._tree_pub: Any = None
-        self._tick_timer: Any = None
+        #: The tick and status timers (Periodic: alarms while a LeanExecutor spins the node).
+        self._tick_timer: Periodic | None = None
+        self._lean: LeanExecutor | None = None
+        self._sim = bool(self.get_parameter("use_sim_time").value)
 
     def _create_status(self) -> None:
         """/diagnostics and the steady housekeeping timer."""
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         # Status runs on the steady clock: with use_sim_time and no /clock, ROS time does not
         # move, and the node must still say so (the tick timer stays on ROS time).
-        self._status_timer = self.create_timer(self._param("status_period"), self._on_status_timer, clock=self._steady)
+        self._status_timer = Periodic(self, float(self._param("status_period")), self._on_status_timer,
+                                      steady=self._steady, lean=self._lean)
 
     def _create_control(self) -> None:
         """~/start, ~/stop, ~/reload and the parameter callbacks (hot reload)."""
@@ -314,11 +323,22 @@ class BtExecutor(RosNode):
 
     def _start_ticking(self) -> None:
         if self._tick_timer is None:
-            self._tick_timer = self.create_timer(self.scheduler.period, self._on_timer)
+            self._tick_timer = Periodic(self, self.scheduler.period, self._on_timer, lean=self._lean, sim=self._sim)
+
+    def on_lean_executor(self, executor: LeanExecutor | None) -> None:
+        """A LeanExecutor now spins this node (None: no longer): the tick and status
+        timers become its alarms (see periodic.py)."""
+        self._lean = executor
+        for periodic in (self._tick_timer, self._status_timer):
+            if periodic is not None:
+                periodic.use(executor)
 
     def _stop_ticking(self) -> None:
         """No timer ticks any more (the tree is left as it is: halt it first)."""
-        for name in ("_tick_timer", "_retry_timer", "_deadline_timer"):
+        if self._tick_timer is not None:
+            self._tick_timer.destroy()
+            self._tick_timer = None
+        for name in ("_retry_timer", "_deadline_timer"):
             timer = getattr(self, name)
             if timer is not None:
                 self.destroy_timer(timer)
@@ -413,11 +433,13 @@ class BtExecutor(RosNode):
                 self.state.tick_rate_hz = float(value)
                 self.scheduler.period = 1.0 / float(value)
                 if self._tick_timer is not None:  # None: not ticking (an inactive lifecycle node)
-                    self.destroy_timer(self._tick_timer)
-                    self._tick_timer = self.create_timer(self.scheduler.period, self._on_timer)
+                    self._tick_timer.restart(self.scheduler.period)
             elif name == "status_period":
-                self.destroy_timer(self._status_timer)
-                self._status_timer = self.create_timer(float(value), self._on_status_timer, clock=self._steady)
+                self._status_timer.restart(float(value))
+            elif name == "use_sim_time":
+                self._sim = bool(value)
+                if self._tick_timer is not None:
+                    self._tick_timer.set_sim(self._sim)
             elif name == "early_ticks":
                 self.scheduler.early_enabled = bool(value)
             elif name == "early_tick_min_interval":
@@ -958,7 +980,7 @@ def make_executor(node: BtExecutor) -> Any:
         return EventsExecutor()
     if kind == "single":
         return SingleThreadedExecutor()
-    return LeanExecutor()
+    return LeanExecutor(service_period=SERVICE_PERIOD)
 
 
 def _missing_params_file(argv: list[str]) -> str | None:

@@ -21,6 +21,13 @@ tasks and future done-callbacks (``create_task``), a callback's exception raised
 ``spin_once``, ``shutdown`` waiting for work in progress. The cached handles stay
 entered (rclpy's in-use count) until the next rebuild, so an entity destroyed by
 another thread is freed only after the executor has stopped waiting on it.
+
+Alarms (:meth:`LeanExecutor.add_alarm`): periodic callbacks the executor makes from its
+own loop on the steady clock, with an rcl timer's schedule but no rcl timer. The wait's
+timeout ends at the soonest alarm, so a tick loop at 100 Hz is one wait per tick with
+no timer handle to add, check, call and reset (each wake-up after a 10 ms sleep runs
+with cold caches, so every handle and Python call left out shows). A node opts in with
+an ``on_lean_executor(executor_or_None)`` method, called by ``add_node``/``remove_node``.
 """
 from __future__ import annotations
 
@@ -45,6 +52,9 @@ ADD = {"timer": "add_timer", "subscription": "add_subscription", "guard_conditio
        "client": "add_client", "service": "add_service"}
 #: Seconds between two looks at the QoS event handlers (they only log warnings).
 EVENT_CHECK_PERIOD = 1.0
+EVENT_CHECK_NS = round(EVENT_CHECK_PERIOD * 1e9)
+#: Nanoseconds in a second.
+NS = 1_000_000_000
 #: What runs a ready entity: (runner, entity, node, rclpy's take method for it).
 _Work = tuple[Callable[[Any, Any, Any], None], Any, Any, Callable[[Any], Any]]
 
@@ -65,6 +75,32 @@ class _Resume:
             yield
 
 
+class Alarm:
+    """A periodic call made by :class:`LeanExecutor`'s loop, on the steady clock.
+
+    The schedule is an rcl timer's: calls at a fixed phase (``next_ns`` moves by exactly
+    one period per call, so a late call does not shift the next one), and a call later
+    than a whole period skips the periods it missed instead of catching up in a burst.
+    """
+
+    __slots__ = ("period_ns", "next_ns", "callback", "cancelled")
+
+    def __init__(self, period_s: float, callback: Callable[[], Any], first_ns: int) -> None:
+        self.period_ns = max(1, round(period_s * NS))
+        self.next_ns = first_ns
+        self.callback = callback
+        self.cancelled = False
+
+    def advance(self, now_ns: int) -> None:
+        """The call at ``next_ns`` is being made: move to the next one after ``now_ns``
+        (rcl_timer_call's rule)."""
+        period = self.period_ns
+        nxt = self.next_ns + period
+        if nxt < now_ns:
+            nxt += ((now_ns - nxt + period - 1) // period) * period
+        self.next_ns = nxt
+
+
 class LeanExecutor(Executor):
     """Runs every callback on the calling thread, like ``SingleThreadedExecutor``,
     with the wait set cached between wake-ups (see the module docstring)."""
@@ -72,22 +108,47 @@ class LeanExecutor(Executor):
     #: rclpy's pending tasks, (task, entity, node); declared for mypy, which may see no rclpy.
     _tasks: list[tuple[Any, Any, Any]]
 
-    def __init__(self, *, context: Any = None) -> None:
+    def __init__(self, *, context: Any = None, service_period: float = 0.0) -> None:
+        """``service_period``: seconds a service request may wait before the executor
+        looks (0: services are in every wait, as with rclpy's executors)."""
         super().__init__(context=context)
+        self._service_period_ns = max(0, round(service_period * NS))
+        self._next_service_ns = 0
         self._stale = True
         self._held = ExitStack()
         self._wait_set: Any = None
-        #: (WaitSet.add_KIND, handles) for every kind of entity held.
+        #: (WaitSet.add_KIND, handles) for every kind of entity held, and without services.
         self._adds: list[tuple[Callable[[Any], Any], list[Any]]] = []
+        self._adds_quick: list[tuple[Callable[[Any], Any], list[Any]]] = []
+        self._kinds_quick: tuple[str, ...] = ()
         #: (waitable, node): action clients and servers, other waitables; QoS event handlers.
         self._waitables: list[tuple[Any, Any]] = []
         self._events: list[tuple[Any, Any]] = []
-        self._next_event_check = 0.0
+        self._next_event_check = 0
         #: Per kind, the work for a ready handle pointer (see _Work).
         self._by_pointer: dict[str, dict[int, _Work]] = {}
         self._kinds: tuple[str, ...] = ()
         #: Times the wait set was rebuilt (a test and the benchmark look at it).
         self.rebuilds = 0
+        #: Periodic calls without an rcl timer (copied on change: callbacks may add or cancel).
+        self._alarms: tuple[Alarm, ...] = ()
+
+    # -- alarms -----------------------------------------------------------------------------
+    def add_alarm(self, period_s: float, callback: Callable[[], Any], first_in_s: float | None = None) -> Alarm:
+        """Call ``callback`` every ``period_s`` seconds of the steady clock, first after
+        ``first_in_s`` (default: one period), from this executor's thread."""
+        period = max(1, round(period_s * NS))
+        first = period if first_in_s is None else max(0, round(first_in_s * NS))
+        alarm = Alarm(period_s, callback, time.monotonic_ns() + first)
+        self._alarms = (*self._alarms, alarm)
+        if self._guard is not None:
+            self._guard.trigger()  # a wait in progress (another thread) must shorten its timeout
+        return alarm
+
+    def cancel_alarm(self, alarm: Alarm) -> None:
+        """No more calls of ``alarm`` (also not one already due in this wake-up)."""
+        alarm.cancelled = True
+        self._alarms = tuple(a for a in self._alarms if a is not alarm)
 
     # -- what marks the cache stale -------------------------------------------------------
     def wake(self) -> None:
@@ -96,11 +157,19 @@ class LeanExecutor(Executor):
 
     def add_node(self, node: Any) -> bool:
         self._stale = True
-        return super().add_node(node)
+        added = super().add_node(node)
+        hook = getattr(node, "on_lean_executor", None)
+        if added and hook is not None:
+            hook(self)
+        return added
 
     def remove_node(self, node: Any) -> None:
         self._stale = True
+        known = node in self.get_nodes()
         super().remove_node(node)
+        hook = getattr(node, "on_lean_executor", None)
+        if known and hook is not None:
+            hook(None)
 
     def shutdown(self, timeout_sec: float | None = None) -> bool:
         done = super().shutdown(timeout_sec)
@@ -167,8 +236,11 @@ class LeanExecutor(Executor):
             count.num_services, count.num_events, self._context.handle)
         self._adds = [(getattr(ws, ADD[kind]), handles[kind]) for kind in KINDS if handles[kind]]
         self._kinds = tuple(kind for kind in KINDS if by_pointer[kind])
+        self._adds_quick = [(getattr(ws, ADD[kind]), handles[kind]) for kind in KINDS if handles[kind] and kind != "service"]
+        self._kinds_quick = tuple(kind for kind in self._kinds if kind != "service")
         self._waitables, self._events, self._by_pointer = waitables, events, by_pointer
-        self._next_event_check = 0.0  # look at the QoS events in the first wait
+        self._next_event_check = 0  # look at the QoS events in the first wait
+        self._next_service_ns = 0  # and at the services
 
     # -- spinning ---------------------------------------------------------------------------
     def spin_once(self, timeout_sec: float | None = None) -> None:
@@ -180,20 +252,38 @@ class LeanExecutor(Executor):
         if self._stale or self._wait_set is None:
             self._rebuild()
         ws = self._wait_set
+        now = time.monotonic_ns()
+        timeout_ns = timeout_sec_to_nsec(timeout_sec)
+        alarms = self._alarms
+        if alarms:  # wait no longer than until the soonest alarm
+            left = min([a.next_ns for a in alarms]) - now
+            if left < 0:
+                left = 0
+            if timeout_ns < 0 or left < timeout_ns:
+                timeout_ns = left
+        # Services (parameters, ~/start ...) are waited on at least every service_period,
+        # not in every wait: a wait leaves them out only when it ends before they are due,
+        # so a request waits at most service_period longer and no wake-up is added.
+        adds, kinds = self._adds, self._kinds
+        if self._service_period_ns:
+            if timeout_ns < 0 or now + timeout_ns >= self._next_service_ns:
+                self._next_service_ns = now + self._service_period_ns
+            else:
+                adds, kinds = self._adds_quick, self._kinds_quick
         ws.clear_entities()
-        for add, handles in self._adds:
+        for add, handles in adds:
             for handle in handles:
                 add(handle)
         waitables = self._waitables
         # QoS event handlers (incompatible QoS or type, one per publisher and event kind)
         # only log a warning: they are waited on once per EVENT_CHECK_PERIOD, not at every
         # wake-up (a DDS status stays set until taken, so none is missed, only later).
-        if self._events and time.monotonic() >= self._next_event_check:
-            self._next_event_check = time.monotonic() + EVENT_CHECK_PERIOD
+        if self._events and now >= self._next_event_check:
+            self._next_event_check = now + EVENT_CHECK_NS
             waitables = waitables + self._events
         for waitable, _node in waitables:
             waitable.add_to_wait_set(ws)
-        ws.wait(timeout_sec_to_nsec(timeout_sec))
+        ws.wait(timeout_ns)
         if self._is_shutdown:
             return
         # A context shut down wakes the executor (rclpy registers wake() for it).
@@ -201,7 +291,7 @@ class LeanExecutor(Executor):
             raise ExternalShutdownException()
         ready = [(waitable, node) for waitable, node in waitables if waitable.is_ready(ws)]
         work: list[_Work] = []
-        for kind in self._kinds:
+        for kind in kinds:
             pointers = ws.get_ready_entities(kind)
             if pointers:
                 table = self._by_pointer[kind]
@@ -215,6 +305,12 @@ class LeanExecutor(Executor):
                 if self._stale:
                     break
                 self._run(waitable, node, self._take_waitable)
+            if alarms:  # where rclpy runs timers: after the waitables, before the rest
+                now = time.monotonic_ns()
+                for alarm in alarms:
+                    if alarm.next_ns <= now and not alarm.cancelled:
+                        alarm.advance(now)
+                        alarm.callback()
             for i, (runner, entity, node, take) in enumerate(work):
                 if self._stale:
                     self._retrigger(work[i:])
