@@ -520,6 +520,15 @@ def parse(text: str, tree_keys: tuple[str, ...] | None = None,
         raise YamlProblem("invalid YAML: a character that is not valid Unicode (a lone surrogate)",
                           Mark(before.count("\n") + 1, exc.start - (before.rfind("\n") + 1) + 1)) from None
     budget = budget or Budget()
+    from bt_ros.yaml_scan import scan  # it builds on this module's classes
+    try:  # the block-style subset tree files use, line by line; on anything else, PyYAML
+        data, duplicates = scan(text, budget)
+    except _Unusual:
+        pass
+    else:
+        if tree_keys is not None and not any(isinstance(k, str) and k in tree_keys for k in data):
+            raise NotATreeFile("", Mark(1, 1))
+        return data, duplicates
     loader = _Loader(text, budget)
     try:
         data = loader.read_plain()

@@ -1,0 +1,677 @@
+"""A line scanner for the block-style YAML that tree files are written in.
+
+Why: PyYAML's C parser turns every token into a Python event object, and those
+objects alone cost more than a whole 10,000-node load may (issue 11). Tree files use
+a small part of YAML: block mappings and lists by indentation, ``key: value``,
+``- item``, one-line flow collections (``{a: 1, b: [x, y]}``), plain and quoted
+one-line scalars, comments. :func:`scan` reads exactly that part, one regular
+expression per line, into the data :meth:`yaml_source._Loader.read_plain` builds:
+the same MarkedDict/MarkedList, scalar values, marks, duplicate-key reports and
+budget counting. On anything else (anchors, aliases, tags, block or multi-line
+scalars, ``?`` keys, merge keys, tabs, non-ASCII text, directives, a second document,
+odd indentation, any YAML error) it raises :class:`_Unusual` and :func:`parse` reads
+the text with PyYAML, which also gives every error its positioned message. When in
+doubt it falls back: a fallback costs time, a wrong value would be a bug.
+"""
+from __future__ import annotations
+
+import re
+import time
+from typing import Any
+
+from yaml.constructor import SafeConstructor
+from yaml.nodes import ScalarNode
+from yaml.resolver import Resolver
+
+from bt_ros.yaml_source import (
+    _BOOL,
+    _CLOCK_EVERY,
+    _NULL,
+    _PLAIN_TAGS,
+    _STR,
+    MAX_EXPANDED_NODES,
+    MAX_YAML_DEPTH,
+    Budget,
+    LoadTimeout,
+    Mark,
+    MarkedDict,
+    MarkedList,
+    _Loader,
+    _Unusual,
+    timeout_message,
+)
+
+
+class _Scalars(SafeConstructor, Resolver):
+    """Resolves and constructs plain scalars with the loader's own tables (YAML 1.2 bools, floats)."""
+
+    yaml_implicit_resolvers = _Loader.yaml_implicit_resolvers
+    yaml_constructors = _Loader.yaml_constructors
+
+
+_SCALARS = _Scalars()
+
+# Printable ASCII and newlines: the characters the scanner reads.
+_PRINTABLE = bytes([10, *range(32, 127)])
+# A document marker or directive at the start of a line.
+_MARKER = re.compile(r"^(?:---|\.\.\.|%)", re.M)
+_BLANK_LINES = re.compile(r"(?:[ ]*(?:#[^\n]*)?\n)*")
+
+# The texts below never contain '\n' (their classes exclude it): they match within a line.
+_SQ = r"'[^'\n]*(?:''[^'\n]*)*'"
+_DQ = r'"[^"\\\n]*(?:\\[\\"/ntr0][^"\\\n]*)*"'
+# Plain scalars, conservatively: no indicator first (a '-' only before a non-space), in
+# block context no ': ', ' :' or ' #' inside; in flow context no ',[]{}' and no ':' before
+# one of them either. Words separated by spaces; a word's ':' runs are followed by more word.
+_WORD_BLOCK = r"[^ :\n]*(?::+[^ :\n]+)*"
+_PLAIN_BLOCK = (r"(?>(?:[^ \-?:,\[\]{}#&*!|>'\"%@`\n]|-(?=[^ \n]))" + _WORD_BLOCK
+                + r"(?: +[^ #:\n]" + _WORD_BLOCK + r")*)")
+_WORD_FLOW = r"[^ :,\[\]{}\n]*(?::+[^ :,\[\]{}\n]+)*"
+_PLAIN_FLOW = (r"(?>(?:[^ \-?:,\[\]{}#&*!|>'\"%@`\n]|-(?=[^ ,\[\]{}\n]))" + _WORD_FLOW
+               + r"(?: +[^ #:,\[\]{}\n]" + _WORD_FLOW + r")*)")
+
+# Every line of the text, one match each (so findall gives one row per line): indentation,
+# a '- ' entry and any further ones, a key with its ':', a value, a comment; or, for a line
+# that is none of these, the line as the last group.
+_LINES = re.compile(
+    r"^( *)"                                                            # 1 indentation
+    r"(?:(-(?: +|$))((?:-(?: +|$))*))?"                                 # 2 '- ', 3 more of them
+    r"(?:(" + _PLAIN_BLOCK + "|" + _SQ + "|" + _DQ + r")( *:(?: +|$)))?"  # 4 a key, 5 its ':'
+    r"(?:(" + _SQ + r")|(" + _DQ + r")|([\[{].*)|(" + _PLAIN_BLOCK + r"))?"  # 6-9 a value
+    r" *(?:(?<![^ \n])#.*)?$"
+    r"|^(.+)$",                                                         # 10 anything else
+    re.M,
+)
+_FLOW_SCALAR = re.compile(r"(" + _SQ + r")|(" + _DQ + r")|(" + _PLAIN_FLOW + r")")
+_SPACES = re.compile(r" *")
+# A one-line flow collection's tokens, every character in one (the last alternative takes
+# what no other does): spaces before it, and the token.
+_FLOW_TOKENS = re.compile(r"( *)(" + _SQ + "|" + _DQ + "|" + _PLAIN_FLOW + r"|[\[\]{},]|: +|#.*|.)")
+_TAIL = re.compile(r" *(?:(?<![^ ])#.*)?$")
+_ESCAPE = re.compile(r"\\(.)")
+_ESCAPES = {"\\": "\\", '"': '"', "/": "/", "n": "\n", "t": "\t", "r": "\r", "0": "\0"}
+#: Longer flow collections and keys are left to PyYAML (its deadline checks, its key limit).
+_MAX_FLOW = 10_000
+_MAX_KEY = 1_000
+
+_new_mark, _new_dict, _new_list = tuple.__new__, dict.__new__, list.__new__
+
+
+def _unescape(body: str) -> str:
+    return _ESCAPE.sub(lambda m: _ESCAPES[m.group(1)], body) if "\\" in body else body
+
+
+def _plain(text: str, cache: dict[str, Any]) -> Any:
+    """The value of a plain scalar, as read_plain gives it (cached: values are immutable)."""
+    try:
+        return cache[text]
+    except KeyError:
+        pass
+    tag = _SCALARS.resolve(ScalarNode, text, (True, False))
+    if tag == _STR:
+        value: Any = text
+    elif tag == _NULL:
+        value = None
+    elif tag == _BOOL:
+        value = text[0] in "tT"
+    elif tag in _PLAIN_TAGS:
+        try:
+            value = _SCALARS.yaml_constructors[tag](_SCALARS, ScalarNode(tag, text))
+        except Exception:  # noqa: BLE001 - e.g. a number of more than 4300 digits: the general way says so
+            raise _Unusual from None
+    else:  # merge keys (<<), the value key (=)
+        raise _Unusual
+    cache[text] = value
+    return value
+
+
+def _new_map(mark: Mark) -> MarkedDict:
+    out = _new_dict(MarkedDict)
+    out.key_marks = {}
+    out.value_marks = {}
+    out.mark = mark
+    return out
+
+
+def _new_seq(mark: Mark) -> MarkedList:
+    out = _new_list(MarkedList)
+    out.item_marks = []
+    out.mark = mark
+    return out
+
+
+class _Flow:
+    """A flow collection, read by recursive descent; counts its nodes.
+
+    It may span lines (breaks between tokens, comments after them), each further line
+    indented more than the block collection it is in; a scalar must end on its line.
+    """
+
+    __slots__ = ("text", "lines", "index", "line", "base", "indent", "cache", "duplicates", "nodes", "chars")
+
+    def __init__(self, text: str, lines: list[str], line: str, base: int, lineno: int, indent: int,
+                 cache: dict[str, Any], duplicates: list[tuple[str, Mark]]) -> None:
+        self.text = text
+        self.lines = lines  # the text's lines, split when first needed
+        self.index = lineno - 1  # of the line being read
+        self.line = line  # that line from column ``base`` on
+        self.base = base
+        self.indent = indent  # further lines must be indented more than this
+        self.cache = cache
+        self.duplicates = duplicates
+        self.nodes = 0
+        self.chars = len(line)
+
+    def skip(self, pos: int) -> int:
+        """Past spaces, and past the line's end or a comment to the next token on a later line."""
+        line = self.line
+        pos = _SPACES.match(line, pos).end()  # type: ignore[union-attr]
+        while pos == len(line) or (line[pos] == "#" and (pos == 0 or line[pos - 1] == " ")):
+            if not self.lines:
+                self.lines.extend(self.text.split("\n"))
+            self.index += 1
+            if self.index >= len(self.lines):
+                raise _Unusual
+            self.line = line = self.lines[self.index]
+            self.base = 0
+            self.chars += len(line)
+            if self.chars > _MAX_FLOW:
+                raise _Unusual
+            pos = _SPACES.match(line).end()  # type: ignore[union-attr]
+            if pos < len(line) and line[pos] != "#" and pos <= self.indent:
+                raise _Unusual
+        return pos
+
+    def scalar(self, pos: int) -> tuple[Any, Mark, int]:
+        m = _FLOW_SCALAR.match(self.line, pos)
+        if m is None:
+            raise _Unusual
+        self.nodes += 1
+        sq, dq, plain = m.groups()
+        where = (self.index + 1, self.base + pos + 1)
+        if plain is not None:
+            return _plain(plain, self.cache), _new_mark(Mark, (*where, None)), m.end()
+        if sq is not None:
+            return sq[1:-1].replace("''", "'"), _new_mark(Mark, (*where, "'")), m.end()
+        return _unescape(dq[1:-1]), _new_mark(Mark, (*where, '"')), m.end()
+
+    def node(self, pos: int, depth: int) -> tuple[Any, Mark, int]:
+        pos = self.skip(pos)
+        opener = self.line[pos]
+        if opener == "{" or opener == "[":
+            return self.collection(pos, depth)
+        return self.scalar(pos)
+
+    def collection(self, pos: int, depth: int) -> tuple[Any, Mark, int]:
+        """The collection opening at ``pos``; ``depth`` collections are open around it."""
+        if depth >= MAX_YAML_DEPTH:
+            raise _Unusual
+        self.nodes += 1
+        mark = _new_mark(Mark, (self.index + 1, self.base + pos + 1, None))
+        is_map = self.line[pos] == "{"
+        closer = "}" if is_map else "]"
+        out: Any = _new_map(mark) if is_map else _new_seq(mark)
+        pos = self.skip(pos + 1)
+        if self.line[pos] == closer:
+            return out, mark, pos + 1
+        while True:
+            if is_map:
+                start = pos
+                key, key_mark, pos = self.scalar(pos)
+                if self.line[pos:pos + 2] != ": ":  # '{a:1}', '{a}', '{a :b}' and such: PyYAML's
+                    raise _Unusual
+                if pos - start > _MAX_KEY:
+                    raise _Unusual
+                if key in out:
+                    self.duplicates.append((f"duplicate key {key!r} (the later value would silently win)", key_mark))
+                value, value_mark, pos = self.node(pos + 2, depth + 1)
+                out[key] = value
+                out.key_marks[key] = key_mark
+                out.value_marks[key] = value_mark
+            else:
+                value, value_mark, pos = self.node(pos, depth + 1)
+                out.append(value)
+                out.item_marks.append(value_mark)
+            pos = self.skip(pos)
+            here = self.line[pos]
+            if here == closer:
+                return out, mark, pos + 1
+            if here != ",":
+                raise _Unusual
+            pos = self.skip(pos + 1)
+            if self.line[pos] in "]},":  # a trailing or doubled comma
+                raise _Unusual
+
+
+def _flow_line(flow: str, start: int, lineno: int, depth: int, cache: dict[str, Any],
+               duplicates: list[tuple[str, Mark]]) -> tuple[Any, Mark, int] | None:
+    """The flow collection ``flow`` (the rest of a line from column ``start`` on) and its node
+    count; None when it goes on past the line (:class:`_Flow` reads that)."""
+    open_: list[list[Any]] = []  # [collection, is mapping, expecting, key, key mark]
+    nodes = 0
+    pos = 0
+    top: Any = None
+    result: Any = None
+    key: Any = None
+    key_mark: Any = None
+    for spaces, token in _FLOW_TOKENS.findall(flow):
+        here = pos + len(spaces)
+        pos = here + len(token)
+        first = token[0]
+        if result is not None:  # after the collection: only a comment
+            if first == "#" and spaces:
+                break
+            raise _Unusual
+        if top is None and first not in "{[":  # pragma: no cover - the line's value starts with one
+            raise _Unusual
+        if first == "{" or first == "[":
+            if top is not None and top[2] != 0 and top[2] != 2:
+                raise _Unusual  # a collection as a key, or where a ',' belongs
+            if depth + len(open_) >= MAX_YAML_DEPTH:
+                raise _Unusual
+            nodes += 1
+            mark = _new_mark(Mark, (lineno, start + here + 1, None))
+            is_map = first == "{"
+            collection = _new_map(mark) if is_map else _new_seq(mark)
+            if top is not None:
+                open_[-1] = top
+            top = [collection, is_map, 0 if is_map else 2, None, None, mark, True]
+            open_.append(top)
+            continue
+        if first == "}" or first == "]":
+            if top[1] != (first == "}") or top[2] == 1 or (top[2] != 3 and not top[6]):
+                raise _Unusual  # the other bracket, '{a}', '{a: }', a trailing ','
+            open_.pop()
+            value, mark = top[0], top[5]
+            if not open_:
+                result = (value, mark)
+                continue
+            top = open_[-1]
+        elif first == ",":
+            if top[2] != 3:
+                raise _Unusual
+            top[2] = 0 if top[1] else 2
+            top[6] = False
+            continue
+        elif first == ":":
+            if len(token) == 1 or top[2] != 1 or token.endswith(" ") is False:
+                raise _Unusual
+            if here - key_mark[1] + start + 1 > _MAX_KEY:
+                raise _Unusual
+            top[2] = 2
+            continue
+        elif first == "#":
+            if not spaces:
+                raise _Unusual
+            return None  # a comment: the collection goes on on the next line
+        else:  # a scalar
+            if first == "'":
+                if len(token) < 2:
+                    raise _Unusual
+                value = token[1:-1].replace("''", "'")
+                style: str | None = "'"
+            elif first == '"':
+                if len(token) < 2:
+                    raise _Unusual
+                value = _unescape(token[1:-1])
+                style = '"'
+            elif first in "?&*!|>%@`:" or token == "-":
+                raise _Unusual
+            else:
+                try:
+                    value = cache[token]
+                except KeyError:
+                    value = _plain(token, cache)
+                style = None
+            nodes += 1
+            mark = _new_mark(Mark, (lineno, start + here + 1, style))
+            if top[2] == 0:  # a key
+                if value in top[0]:
+                    duplicates.append((f"duplicate key {value!r} (the later value would silently win)", mark))
+                top[3] = value
+                top[4] = mark
+                key_mark = mark
+                top[2] = 1
+                top[6] = False
+                continue
+            if top[2] != 2:
+                raise _Unusual
+        # a value (a scalar, or a collection just closed) for the open collection
+        collection = top[0]
+        if top[1]:
+            key = top[3]
+            collection[key] = value
+            collection.key_marks[key] = top[4]
+            collection.value_marks[key] = mark
+        else:
+            collection.append(value)
+            collection.item_marks.append(mark)
+        top[2] = 3
+    if result is None:
+        return None  # the line ends inside the collection
+    return result[0], result[1], nodes
+
+
+def _start_line(text: str) -> int:
+    """The index of the first line to read: after a leading '---' line, the only marker allowed."""
+    if not (text.startswith(("---", "...", "%")) or "\n---" in text or "\n..." in text or "\n%" in text):
+        return 0
+    marker = _MARKER.search(text)
+    assert marker is not None
+    start = marker.start()
+    end = start + 4
+    if (text[start:end] != "---\n" or _BLANK_LINES.fullmatch(text, 0, start) is None
+            or _MARKER.search(text, end) is not None):
+        raise _Unusual
+    return text.count("\n", 0, start) + 1
+
+
+
+def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]:
+    """The data of a tree file in the subset above and its duplicate-key problems.
+
+    Raises :class:`_Unusual` for anything outside the subset (nothing is spent from
+    ``budget`` then) and :class:`LoadTimeout` when the budget's deadline passes.
+    """
+    if not text.isascii() or text.encode("ascii").translate(None, _PRINTABLE):
+        raise _Unusual  # tabs, CR, control characters, non-ASCII
+    rows = _LINES.findall(text)
+    if len(rows) != text.count("\n") + 1:  # pragma: no cover - every line is one row
+        raise _Unusual
+    lineno = _start_line(text)
+    duplicates: list[tuple[str, Mark]] = []
+    cache: dict[str, Any] = {}  # plain scalar text -> its value
+    flows: dict[str, Any] = {}  # one-line flow text -> (nodes, nesting, template) once seen twice
+    lines: list[str] = []  # split when a flow collection continues on the next line
+    nodes = budget.nodes
+    floor = max(0, nodes - MAX_EXPANDED_NODES)
+    clock = nodes - _CLOCK_EVERY
+    deadline = budget.deadline
+    # each open block collection: [column, container, is mapping, slot open, key, key mark,
+    # column and line of the empty value's mark]; at the bottom the document itself
+    document: list[Any] = [-1, None, None, True, None, None, 0, 0]
+    stack: list[list[Any]] = [document]
+    new_mark, new_dict, new_list = _new_mark, _new_dict, _new_list
+    numbered = iter(rows)
+    for _ in range(lineno):
+        next(numbered)
+    for indent, dash, dashes, key, colon, sq, dq, flow, plain, other in numbered:
+        lineno += 1
+        if nodes <= clock:
+            clock = nodes - _CLOCK_EVERY
+            if nodes < floor:
+                raise _Unusual  # the general way refuses it, positioned
+            if deadline is not None and time.monotonic() > deadline:
+                raise LoadTimeout(timeout_message(budget.timeout_s), new_mark(Mark, (lineno, 1, None)))
+        column = len(indent)
+        if dash:
+            if dashes:  # '- - x': each '-' but the last opens an item that holds a list
+                full = dash + dashes
+                columns = [column + i for i, ch in enumerate(full) if ch == "-"]
+                for col in columns[:-1]:
+                    nodes = _item(stack, col, lineno, nodes)
+                dash = full[columns[-1] - column:]
+                column = columns[-1]
+            # the next item of the list at this column, or a new list
+            top = stack[-1]
+            while top[0] > column:
+                stack.pop()
+                if top[3]:
+                    nodes = _close_slot(top, nodes)
+                top = stack[-1]
+            if top[0] == column and top[2] is False:
+                if top[3]:
+                    nodes = _close_slot(top, nodes)
+            else:
+                top = _open(stack, top, column, False, lineno)
+                nodes -= 1
+            top[6] = column + 2  # where an empty item is marked
+            top[7] = lineno
+            column += len(dash)
+            if key:  # '- key: ...': the item is a mapping at the key's column
+                if len(stack) > MAX_YAML_DEPTH:
+                    raise _Unusual
+                nodes -= 1
+                mark = new_mark(Mark, (lineno, column + 1, None))
+                container = new_dict(MarkedDict)
+                container.key_marks = {}
+                container.value_marks = {}
+                container.mark = mark
+                items = top[1]
+                items.append(container)
+                items.item_marks.append(mark)
+                top = [column, container, True, False, None, None, 0, 0]
+                stack.append(top)
+            else:
+                top[3] = True
+                start = column
+        elif key:
+            top = stack[-1]
+            while top[0] > column:
+                stack.pop()
+                if top[3]:
+                    nodes = _close_slot(top, nodes)
+                top = stack[-1]
+            if top[0] == column and top[2] is False:  # a list at a key's column ends there
+                stack.pop()
+                if top[3]:
+                    nodes = _close_slot(top, nodes)
+                top = stack[-1]
+            if top[0] == column and top[2]:
+                if top[3]:
+                    nodes = _close_slot(top, nodes)
+            else:
+                top = _open(stack, top, column, True, lineno)
+                nodes -= 1
+        elif other or sq or dq or flow or plain:
+            raise _Unusual  # not YAML we read, or a value alone on its line (a continuation)
+        else:
+            continue  # blank or comment
+        if key:
+            nodes -= 1
+            first = key[0]
+            if first == "'":
+                key_value: Any = key[1:-1].replace("''", "'")
+                key_mark = new_mark(Mark, (lineno, column + 1, "'"))
+            elif first == '"':
+                key_value = _unescape(key[1:-1])
+                key_mark = new_mark(Mark, (lineno, column + 1, '"'))
+            else:
+                try:
+                    key_value = cache[key]
+                except KeyError:
+                    key_value = _plain(key, cache)
+                key_mark = new_mark(Mark, (lineno, column + 1, None))
+            container = top[1]
+            if key_value in container:
+                duplicates.append((f"duplicate key {key_value!r} (the later value would silently win)", key_mark))
+            start = len(key) + len(colon)
+            if start > _MAX_KEY:
+                raise _Unusual  # libyaml's limit for a key: the general way says so
+            start += column
+            if not (plain or flow or sq or dq):
+                top[3] = True
+                top[4] = key_value
+                top[5] = key_mark
+                top[6] = column + len(key) + colon.index(":") + 2
+                top[7] = lineno
+                continue
+        # the value on this line, for the key or the '- ' before it
+        if plain:
+            nodes -= 1
+            try:
+                value: Any = cache[plain]
+            except KeyError:
+                value = _plain(plain, cache)
+            mark = new_mark(Mark, (lineno, start + 1, None))
+        elif flow:
+            if flow == "{}":
+                nodes -= 1
+                mark = new_mark(Mark, (lineno, start + 1, None))
+                value = new_dict(MarkedDict)
+                value.key_marks = {}
+                value.value_marks = {}
+                value.mark = mark
+            elif flow == "[]":
+                nodes -= 1
+                mark = new_mark(Mark, (lineno, start + 1, None))
+                value = new_list(MarkedList)
+                value.item_marks = []
+                value.mark = mark
+            else:
+                known = flows.get(flow)
+                if known and known[1] < MAX_YAML_DEPTH - len(stack):
+                    value, mark = _build(known[2], lineno, start)
+                    nodes -= known[0]
+                else:
+                    reported = len(duplicates)
+                    one_line = _flow_line(flow, start, lineno, len(stack) - 1, cache, duplicates)
+                    if one_line is not None:
+                        value, mark, used = one_line
+                        nodes -= used
+                        if len(duplicates) == reported:  # seen twice: kept as a template
+                            flows[flow] = (used, *_template(value, mark, start)) if flow in flows else None
+                    else:
+                        del duplicates[reported:]
+                        reader = _Flow(text, lines, flow, start, lineno, top[0], cache, duplicates)
+                        value, mark, end = reader.collection(0, len(stack) - 1)
+                        if _TAIL.match(reader.line, end) is None:
+                            raise _Unusual
+                        nodes -= reader.nodes
+                        for _ in range(reader.index + 1 - lineno):  # the lines it continued on
+                            next(numbered)
+                        lineno = reader.index + 1
+        elif sq:
+            nodes -= 1
+            value = sq[1:-1].replace("''", "'")
+            mark = new_mark(Mark, (lineno, start + 1, "'"))
+        elif dq:
+            nodes -= 1
+            value = _unescape(dq[1:-1])
+            mark = new_mark(Mark, (lineno, start + 1, '"'))
+        else:
+            continue  # '- ' alone: the item comes on the next lines, or is empty
+        container = top[1]
+        if key:
+            container[key_value] = value
+            container.key_marks[key_value] = key_mark
+            container.value_marks[key_value] = mark
+        else:
+            container.append(value)
+            container.item_marks.append(mark)
+            top[3] = False
+    while len(stack) > 1:
+        top = stack.pop()
+        if top[3]:
+            nodes = _close_slot(top, nodes)
+    root = document[1]
+    if type(root) is not MarkedDict or nodes < floor:
+        raise _Unusual
+    budget.nodes = nodes
+    return root, duplicates
+
+
+def _template(value: Any, mark: Mark, start: int) -> tuple[int, Any]:
+    """The nesting and the shape of a one-line flow collection read at column ``start``, to rebuild it.
+
+    Every scalar is immutable, so a rebuilt collection may share them; columns are relative.
+    """
+    if type(value) is MarkedDict:
+        entries = [(k, value.key_marks[k][1] - start, value.key_marks[k][2], _template(v, value.value_marks[k], start))
+                   for k, v in value.items()]
+        return 1 + max((e[3][0] for e in entries), default=0), (True, mark[1] - start, entries)
+    if type(value) is MarkedList:
+        items = [_template(v, value.item_marks[i], start) for i, v in enumerate(value)]
+        return 1 + max((e[0] for e in items), default=0), (False, mark[1] - start, items)
+    return 0, (None, mark[1] - start, mark[2], value)
+
+
+def _build(shape: Any, lineno: int, start: int) -> tuple[Any, Mark]:
+    """A new copy of a flow collection from its template, on line ``lineno`` at column ``start``."""
+    kind = shape[0]
+    mark = _new_mark(Mark, (lineno, start + shape[1], None))
+    out: Any
+    if kind:
+        out = _new_dict(MarkedDict)
+        out.mark = mark
+        out.key_marks = key_marks = {}
+        out.value_marks = value_marks = {}
+        for key, column, style, (_, child) in shape[2]:
+            if child[0] is None:
+                out[key] = child[3]
+                value_marks[key] = _new_mark(Mark, (lineno, start + child[1], child[2]))
+            else:
+                out[key], value_marks[key] = _build(child, lineno, start)
+            key_marks[key] = _new_mark(Mark, (lineno, start + column, style))
+    else:
+        out = _new_list(MarkedList)
+        out.mark = mark
+        out.item_marks = item_marks = []
+        for _, child in shape[2]:
+            if child[0] is None:
+                out.append(child[3])
+                item_marks.append(_new_mark(Mark, (lineno, start + child[1], child[2])))
+            else:
+                value, child_mark = _build(child, lineno, start)
+                out.append(value)
+                item_marks.append(child_mark)
+    return out, mark
+
+
+def _item(stack: list[list[Any]], column: int, lineno: int, nodes: int) -> int:
+    """A '- ' entry at ``column`` followed by another on its line: a new list item holding a list."""
+    top = stack[-1]
+    while top[0] > column:
+        stack.pop()
+        if top[3]:
+            nodes = _close_slot(top, nodes)
+        top = stack[-1]
+    if top[0] == column and top[2] is False:
+        if top[3]:
+            nodes = _close_slot(top, nodes)
+    else:
+        top = _open(stack, top, column, False, lineno)
+        nodes -= 1
+    top[3] = True
+    top[6] = column + 2
+    top[7] = lineno
+    return nodes
+
+
+def _open(stack: list[list[Any]], top: list[Any], column: int, is_map: bool, lineno: int) -> list[Any]:
+    """A new block collection at ``column``: the value of the top's open slot, or the document."""
+    if not top[3] or len(stack) > MAX_YAML_DEPTH:
+        raise _Unusual  # more indented than the line before with nothing to nest into; too deep
+    mark = _new_mark(Mark, (lineno, column + 1, None))
+    container = _new_map(mark) if is_map else _new_seq(mark)
+    if top[2] is None:  # the document
+        if not is_map:
+            raise _Unusual  # a list: the general way says what a tree file cannot be
+        top[1] = container
+        top[3] = False
+    else:
+        _fill(top, container, mark)
+    frame = [column, container, is_map, False, None, None, 0, 0]
+    stack.append(frame)
+    return frame
+
+
+def _fill(frame: list[Any], value: Any, mark: Mark) -> None:
+    frame[3] = False
+    container = frame[1]
+    if frame[2]:
+        key = frame[4]
+        container[key] = value
+        container.key_marks[key] = frame[5]
+        container.value_marks[key] = mark
+    else:
+        container.append(value)
+        container.item_marks.append(mark)
+
+
+def _close_slot(frame: list[Any], nodes: int) -> int:
+    """Fills an open slot with the empty value (null), marked where libyaml marks it: after the ':' or '-'."""
+    if frame[2] is None:
+        raise _Unusual  # an empty document
+    _fill(frame, None, _new_mark(Mark, (frame[7], frame[6], None)))
+    return nodes - 1
