@@ -128,8 +128,10 @@ class LeanExecutor(Executor):
         #: Per kind, the work for a ready handle pointer (see _Work).
         self._by_pointer: dict[str, dict[int, _Work]] = {}
         self._kinds: tuple[str, ...] = ()
-        #: Times the wait set was rebuilt (a test and the benchmark look at it).
+        #: Times the wait set was rebuilt, and waits that held the services (with a
+        #: service_period; tests and the benchmark look at them).
         self.rebuilds = 0
+        self.service_waits = 0
         #: Periodic calls without an rcl timer (copied on change: callbacks may add or cancel).
         self._alarms: tuple[Alarm, ...] = ()
 
@@ -268,6 +270,7 @@ class LeanExecutor(Executor):
         if self._service_period_ns:
             if timeout_ns < 0 or now + timeout_ns >= self._next_service_ns:
                 self._next_service_ns = now + self._service_period_ns
+                self.service_waits += 1
             else:
                 adds, kinds = self._adds_quick, self._kinds_quick
         ws.clear_entities()
