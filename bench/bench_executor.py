@@ -29,9 +29,14 @@ What it measures
        subscription hop, a tick and the goal request). In (b) it is phase-locked to
        the tick (the True follows a cancel sent at a tick), so it reads ~100 ms.
 
-       Server designs (--server): ``single`` (default) spins a
+       Server designs (--server, a comma list runs each in turn): ``fast`` (default)
+       spins bt_ros's LeanExecutor and skips rclpy's eager debug formatting of the
+       cancel request (see quiet_cancel_server: the stamps are the same, the driver
+       spends ~0.45 instead of ~0.9 ms of Python between its wake-up and the
+       cancel_callback); ``single`` (the default until 2026-12-15) spins a
        SingleThreadedExecutor and holds an accepted goal without blocking (it is
-       executed, and ends CANCELED, once cancelled); ``multi`` spins a
+       executed, and ends CANCELED, once cancelled); ``lean`` is ``single`` on
+       LeanExecutor; ``multi`` spins a
        MultiThreadedExecutor with a ReentrantCallbackGroup and an execute callback
        that waits in a pool thread for the cancel. ``multi`` adds 1-5 ms (p90) and
        tails of 10-400 ms of its own to the cancel dispatch on this VM (measured
@@ -140,15 +145,18 @@ def load_ros() -> None:
     """Import rclpy and the message types into module globals (after setup_env)."""
     global rclpy, ActionServer, CancelResponse, GoalResponse, MultiThreadedExecutor
     global SingleThreadedExecutor, ReentrantCallbackGroup, SignalHandlerOptions
-    global Bool, Empty, DiagnosticArray, Fibonacci
+    global Bool, Empty, DiagnosticArray, Fibonacci, GoalEvent, RCLError, await_or_execute
     import rclpy  # noqa: F811
     from diagnostic_msgs.msg import DiagnosticArray  # noqa: F811
     from rclpy.action import ActionServer, CancelResponse, GoalResponse  # noqa: F811
+    from rclpy.action.server import GoalEvent  # noqa: F811
     from rclpy.callback_groups import ReentrantCallbackGroup  # noqa: F811
-    from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor  # noqa: F811
+    from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor, await_or_execute  # noqa: F811
+    from rclpy.impl.implementation_singleton import rclpy_implementation
     from rclpy.signals import SignalHandlerOptions  # noqa: F811
     from std_msgs.msg import Bool, Empty  # noqa: F811
     from test_msgs.action import Fibonacci  # noqa: F811
+    RCLError = rclpy_implementation.RCLError
 
 
 # --------------------------------------------------------------------------------------
@@ -342,18 +350,55 @@ REACTION_CONFIGS = [
 ]
 
 
-SERVER_MODES = ("single", "lean", "multi")
+SERVER_MODES = ("single", "lean", "fast", "multi")
+
+
+def quiet_cancel_server(*args: Any, **kwargs: Any) -> Any:
+    """An rclpy ActionServer whose cancel path skips one cost of rclpy's own: Jazzy's
+    ``_execute_cancel_request`` formats the whole request for a debug log line before
+    it looks at the level (``'...'.format(cancel_request)``: the repr of the goal id's
+    numpy array, 0.2-0.9 ms of the driver's CPU per cancel on the dev VM). The rest is
+    what rclpy does: process the request, ask ``cancel_callback``, mark the goal
+    CANCELING, send the response. A C++ server (Nav2's) pays none of this."""
+
+    class QuietCancelServer(ActionServer):  # type: ignore[misc, valid-type]
+        async def _execute_cancel_request(self, request_header_and_message: Any) -> None:
+            header, request = request_header_and_message
+            with self._lock:
+                response = self._handle.process_cancel_request(
+                    request, self._action_type.Impl.CancelGoalService.Response)
+            kept = []
+            for info in response.goals_canceling:
+                goal_handle = self._goal_handles.get(bytes(info.goal_id.uuid))
+                if goal_handle is None:
+                    continue
+                verdict = await await_or_execute(self._cancel_callback, goal_handle)
+                if verdict != CancelResponse.ACCEPT:
+                    continue
+                try:
+                    goal_handle._update_state(GoalEvent.CANCEL_GOAL)
+                except RCLError:  # it finished in the meantime: not canceling
+                    continue
+                kept.append(info)
+            response.goals_canceling = kept
+            try:
+                self._handle.send_cancel_response(header, response)
+            except RCLError:
+                pass  # the client went away
+
+    return QuietCancelServer(*args, **kwargs)
 
 
 class ReactionDriver:
     """estop_ok publisher, the 'work' Fibonacci action server and a /diagnostics probe.
 
-    Two designs of the action server, chosen with --server:
-      * ``single`` (default): a SingleThreadedExecutor. An accepted goal is held
+    Designs of the action server, chosen with --server:
+      * ``single``: a SingleThreadedExecutor. An accepted goal is held
         (``handle_accepted_callback`` does not execute it yet); the cancel callback
         stamps the time and triggers a guard condition, whose callback then executes
         the goal, which ends CANCELED at once. Nothing ever blocks the one thread.
       * ``lean``: the same on bt_ros's LeanExecutor (less dispatch time in the driver).
+      * ``fast`` (default): ``lean`` with :func:`quiet_cancel_server`'s cancel path.
       * ``multi``: a MultiThreadedExecutor (4 threads) with a ReentrantCallbackGroup;
         the goal executes at once and its execute callback waits (in a pool thread)
         until cancel is requested.
@@ -381,7 +426,7 @@ class ReactionDriver:
         self.stopping = False
         self.diag: dict[str, str] | None = None
         extra = {} if mode == "multi" else {"handle_accepted_callback": self._accepted}
-        self.server = ActionServer(
+        self.server = (quiet_cancel_server if mode == "fast" else ActionServer)(
             self.node, Fibonacci, "work",
             execute_callback=self._execute if mode == "multi" else self._execute_held,
             goal_callback=lambda _goal: GoalResponse.ACCEPT,
@@ -390,8 +435,20 @@ class ReactionDriver:
             **extra,
         )
         self.finisher = self.node.create_guard_condition(self._finish_held, callback_group=group)
+        #: monotonic_ns when the driver's executor found a cancel request ready (its wait
+        #: returned with it): splits the cancel hop into DDS + wake-up and the dispatch.
+        self.cancel_ready_ns: list[int] = []
+        is_ready = self.server.is_ready
+
+        def stamped_is_ready(wait_set: Any) -> bool:
+            ready = is_ready(wait_set)
+            if self.server._is_cancel_request_ready:
+                self.cancel_ready_ns.append(time.monotonic_ns())
+            return ready
+
+        self.server.is_ready = stamped_is_ready  # type: ignore[method-assign]
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10, callback_group=group)
-        if mode == "lean":
+        if mode in ("lean", "fast"):
             from bt_ros.ros.spin import LeanExecutor
 
             executor = LeanExecutor()
@@ -475,7 +532,7 @@ class ReactionDriver:
             self.cancel_seen.add(gid)
         if event is not None:
             event.set()
-        if self.mode == "single":
+        if self.mode != "multi":  # single, lean, fast: the held goal ends now
             self.finisher.trigger()
         return CancelResponse.ACCEPT
 
@@ -513,7 +570,7 @@ class ReactionDriver:
             events = list(self.goal_events.values())
         for event in events:
             event.set()
-        if self.mode == "single":
+        if self.mode != "multi":  # single, lean, fast: the held goal ends now
             self.finisher.trigger()
             time.sleep(0.05)
         self.spinner.close()
@@ -522,6 +579,108 @@ class ReactionDriver:
         except Exception:  # noqa: BLE001
             pass
         self.node.destroy_node()
+
+
+# --------------------------------------------------------------------------------------
+# 1b. The publish leaf's own cost, in a process of its own per checkout (--only publish)
+# --------------------------------------------------------------------------------------
+PUBLISH_TREE = """\
+blackboard: {who: world, other: 0}
+root:
+  sequence:
+    name: main
+    children:
+      - action: {name: empty, topic: b_empty, type: std_msgs/msg/Empty}
+      - action: {name: pose, topic: b_pose, type: geometry_msgs/msg/PoseStamped,
+                 msg: {header: {frame_id: map}, pose: {position: {x: 1.5, y: -2.0}, orientation: {w: 1.0}}}}
+      - action: {name: say, topic: b_say, type: std_msgs/msg/String, msg: {data: "hello ${who}"}}
+"""
+#: (row, leaf, what is written to the blackboard before each publish).
+PUBLISH_CASES = [
+    ("Empty, constant", "main/empty", None),
+    ("PoseStamped, constant fields", "main/pose", None),
+    ("String `hello ${who}`, blackboard unchanged", "main/say", None),
+    ("String `hello ${who}`, another key written before each", "main/say", "other"),
+    ("String `hello ${who}`, `who` changed before each", "main/say", "who"),
+]
+PUBLISH_CODE = r"""
+import json, sys, time
+sys.path.insert(0, sys.argv[1])
+import rclpy
+from rclpy.context import Context
+from rclpy.parameter import Parameter
+from bt_ros.ros.executor import BtExecutor
+from bt_ros.ros.spin import LeanExecutor
+context = Context()
+rclpy.init(context=context)
+node = BtExecutor(context=context, namespace=sys.argv[3], parameter_overrides=[
+    Parameter("tree_file", value=sys.argv[2]), Parameter("autostart", value=False)])
+executor = LeanExecutor(context=context)
+executor.add_node(node)
+deadline = time.monotonic() + 20
+while node.tree is None and time.monotonic() < deadline:
+    executor.spin_once(timeout_sec=0.05)
+tree = node.tree
+bb = tree.blackboard
+out = {}
+for label, path, key in json.loads(sys.argv[4]):
+    leaf = tree.by_path[path]
+    values = ["world", "mars"] if key == "who" else list(range(2))
+    n = int(sys.argv[5])
+    for i in range(200):
+        if key: bb.set(key, values[i % 2])
+        leaf.on_start()
+    write = 0.0
+    if key:  # the write alone, to subtract
+        t = time.thread_time()
+        for i in range(n): bb.set(key, values[i % 2])
+        write = time.thread_time() - t
+    t = time.thread_time()
+    if key:
+        for i in range(n):
+            bb.set(key, values[i % 2])
+            leaf.on_start()
+    else:
+        for i in range(n):
+            leaf.on_start()
+    out[label] = (time.thread_time() - t - write) / n * 1e6
+executor.shutdown()
+node.destroy_node()
+rclpy.shutdown(context=context)
+print(json.dumps(out))
+"""
+
+
+def run_publish_leaf(checkouts: list[str], rounds: int, calls: int, tmp: str) -> list[dict[str, Any]]:
+    """µs of the executor thread's CPU per publish-leaf activation (``on_start``: build or
+    reuse the message, rclpy publish; no subscriber), for each checkout in turn, interleaved
+    over ``rounds``; the blackboard write of a row is timed apart and subtracted."""
+    tree_path = os.path.join(tmp, "publish.yaml")
+    Path(tree_path).write_text(PUBLISH_TREE, encoding="utf-8")
+    cases = json.dumps(PUBLISH_CASES)
+    samples: dict[str, dict[str, list[float]]] = {c: {} for c in checkouts}
+    for _round in range(rounds):
+        for checkout in checkouts:
+            done = subprocess.run([sys.executable, "-c", PUBLISH_CODE, checkout, tree_path, NAMESPACE + "/publish",
+                                   cases, str(calls)], capture_output=True, text=True, timeout=120,
+                                  env=os.environ.copy())
+            if done.returncode != 0:
+                raise BenchError(f"publish leaf in {checkout} exited with {done.returncode}:\n{done.stderr[-2000:]}")
+            for label, us in json.loads(done.stdout.strip().splitlines()[-1]).items():
+                samples[checkout].setdefault(label, []).append(us)
+    return [{"kind": "publish_leaf", "checkout": c, "row": label, "us": statistics.median(xs), "samples_us": xs}
+            for c in checkouts for label, xs in samples[c].items()]
+
+
+def publish_table(rows: list[dict[str, Any]], checkouts: list[str]) -> list[str]:
+    head = " | ".join(f"`{c}` µs" for c in checkouts)
+    out = [f"| publish leaf | {head} |" + (" after / before |" if len(checkouts) == 2 else ""),
+           "|---|" + "---|" * (len(checkouts) + (len(checkouts) == 2))]
+    for label, _path, _key in PUBLISH_CASES:
+        us = [next(r["us"] for r in rows if r["checkout"] == c and r["row"] == label) for c in checkouts]
+        ratio = f" {us[0] / us[1]:.2f}× |" if len(us) == 2 else ""
+        out.append(f"| {label} | " + " | ".join(f"{u:.1f}" for u in us) + " |" + ratio)
+    return out
 
 
 def run_reaction(cfg: ReactionConfig, reps: int, warmup_reps: int, tmp: str, server: str = "single",
@@ -575,7 +734,8 @@ def run_reaction(cfg: ReactionConfig, reps: int, warmup_reps: int, tmp: str, ser
         "stamps_ns": stamps, "rearm_ms": rearm, "rearm_p50_ms": pct(rearm, 50), "rearm_p99_ms": pct(rearm, 99),
         "executor_ticks": int(diag.get("ticks", "0")), "executor_early_ticks": int(diag.get("early_ticks", "0")),
         "executor_tick_ms_worst": float(diag.get("tick_ms_worst", "nan")),
-        "server": server, "stray_cancels": driver.stray_cancels, "goals": driver.goals, "rss_mib": rss_kib / 1024.0,
+        "server": server, "executable": executor_command(), "driver_ready_ns": driver.cancel_ready_ns,
+        "stray_cancels": driver.stray_cancels, "goals": driver.goals, "rss_mib": rss_kib / 1024.0,
         "wall_s": elapsed,
     }
     log(f"  p50 {res['p50_ms']:.2f} / p90 {res['p90_ms']:.2f} / p99 {res['p99_ms']:.2f} / max "
@@ -983,8 +1143,11 @@ def report(meta: dict[str, Any], reactions: list[dict], cpus: list[dict], args: 
         out.append("| config | executor | p50 | p90 | p99 | max | mean | lost | re-arm p50 / p99 | executor ticks (early) | "
                    "target | result |")
         out.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
+        several = len({r.get("executable") for r in reactions}) > 1
         for r in reactions:
-            if r["executor_type"] != EXECUTOR_TYPES[0]:
+            who = f"{r['executor_type']}, --server {r['server']}" + (f", {r['executable']}" if several else "")
+            if r["executor_type"] != EXECUTOR_TYPES[0] or r is not next(
+                    x for x in reactions if x["config"] == r["config"] and x["executor_type"] == r["executor_type"]):
                 target, result = "–", "–"
             elif r["config"] == "a":
                 target = f"p99 < {TARGET_REACTION_P99_MS:g} ms"
@@ -999,7 +1162,7 @@ def report(meta: dict[str, Any], reactions: list[dict], cpus: list[dict], args: 
                 result = "as expected" if ok else "differs"
             else:
                 target, result = "–", "–"
-            out.append(f"| {r['label']} | {r['executor_type']} | {_f(r['p50_ms'])} | {_f(r['p90_ms'])} | {_f(r['p99_ms'])} | "
+            out.append(f"| {r['label']} | {who} | {_f(r['p50_ms'])} | {_f(r['p90_ms'])} | {_f(r['p99_ms'])} | "
                        f"{_f(r['max_ms'])} | {_f(r['mean_ms'])} | {r['lost']} | {_f(r['rearm_p50_ms'])} / "
                        f"{_f(r['rearm_p99_ms'])} | {r['executor_ticks']} ({r['executor_early_ticks']}) | "
                        f"{target} | {result} |")
@@ -1075,16 +1238,20 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--cpu-seconds", type=float, help="CPU window per tree (default 20, --quick 5)")
     ap.add_argument("--warmup", type=float, default=3.0, help="seconds of ticking before the CPU window (3)")
     ap.add_argument("--nodes", type=int, default=1000, help="size of the generated CPU tree (1000)")
-    ap.add_argument("--server", choices=SERVER_MODES, default="single",
-                    help="design of the driver's action server (see ReactionDriver; default single)")
-    ap.add_argument("--only", choices=("reaction", "cpu", "fleet", "calls"),
+    ap.add_argument("--server", default="fast", metavar="MODE[,MODE...]",
+                    help="design of the driver's action server: single, lean, fast, multi (see ReactionDriver; "
+                    "default fast); a comma list runs every reaction row with each in turn")
+    ap.add_argument("--only", choices=("reaction", "cpu", "fleet", "calls", "publish"),
                     help="run one part only; 'fleet' (many robots) and 'calls' (Python calls and rcl waits "
                     "per tick, in this process) run only when asked for")
     ap.add_argument("--configs", default="abc", help="reaction configurations to run (default abc)")
+    ap.add_argument("--before", metavar="CHECKOUT", help="--only publish: also measure this checkout "
+                    "(e.g. a `git worktree add` of an older commit), interleaved with this one")
     ap.add_argument("--robots", type=int, default=10, help="--only fleet: executors at once (10)")
     ap.add_argument("--fleet-rate", type=float, default=10.0, help="--only fleet: tick rate of each (10 Hz)")
-    ap.add_argument("--executor", metavar="PATH", help="executable to run instead of the venv's bt_executor "
-                    "(e.g. an instrumented wrapper; it gets the same --ros-args)")
+    ap.add_argument("--executor", metavar="PATH[,PATH...]", help="executable to run instead of the venv's "
+                    "bt_executor (e.g. an instrumented wrapper; it gets the same --ros-args); a comma list runs "
+                    "every reaction row with each in turn (e.g. an old checkout's), the other parts with the first")
     ap.add_argument("--keep-logs", action="store_true", help="keep the executor logs and tree files")
     ap.add_argument("--executor-type", default="lean", metavar="TYPE[,TYPE...]",
                     help="bt_executor's `executor` parameter (lean, single, events); a comma list runs every "
@@ -1095,6 +1262,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     if not kinds or any(k not in ("lean", "single", "events") for k in kinds):
         ap.error("--executor-type takes lean, single or events (comma-separated)")
     EXECUTOR_TYPES[:] = kinds
+    args.servers = [m.strip() for m in args.server.split(",") if m.strip()]
+    if not args.servers or any(m not in SERVER_MODES for m in args.servers):
+        ap.error(f"--server takes {', '.join(SERVER_MODES)} (comma-separated)")
     if args.domain is not None and not 0 <= args.domain <= 101:
         ap.error("--domain must be 0..101")
     if args.reps is None:
@@ -1108,6 +1278,23 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return args
 
 
+def main_publish(args: argparse.Namespace) -> int:
+    checkouts = [str(ROOT)] + ([str(Path(args.before).resolve())] if args.before else [])
+    tmp = tempfile.mkdtemp(prefix="bt_ros_bench_publish_")
+    try:
+        rows = run_publish_leaf(checkouts, max(args.rounds, 3), 5000, tmp)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    print(f"Python {platform.python_version()} | CPU: {cpu_model()} | {max(args.rounds, 3)} interleaved rounds × "
+          "5000 activations, medians; thread CPU time per activation, blackboard write subtracted\n")
+    print("\n".join(publish_table(rows, checkouts)))
+    if args.json:
+        with open(args.json, "a", encoding="utf-8") as f:
+            for record in rows:
+                f.write(json.dumps(record) + "\n")
+    return 0
+
+
 def _on_sigterm(signum: int, _frame: Any) -> None:
     raise SystemExit(128 + signum)
 
@@ -1115,8 +1302,11 @@ def _on_sigterm(signum: int, _frame: Any) -> None:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     env_notes = setup_env(args.domain)
-    if args.executor:
-        EXECUTOR_OVERRIDE.append(args.executor)
+    if args.only == "publish":  # its own processes, one per checkout; no ROS in this one
+        return main_publish(args)
+    executables: list[str | None] = [e.strip() for e in (args.executor or "").split(",") if e.strip()] or [None]
+    if executables[0]:
+        EXECUTOR_OVERRIDE.append(executables[0])
     load_ros()
     signal.signal(signal.SIGTERM, _on_sigterm)
     meta = machine_info(env_notes)
@@ -1140,12 +1330,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.only in (None, "reaction"):
             for cfg in [c for c in REACTION_CONFIGS if c.key in args.configs]:
-                for kind in EXECUTOR_TYPES:  # interleaved: each configuration runs on every type in turn
+                # interleaved: each configuration runs on every type, server and executable in turn
+                for kind, server, exe in [(k, m, e) for k in EXECUTOR_TYPES for m in args.servers for e in executables]:
+                    EXECUTOR_OVERRIDE[:] = [exe] if exe else []
                     try:
-                        reactions.append(run_reaction(cfg, args.reps, 3, tmp, args.server, kind))
+                        reactions.append(run_reaction(cfg, args.reps, 3, tmp, server, kind))
                     except BenchError as exc:
-                        log(f"reaction {cfg.label} ({kind}) failed: {exc}")
-                        errors.append(f"reaction {cfg.label} ({kind}): {exc}")
+                        log(f"reaction {cfg.label} ({kind}, --server {server}) failed: {exc}")
+                        errors.append(f"reaction {cfg.label} ({kind}, --server {server}): {exc}")
+            EXECUTOR_OVERRIDE[:] = [executables[0]] if executables[0] else []
         if args.only in (None, "cpu"):
             runs = [(f"repeat root, {args.nodes} nodes", args.nodes, "repeat"),
                     (f"reactive root, {args.nodes} nodes", args.nodes, "reactive"),

@@ -1,21 +1,27 @@
 #!/usr/bin/env python
 """Split the reaction latency of bench_executor.py into its hops.
 
-As a wrapper (``--executor``), it runs bt_executor with two time stamps added
+As a wrapper (``--executor``), it runs bt_executor with time stamps added
 (``time.monotonic_ns()``, the clock the driver stamps with): on entry to the estop_ok
-subscription callback, and on each goal cancel request the tree sends. At exit it appends
-them as one JSON line to ``$BT_ROS_STAMPS`` (default ``stamps.jsonl`` in the working
-directory)::
+subscription callback, and on entry to and return from each goal cancel request the tree
+sends (``cancel_goal_async``; the request leaves inside it). At exit it appends them as
+one JSON line to ``$BT_ROS_STAMPS`` (default ``stamps.jsonl`` in the working directory).
+``$BT_ROS_STAMPED_ROOT`` runs another checkout's bt_ros (default: this one), so one run
+can interleave before and after (``--executor`` takes a comma list)::
 
-    python bench/bench_executor.py --only reaction --configs a --executor-type lean,single \\
-        --executor bench/stamped_executor.py --json r.jsonl
+    printf '#!/bin/sh\nBT_ROS_STAMPED_ROOT=/tmp/old exec python %s "$@"\n' "$PWD/bench/stamped_executor.py" > /tmp/old.sh
+    chmod +x /tmp/old.sh
+    python bench/bench_executor.py --only reaction --configs a \\
+        --executor bench/stamped_executor.py,/tmp/old.sh --json r.jsonl
     python bench/stamped_executor.py --split r.jsonl stamps.jsonl
 
 ``--split`` pairs each repetition (driver's publish stamp t0, server's cancel stamp t1)
 with the first cancel request in [t0, t1] and the first callback entry after t0, and
 prints the percentiles of: publish -> the executor's callback (DDS hop and the
 executor's wake-up), callback -> cancel request (the executor's own part: early tick and
-halt), cancel request -> the server's cancel_callback (DDS hop and the driver's dispatch).
+halt), the cancel request's own call, and cancel request -> the server's cancel_callback
+(DDS hop and the driver's dispatch), which the driver's own stamp (its wait set showed
+the request) splits into the hop with the driver's wake-up and the driver's dispatch.
 """
 from __future__ import annotations
 
@@ -27,7 +33,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, os.environ.get("BT_ROS_STAMPED_ROOT") or str(Path(__file__).resolve().parent.parent))
 
 
 def _pct(xs: list[float], q: float) -> float:
@@ -43,8 +49,14 @@ def split(results: str, stamps: str) -> None:
     rows = [r for r in (json.loads(line) for line in Path(results).read_text(encoding="utf-8").splitlines()
                         if line.strip()) if r.get("kind") == "reaction"]
     for stamped, row in zip(runs, rows):  # both in the order the executors ran
-        hops: dict[str, list[float]] = {"publish -> executor's callback": [], "callback -> cancel request": [],
-                                        "cancel request -> server's cancel_callback": [], "total": []}
+        hops: dict[str, list[float]] = {
+            "publish -> executor's callback": [], "callback -> cancel request": [],
+            "cancel request -> server's cancel_callback": [],
+            "  of which: cancel_goal_async's own call (the request leaves inside it)": [],
+            "  of which: cancel request -> driver's wait returns with it (DDS hop, driver's wake-up)": [],
+            "  of which: driver's dispatch -> cancel_callback (rclpy ActionServer)": [], "total": []}
+        names = list(hops)
+        ready = row.get("driver_ready_ns") or []
         for t0, t1 in row["stamps_ns"]:
             if t1 is None:
                 continue
@@ -52,10 +64,18 @@ def split(results: str, stamps: str) -> None:
             entry = next((s for s in stamped["subs"] if s >= t0), None)
             if cancel is None or entry is None or entry > cancel:
                 continue
-            for name, ms in zip(hops, ((entry - t0) / 1e6, (cancel - entry) / 1e6, (t1 - cancel) / 1e6,
-                                       (t1 - t0) / 1e6)):
+            for name, ms in zip(names[:3], ((entry - t0) / 1e6, (cancel - entry) / 1e6, (t1 - cancel) / 1e6)):
                 hops[name].append(ms)
-        print(f"{row['label']}, executor:={row.get('executor_type', '?')}: {len(hops['total'])} repetitions (ms)")
+            hops["total"].append((t1 - t0) / 1e6)
+            sent = next((s for s in stamped.get("sent", []) if cancel <= s), None)
+            if sent is not None:
+                hops[names[3]].append((sent - cancel) / 1e6)
+            woke = next((w for w in ready if cancel <= w <= t1), None)
+            if woke is not None:
+                hops[names[4]].append((woke - cancel) / 1e6)
+                hops[names[5]].append((t1 - woke) / 1e6)
+        print(f"{row['label']}, executor:={row.get('executor_type', '?')}, --server {row.get('server', '?')}, "
+              f"{row.get('executable', '?')}: {len(hops['total'])} repetitions (ms)")
         print("| hop | p50 | p90 | p99 | max |\n|---|---|---|---|---|")
         for name, xs in hops.items():
             if xs:
@@ -69,6 +89,7 @@ def run() -> int:
 
     subs: list[int] = []
     cancels: list[int] = []
+    sent: list[int] = []
     create_subscription = rclpy.node.Node.create_subscription
     cancel_goal_async = ClientGoalHandle.cancel_goal_async
 
@@ -83,14 +104,17 @@ def run() -> int:
 
     def stamped_cancel(self: Any) -> Any:
         cancels.append(time.monotonic_ns())
-        return cancel_goal_async(self)
+        try:
+            return cancel_goal_async(self)
+        finally:
+            sent.append(time.monotonic_ns())
 
     rclpy.node.Node.create_subscription = stamped_subscription  # type: ignore[method-assign]
     ClientGoalHandle.cancel_goal_async = stamped_cancel  # type: ignore[method-assign]
 
     def dump() -> None:
         with open(os.environ.get("BT_ROS_STAMPS", "stamps.jsonl"), "a", encoding="utf-8") as f:
-            f.write(json.dumps({"subs": subs, "cancels": cancels}) + "\n")
+            f.write(json.dumps({"subs": subs, "cancels": cancels, "sent": sent}) + "\n")
 
     atexit.register(dump)
     from bt_ros.ros.executor import main
