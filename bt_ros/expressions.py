@@ -320,8 +320,8 @@ def _fresh(value: Any) -> Any:
 
 def _as_fn(node: _Compiled) -> Evaluator:
     """An evaluator for a child whose value may escape to the caller."""
-    if not isinstance(node, _Const):
-        return node
+    if type(node) is not _Const:
+        return cast(Evaluator, node)
     value = node.value
     if _is_immutable(value):
         def constant(ns: Mapping[str, Any]) -> Any:
@@ -591,21 +591,18 @@ def _build_unary(op: Callable[[Any], Any], operand: _Compiled) -> _Compiled:
 
 def _build_boolop(is_and: bool, values: list[_Compiled]) -> _Compiled:
     combine = _and if is_and else _or
-    return _folded(combine([_as_fn(value) for value in values]), values)
+    return _folded(combine(list(map(_as_fn, values))), values)
 
 
 def _build_compare(op_types: list[type[ast.cmpop]], operands: list[_Compiled]) -> _Compiled:
-    ops = [_COMPARE_OPS[op_type] for op_type in op_types]
-    left, right = operands[0], operands[-1]
+    if len(op_types) > 1:
+        ops = [_COMPARE_OPS[op_type] for op_type in op_types]
+        return _folded(_chain(ops, list(map(_as_fn, operands))), operands)
+    left, right = operands
     fast = None
-    if len(ops) == 1 and type(left) is operator.itemgetter and type(right) is _Const:
+    if type(left) is operator.itemgetter and type(right) is _Const:
         fast = _name_against_constant(op_types[0], _getter_key(left), right.value)
-    if fast is not None:
-        fn = fast
-    elif len(ops) > 1:
-        fn = _chain(ops, [_as_fn(operand) for operand in operands])
-    else:
-        fn = _binary(ops[0], operands[0], operands[1])
+    fn = fast if fast is not None else _binary(_COMPARE_OPS[op_types[0]], left, right)
     return _folded(fn, operands)
 
 
@@ -983,6 +980,7 @@ _FAST_TOKEN = re.compile(  # (commonest first: the alternatives are tried in tur
     r"|'[ -&(-\[\]-~]*'|\"[ !#-\[\]-~]*\"",  # printable ASCII but the quote and backslash
     re.ASCII,
 )
+_FAST_SPACED_TOKEN = re.compile(r"[ \t]*(?:" + _FAST_TOKEN.pattern + ")", re.ASCII)
 # Every AST node owns at least one token, so this many tokens hold at most this many
 # nodes nested at most this deep (and as few brackets): check_size and check_brackets
 # have nothing to refuse.
@@ -1005,6 +1003,24 @@ _FAST_BINARY: dict[str, tuple[int, type[ast.operator]]] = {
 _FAST_UNARY: dict[str, Callable[[Any], Any]] = {"-": operator.neg, "+": operator.pos}
 
 
+class _PlainNames(dict[str, bool]):
+    """``_PLAIN_NAMES[token]``: whether a token is a plain blackboard name (an identifier,
+    no keyword, not private, not true/false/null); a C-level lookup once cached."""
+
+    def __missing__(self, token: str) -> bool:
+        plain = (token[:1].isalpha() and token.isidentifier() and token not in _KEYWORDS
+                 and token not in _NAMED_CONSTANTS)
+        if len(self) < 4096:  # bounded: names come from untrusted files
+            self[token] = plain
+        return plain
+
+
+_PLAIN_NAMES = _PlainNames()
+# Tokens after which a name is a whole operand (not called, indexed or an attribute's owner).
+_AFTER_PLAIN_NAME = frozenset({*_FAST_BINARY, *_FAST_COMPARE_START, "and", "or", "if", "else",
+                               ")", "]", ",", ":", ""})
+
+
 class _Fallback(Exception):
     """The fast parser does not take this text; the AST compiler will."""
 
@@ -1012,7 +1028,7 @@ class _Fallback(Exception):
 class _FastParser:
     """One expression's tokens as a stack: ``toks[-1]`` is the next, "" the end."""
 
-    __slots__ = ("text", "toks", "count", "names", "groups", "starts")
+    __slots__ = ("text", "toks", "count", "names", "groups", "spaced", "ends")
 
     def __init__(self, text: str, tokens: list[str]) -> None:
         self.text = text
@@ -1023,17 +1039,18 @@ class _FastParser:
         self.toks = tokens
         self.names: set[str] = set()
         self.groups: dict[int, int] | None = None  # '(' -> ')' (token numbers) of a parenthesised expression
-        self.starts: list[int] | None = None  # where each token starts, once a segment is needed
+        self.spaced: list[str] | None = None  # for segments, once one is needed
+        self.ends: list[int] = []
 
     def segment(self, first: int, last: int) -> str:
         """The text of tokens first..last (places counted from the end of the stack, as
         ``len(toks)`` was before each was taken): what runtime errors call a value."""
-        starts = self.starts
-        if starts is None:
-            starts = self.starts = [match.start() for match in _FAST_TOKEN.finditer(self.text)]
-        count = self.count + 2
-        end = _FAST_TOKEN.match(self.text, starts[count - last])
-        return self.text[starts[count - first]:cast(re.Match[str], end).end()]
+        if self.spaced is None:  # each token with the blanks before it, and where it ends
+            self.spaced = _FAST_SPACED_TOKEN.findall(self.text)
+            self.ends = list(itertools.accumulate(map(len, self.spaced)))
+        first, last = self.count + 2 - first, self.count + 2 - last
+        start = self.ends[first] - len(self.spaced[first].lstrip(" \t"))
+        return self.text[start:self.ends[last]]
 
     def top(self) -> _Compiled:
         value = self.expression()
@@ -1062,26 +1079,25 @@ class _FastParser:
         return _build_ifexp(test, body, self.expression())
 
     def disjunction(self) -> _Compiled:
-        first = self.conjunction()
+        """``a or b and c``: an ``or`` of ``and`` of inversions, each flat as ast has them."""
         toks = self.toks
-        if toks[-1] != "or":
-            return first
-        values = [first]
-        while toks[-1] == "or":
+        alternatives: list[_Compiled] = []
+        while True:
+            value = self.inversion()
+            if toks[-1] == "and":
+                values = [value]
+                while toks[-1] == "and":
+                    toks.pop()
+                    values.append(self.inversion())
+                value = _build_boolop(True, values)
+            if toks[-1] != "or":
+                break
             toks.pop()
-            values.append(self.conjunction())
-        return _build_boolop(False, values)
-
-    def conjunction(self) -> _Compiled:
-        first = self.inversion()
-        toks = self.toks
-        if toks[-1] != "and":
-            return first
-        values = [first]
-        while toks[-1] == "and":
-            toks.pop()
-            values.append(self.inversion())
-        return _build_boolop(True, values)
+            alternatives.append(value)
+        if not alternatives:
+            return value
+        alternatives.append(value)
+        return _build_boolop(False, alternatives)
 
     def inversion(self) -> _Compiled:
         """``not a``, or a comparison (chained: ``a < b <= c``), or one operand."""
@@ -1120,15 +1136,21 @@ class _FastParser:
     def arithmetic(self, floor: int) -> _Compiled:
         """Signs and binary operators binding tighter than ``floor`` (precedence climbing)."""
         toks = self.toks
-        sign = _FAST_UNARY.get(toks[-1])
+        token = toks[-1]
         left: _Compiled
-        if sign is not None:
+        if token == "-" or token == "+":
             toks.pop()
+            sign = _FAST_UNARY[token]
             operand = self.arithmetic(_UNARY_POWER)
             if type(operand) is _Const and type(operand.value) in (int, float):
                 left = _Const(sign(operand.value))  # ``-5``: what folding gives, sooner
             else:
                 left = _build_unary(sign, operand)
+        elif toks[-2] in _AFTER_PLAIN_NAME and _PLAIN_NAMES[token]:
+            # the commonest operand, a name: what primary() would do, without its frame
+            toks.pop()
+            self.names.add(token)
+            left = operator.itemgetter(token)
         else:
             left = self.primary()
         while True:
