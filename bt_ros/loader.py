@@ -22,7 +22,7 @@ from bt_ros.diagnostics import Diagnostic, TreeLoadError
 from bt_ros.fields import ANY, BOOLEAN, INTEGER, MAPPING, NAME, NUMBER, STATUS, STATUS_LIST, STRING, Field, FieldError, check_key
 from bt_ros.node import Node
 from bt_ros.registry import Registry, default_registry
-from bt_ros.spec import Category, DirectCreate, NodeKind, Problem, no_problems, problems_of, writes_nothing
+from bt_ros.spec import Category, ClassCheck, DirectCreate, NodeKind, Problem, no_problems, problems_of, writes_nothing
 from bt_ros.suggest import did_you_mean
 from bt_ros.tree import Tree
 from bt_ros.tree_files import ReadProblem, is_inside, path_problem, read_text
@@ -133,6 +133,7 @@ _STRUCTURE_KEY = object()
 _SLOW: Any = object()
 _NO_NAMES: dict[int, str] = {}
 _LEAF, _CONTROL = Category.LEAF, Category.CONTROL
+_monotonic = time.monotonic
 #: Bodies that are one field's value (``wait: 2``, ``check: 'x > 1'``): what the YAML reader makes.
 _SCALARS = (str, int, float, bool)
 #: Whether :meth:`_Loader.build` may take its fast path (off: the general path only, for tests).
@@ -148,7 +149,7 @@ class _KindPlan:
     """
 
     __slots__ = ("spec", "kind", "category", "keys", "required", "default_fields", "defaults", "check",
-                 "writes", "construct", "needs_ros", "shorthand", "shorthand_given", "_indexed")
+                 "writes", "construct", "needs_ros", "shorthand", "shorthand_given", "indexed")
 
     def __init__(self, spec: NodeKind, kind: str) -> None:
         self.spec = spec
@@ -171,17 +172,20 @@ class _KindPlan:
         self.defaults: dict[str, Any] = {}
         for _, argument, default in self.default_fields:
             self.defaults.setdefault(argument, default)
-        self.check = None if spec.check is no_problems else spec.check
+        #: The kind's check (None: it has none), the class's own when the spec wraps it.
+        self.check = None if spec.check is no_problems else (
+            spec.check.cls.check if type(spec.check) is ClassCheck else spec.check)
         self.writes = None if spec.writes is writes_nothing else spec.writes
         #: The class to call directly (a trusted class that keeps Node.create), else None.
         self.construct = spec.create.cls if type(spec.create) is DirectCreate else None
         self.shorthand = _shorthand(spec) if spec.category is Category.LEAF else None
         self.shorthand_given = (self.shorthand,)
-        self._indexed: list[str] = []
+        #: ``kind_0``, ``kind_1``, ...: default names of a control's children, made once.
+        self.indexed: list[str] = []
 
     def indexed_name(self, index: int) -> str:
         """``kind_<index>``, the default name of a control's child, made once per index."""
-        names = self._indexed
+        names = self.indexed
         if index < len(names):
             return names[index]
         names.extend(f"{self.kind}_{i}" for i in range(len(names), index + 1))
@@ -427,7 +431,7 @@ class _Loader:
         :meth:`_build_general`, which reports every problem.
         """
         deadline = self.budget.deadline
-        if deadline is not None and time.monotonic() > deadline:
+        if deadline is not None and _monotonic() > deadline:
             self.check_deadline(file, mark)  # reports the timeout and unwinds
         if depth > MAX_DEPTH:
             self.error(file, mark, f"tree nested deeper than {MAX_DEPTH} levels", parent_path or "root")
@@ -438,7 +442,7 @@ class _Loader:
                 self.error(file, mark, f"tree has more than {MAX_NODES} nodes", parent_path or "root")
             return None
         if raw.__class__ is MarkedDict and len(raw) == 1 and self.fast:
-            kind, body = next(iter(raw.items()))
+            (kind, body), = raw.items()
             plan = self._plans.get(kind, _SLOW)
             if plan is _SLOW:
                 plan = self._plan(kind)
@@ -503,20 +507,21 @@ class _Loader:
         elif index is None:
             name = kind
         else:
-            name = plan.indexed_name(index)
-        if options:
-            fast = self._fast_values(plan, options.items(), options)
-        elif shorthand is not None:
-            fast = self._fast_values(plan, shorthand, plan.shorthand_given)
+            indexed = plan.indexed
+            name = indexed[index] if index < len(indexed) else plan.indexed_name(index)
+        reads = None
+        if options or shorthand is not None:
+            fast = (self._fast_values(plan, options.items(), options) if options
+                    else self._fast_values(plan, shorthand, plan.shorthand_given))  # type: ignore[arg-type]
+            if fast is _SLOW:
+                return _SLOW
+            values, reads, given_name = fast
+            if given_name is not None:
+                name = given_name
         elif plan.required:
             return _SLOW
         else:  # no options at all
-            fast = (dict(plan.defaults), None, None)
-        if fast is _SLOW:
-            return _SLOW
-        values, reads, given_name = fast
-        if given_name is not None:
-            name = given_name
+            values = dict(plan.defaults)
         check = plan.check
         if check is not None:
             try:
@@ -541,19 +546,18 @@ class _Loader:
             if built is None:
                 return None
             children = built
-        spec = plan.spec
         try:
             cls = plan.construct
             if cls is None:
-                node = spec.create(name, values, children)
-            elif category is _LEAF:
+                node = plan.spec.create(name, values, children)
+            elif category is _LEAF:  # a bt_ros class: what Node.create would call
                 node = cls(name, **values)
             elif category is _CONTROL:
                 node = cls(name, children, **values)  # type: ignore[call-arg]
             else:
                 node = cls(name, children[0], **values)  # type: ignore[call-arg]
             writes = None if plan.writes is None else plan.writes(values)
-            if not isinstance(node, Node):
+            if cls is None and not isinstance(node, Node):
                 raise TypeError(f"create returned {type(node).__name__}, not a bt_ros Node")
         except Exception as exc:  # noqa: BLE001 - plugin constructors must not crash loading
             kmark = raw.key_marks.get(kind, raw.mark)

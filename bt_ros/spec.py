@@ -132,9 +132,6 @@ def spec_of(cls: type[Node], trusted: bool = False) -> NodeKind:
         raise TypeError(f"{cls.__qualname__}.CATEGORY must be control, decorator or leaf") from None
     doc = first_paragraph(cls.__doc__)
 
-    def check(values: dict[str, Any], n_children: int) -> list[Problem]:
-        return problems_of(cls.check(values, n_children))
-
     def create(name: str, values: dict[str, Any], children: list[Node]) -> Node:
         node = cls.create(name, values, children)
         return node if trusted else guard(node)
@@ -153,7 +150,7 @@ def spec_of(cls: type[Node], trusted: bool = False) -> NodeKind:
         needs_ros=bool(cls.NEEDS_ROS),
         locals=frozenset(cls.LOCALS),
         doc=doc,
-        check=no_problems if _inherited(cls, "check") else check,
+        check=no_problems if _inherited(cls, "check") else ClassCheck(cls),
         writes=writes_nothing if _inherited(cls, "writes") else writes,
         node_class=cls,
     )
@@ -173,6 +170,22 @@ class DirectCreate:
 
     def __call__(self, name: str, values: dict[str, Any], children: list[Node]) -> Node:
         return self.cls.create(name, values, children)
+
+
+class ClassCheck:
+    """``check`` of a class that declares its own: the class's, its results as Problems.
+
+    The loader, seeing one, calls the class's check itself and takes an empty list as
+    no problems (anything else goes to the general path, which calls this).
+    """
+
+    __slots__ = ("cls",)
+
+    def __init__(self, cls: type[Node]) -> None:
+        self.cls = cls
+
+    def __call__(self, values: dict[str, Any], n_children: int) -> list[Problem]:
+        return problems_of(self.cls.check(values, n_children))
 
 
 def _inherited(cls: type[Node], hook: str) -> bool:
@@ -241,4 +254,4 @@ def _guarded_class(cls: type[Node]) -> type[Node]:
     })
 
 
-__all__ = ["Category", "DirectCreate", "NodeKind", "Problem", "first_paragraph", "guard", "problems_of", "spec_of", "specs_of"]
+__all__ = ["Category", "ClassCheck", "DirectCreate", "NodeKind", "Problem", "first_paragraph", "guard", "problems_of", "spec_of", "specs_of"]

@@ -370,6 +370,35 @@ class Shouty(Field):
         return str(super().convert(raw)).upper()
 
 
+class OldStyle(Node):
+    """A plugin declared the older way, whose check answers in the older forms."""
+
+    KIND = "old_style"
+    FIELDS = (Field("n", INTEGER, default=2),)
+
+    @classmethod
+    def check(cls, values: dict[str, Any], n_children: int) -> Any:
+        n = values["n"]
+        if n == 1:
+            return ["n must not be 1"]
+        if n == 3:
+            return (("n", (), "n must not be 3"),)
+        if n == 5:
+            return ()  # no problems, but not a list
+        return []
+
+    def __init__(self, name: str, n: int) -> None:
+        super().__init__(name)
+        self.n = n
+
+    def tick(self) -> Any:  # pragma: no cover - only loaded
+        raise NotImplementedError
+
+
+class Trusted(OldStyle):
+    KIND = "trusted_style"
+
+
 def _probe_registry() -> Registry:
     def check(values: dict[str, Any], n_children: int) -> Any:
         if values.get("level") == 13:
@@ -396,6 +425,8 @@ def _probe_registry() -> Registry:
                 Shouty("mode", STRING, default="slow"),
                 Field("ratio", NUMBER, default=0.5, argument="ratio")),
     ))
+    registry.register(OldStyle)  # a plugin: its nodes are guarded
+    registry.register(Trusted, trusted=True)  # built like bt_ros's own
     registry.register(NodeKind(  # a shorthand (say: TEXT) next to a field with a default
         "say", Category.LEAF, create=lambda name, values, children: Probe(name, 1, values["text"], values["mode"], 1.0),
         fields=(Field("text", STRING, required=True), Field("mode", STRING, default="slow"))))
@@ -403,6 +434,8 @@ def _probe_registry() -> Registry:
 
 
 PROBES = [
+    *(f"root: {{sequence: [{{old_style: {{n: {n}}}}}, {{trusted_style: {{n: {n}}}}}]}}" for n in range(1, 6)),
+    "root: {sequence: [{old_style: {}}, {trusted_style: null}]}",
     "root: {say: mode}",  # the text is the other field's name: its default still applies
     "root: {say: 12}",
     "root: {probe: {}}",
