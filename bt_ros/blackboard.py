@@ -8,18 +8,46 @@ directly, and that dict keeps its identity for the tree's lifetime); writes go t
 something changed without diffing, and so every value written is bounded
 (:mod:`bt_ros.bounds`): a tree that feeds a value back into itself each tick fails
 with a reason instead of exhausting memory.
+
+A write of the value a key already holds (same class and equal, for the immutable
+scalars of :func:`same_value`) changes nothing, not even :attr:`Blackboard.revision`;
+every other write moves the revision and the key's :class:`Stamp`. That is what lets
+``check`` and ``set`` skip an evaluation whose inputs did not change. The contract it
+relies on: code that writes :attr:`Blackboard.data` directly (a plugin) also bumps
+``revision`` (``revision += 1``, which then counts as a change of every key), or
+better calls :meth:`Blackboard.set`.
 """
 from __future__ import annotations
 
 import copy
-from typing import Any, Iterator, Mapping
+import math
+from typing import Any, Iterable, Iterator, Mapping, Protocol
 
 from bt_ros.bounds import MAX_INT_BITS, MAX_TEXT_LENGTH, value_problem
 from bt_ros.expressions import EvaluationError
 
-__all__ = ["Blackboard", "BlackboardValueError"]
+__all__ = ["ALWAYS", "FIXED", "Stamps", "Watch", "Blackboard", "BlackboardValueError", "SCALARS", "Stamp", "same_value"]
 
 _PLAIN = frozenset({bool, float, type(None)})  # never over a limit: skip the call
+#: Immutable classes whose equal values are interchangeable (float: see same_value).
+SCALARS = frozenset({int, str, bool, bytes, float, type(None)})
+MISSING: Any = object()  # a key not on the blackboard (no value is this object)
+
+
+def same_value(old: Any, new: Any) -> bool:
+    """Whether writing ``new`` over ``old`` would change nothing anyone can observe.
+
+    Both of one class of :data:`SCALARS` and equal: ``1``, ``1.0`` and ``True``
+    differ, a NaN differs from every NaN, and ``-0.0`` from ``0.0`` (they print
+    differently). Containers always count as a change, even the same object (it may
+    have been changed in place): ``[1] == [True]`` although they print differently,
+    and comparing them costs as much as their size.
+    """
+    cls = new.__class__
+    return (
+        old.__class__ is cls and cls in SCALARS and old == new
+        and (cls is not float or new != 0.0 or math.copysign(1.0, old) == math.copysign(1.0, new))
+    )
 
 
 class BlackboardValueError(EvaluationError):
@@ -49,10 +77,68 @@ def refused(key: str, value: Any) -> BlackboardValueError | None:
     return None if problem is None else BlackboardValueError(key, problem)
 
 
+class Watch(Protocol):
+    """What a memo holds: ``rev`` is the revision of the newest change it watches."""
+
+    @property
+    def rev(self) -> int: ...
+
+
+class Stamp:
+    """The revision of one key's last change. Nodes that read the key hold on to its
+    stamp, so one attribute read tells them whether the key changed since they last
+    evaluated (see :meth:`Blackboard.stamp`)."""
+
+    __slots__ = ("rev",)
+
+    def __init__(self, rev: int = 0) -> None:
+        self.rev = rev
+
+    def __repr__(self) -> str:
+        return f"Stamp({self.rev})"
+
+
+class Stamps:
+    """Several keys' stamps read as one: ``rev`` is the newest of them."""
+
+    __slots__ = ("stamps",)
+
+    def __init__(self, stamps: tuple[Stamp, ...]) -> None:
+        self.stamps = stamps
+
+    @property
+    def rev(self) -> int:
+        newest = 0
+        for stamp in self.stamps:
+            if stamp.rev > newest:
+                newest = stamp.rev
+        return newest
+
+
+#: A stamp no write ever moves (for nodes that read no key).
+FIXED = Stamp(0)
+class _Always:
+    """A stamp newer on every read than on the one before (for nodes that must run on
+    every tick: ``memo`` off)."""
+
+    __slots__ = ("count",)
+
+    def __init__(self) -> None:
+        self.count = 2**62
+
+    @property
+    def rev(self) -> int:
+        self.count += 1
+        return self.count
+
+
+ALWAYS = _Always()
+
+
 class Blackboard:
     """Named values shared by the nodes of one tree."""
 
-    __slots__ = ("data", "revision", "_initial")
+    __slots__ = ("data", "rev", "everything_at", "memo", "_stamps", "_initial")
 
     def __init__(self, initial: Mapping[str, Any] | None = None) -> None:
         self._initial = dict(initial or {})
@@ -61,37 +147,107 @@ class Blackboard:
             if error is not None:  # the loader reports these with a position first
                 raise ValueError(f"initial blackboard {error}")
         self.data: dict[str, Any] = copy.deepcopy(self._initial)
-        #: Incremented on every write; lets publishers send snapshots only on change.
-        self.revision = 0
+        #: :attr:`revision` as a plain attribute, for the hot loops (read it only).
+        self.rev = 0
+        #: The revision of the last change that may have touched every key: a reset, or
+        #: a write around this class (``data`` written directly, then ``revision += 1``).
+        self.everything_at = 0
+        #: Whether nodes bound to this blackboard may skip evaluations whose inputs did
+        #: not change (read at bind time; False gives the plain evaluation every tick).
+        self.memo = True
+        self._stamps: dict[str, Stamp] = {}
+
+    @property
+    def revision(self) -> int:
+        """Incremented on every write that changes a value; lets publishers send
+        snapshots only on change. Code that writes ``data`` directly increments it too."""
+        return self.rev
+
+    @revision.setter
+    def revision(self, value: int) -> None:
+        self.rev = self.everything_at = value
+        for stamp in self._stamps.values():
+            stamp.rev = value
+
+    def stamp(self, key: str) -> Stamp:
+        """The stamp of ``key`` (made on first use; a key need not exist yet)."""
+        stamp = self._stamps.get(key)
+        if stamp is None:
+            stamp = self._stamps[key] = Stamp(self.everything_at)
+        return stamp
+
+    def stamp_of(self, keys: Iterable[str]) -> Watch:
+        """What a memo over ``keys`` watches: its ``rev`` is the revision of the newest
+        change of one of them (:data:`FIXED` for no key; :data:`ALWAYS` when
+        :attr:`memo` is off)."""
+        if not self.memo:
+            return ALWAYS
+        stamps = tuple(self.stamp(key) for key in dict.fromkeys(keys))
+        if not stamps:
+            return FIXED
+        return stamps[0] if len(stamps) == 1 else Stamps(stamps)
+
+    def revision_of(self, key: str) -> int:
+        """The revision of the last change of ``key`` (0: none since the start)."""
+        stamp = self._stamps.get(key)
+        return self.everything_at if stamp is None else stamp.rev
 
     def get(self, key: str, default: Any = None) -> Any:
         return self.data.get(key, default)
 
     def set(self, key: str, value: Any) -> None:
-        """Write one value; raises BlackboardValueError (nothing written) when refused."""
-        if value.__class__ not in _PLAIN:
+        """Write one value; raises BlackboardValueError (nothing written) when refused.
+
+        A value :func:`same_value` as the current one is not written (the key keeps
+        its object) and does not move the revision.
+        """
+        cls = value.__class__
+        if cls not in _PLAIN:
             error = refused(key, value)
             if error is not None:
                 raise error
-        self.data[key] = value
-        self.revision += 1
+        data = self.data
+        old = data.get(key, MISSING)
+        if old.__class__ is cls and cls in SCALARS and old == value and (cls is not float or same_value(old, value)):
+            return  # same_value, inline for the common classes
+        data[key] = value
+        self.rev = revision = self.rev + 1
+        stamp = self._stamps.get(key)
+        if stamp is None:
+            self._stamps[key] = Stamp(revision)
+        else:
+            stamp.rev = revision
 
     def update(self, values: Mapping[str, Any]) -> None:
-        """Write several values at once: all of them, or (BlackboardValueError) none."""
+        """Write several values at once: all of them, or (BlackboardValueError) none.
+
+        One revision for all the keys whose value changes; none when none does.
+        """
         if values:
             for key, value in values.items():
                 if value.__class__ not in _PLAIN:
                     error = refused(key, value)
                     if error is not None:
                         raise error
-            self.data.update(values)
-            self.revision += 1
+            data = self.data
+            changed = [
+                key for key, value in values.items()
+                if not same_value(data.get(key, MISSING), value)
+            ]
+            if changed:
+                self.rev = revision = self.rev + 1
+                for key in changed:
+                    data[key] = values[key]
+                    self.stamp(key).rev = revision
 
     def reset(self) -> None:
-        """Return to the values the tree file declared."""
-        self.data.clear()  # keep the dict's identity: nodes hold on to it
-        self.data.update(copy.deepcopy(self._initial))
-        self.revision += 1
+        """Return to the values the tree file declared (every key counts as changed)."""
+        data = self.data
+        data.clear()  # keep the dict's identity: nodes hold on to it
+        data.update(copy.deepcopy(self._initial))
+        self.rev = self.everything_at = revision = self.rev + 1
+        for stamp in self._stamps.values():
+            stamp.rev = revision
 
     def __contains__(self, key: object) -> bool:
         return key in self.data

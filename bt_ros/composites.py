@@ -17,6 +17,15 @@ from bt_ros.spec import NodeKind, Problem, specs_of
 from bt_ros.status import FAILURE, RUNNING, SKIPPED, SUCCESS, Status, skipped
 
 
+def _position(children: Seq[Node], child: Node, start: int = 0) -> int:
+    """The index of ``child`` (tuple.index, in C; it compares with ``==`` after ``is``,
+    so a node class with its own ``__eq__`` gets the plain search)."""
+    i = children.index(child, start)
+    if children[i] is not child:
+        i = next(j for j in range(start, len(children)) if children[j] is child)
+    return i
+
+
 class _Ordered(Control):
     """Ticks children in order and resumes at a RUNNING child (memory while running).
 
@@ -40,20 +49,20 @@ class _Ordered(Control):
         else:
             i = self.index if self.status is RUNNING else 0
             n_skip = self.n_skipped if i else 0  # resuming: the skips before the running child
-        n = len(children)
-        while i < n:
-            status = children[i].tick()
+        # A for loop over the tuple (a copy of its tail when resuming) costs less per
+        # child than indexing, at 5 children as at 1000; the index is looked up on exit.
+        for child in children[i:] if i else children:
+            status = child.tick()
             if status is go_on:
-                i += 1
                 continue
             if status is SKIPPED:
                 n_skip += 1
-                i += 1
                 continue
-            self.index = i
+            self.index = _position(children, child, i)
             self.n_skipped = n_skip
             self.status = status
             return status
+        n = len(children)
         if n_skip == n:
             self.index = -1
             return skipped(self)
@@ -73,12 +82,13 @@ class _Reactive(Control):
         children = self.children
         n = len(children)
         n_skipped = 0
-        for i in range(n):
-            status = children[i].tick()
+        for child in children:
+            status = child.tick()
             if status is not go_on:
                 if status is SKIPPED:
                     n_skipped += 1
                     continue
+                i = _position(children, child)
                 for j in range(i + 1, n):
                     if children[j].status is RUNNING:
                         children[j].halt()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any, Mapping, Sequence
 
-from bt_ros.blackboard import BlackboardValueError, refused
+from bt_ros.blackboard import MISSING, SCALARS, BlackboardValueError, Stamp, Watch, refused, same_value
 from bt_ros.bounds import MAX_INT_BITS, encodable
 from bt_ros.clock import EPSILON
 from bt_ros.expressions import EvaluationError, Expression
@@ -13,6 +13,11 @@ from bt_ros.node import Context, Leaf, Node
 from bt_ros.spec import NodeKind, Problem, specs_of
 from bt_ros.status import FAILURE, RUNNING, SUCCESS, Status
 from bt_ros.templates import MAX_LOG_LENGTH, Template, shown
+
+_INT_LIMIT = 1 << MAX_INT_BITS  # |i| < this: i.bit_length() <= MAX_INT_BITS
+#: Newer than every revision: a ``set`` that watches it runs on every tick (it
+#: remembers the blackboard's revision, never this).
+_EVERY_TIME = Stamp(2**62)
 
 
 class AlwaysSuccess(Node):
@@ -63,7 +68,13 @@ class Wait(Leaf):
 
 
 class Check(Node):
-    """SUCCESS when ``expr`` holds over the blackboard, else FAILURE; never RUNNING."""
+    """SUCCESS when ``expr`` holds over the blackboard, else FAILURE; never RUNNING.
+
+    Expressions are pure (no clock, no randomness, the same error for the same
+    values), so while no key the expression reads has changed since the last
+    evaluation (their :class:`~bt_ros.blackboard.Stamp`) the outcome, status and
+    reason, is the last one and the expression is not evaluated again.
+    """
 
     KIND = "check"
     FIELDS = (Field("expr", EXPRESSION, "Condition over the blackboard.", required=True),)
@@ -74,25 +85,41 @@ class Check(Node):
 
     def bind(self, ctx: Context) -> None:
         super().bind(ctx)
-        self._data = ctx.blackboard.data
+        self._bb = bb = ctx.blackboard
+        self._data = bb.data
         self._fn = self.expr.compiled  # Expression.holds without its frame
+        self._false = f"{self.expr.source!r} is false"
+        #: The memo: what it watches, the revision of the newest change of the keys
+        #: read when it last evaluated, and the outcome then.
+        self._stamp = bb.stamp_of(self.expr.names)
+        self._seen = -1
+        self._outcome = FAILURE
+        self._why: str | None = None
 
     def tick(self) -> Status:
-        try:
-            ok = self._fn(self._data)
-            if ok is not True and ok is not False:
-                ok = bool(ok)  # a value without a truth value (numpy array) raises: FAILURE
-        except Exception as exc:  # noqa: BLE001 - as Expression.holds: every failure is an EvaluationError
-            self.reason = str(self.expr.failure(exc))
-            self.status = FAILURE
+        changed = self._stamp.rev
+        if changed > self._seen:  # a key read changed: Expression.holds, inline
+            self._seen = changed
+            try:
+                ok = self._fn(self._data)
+                if ok is not True and ok is not False:
+                    ok = bool(ok)  # a value without a truth value (numpy array) raises: FAILURE
+            except Exception as exc:  # noqa: BLE001 - as Expression.holds: every failure is an EvaluationError
+                self.reason = self._why = str(self.expr.failure(exc))
+                self.status = self._outcome = FAILURE
+                if isinstance(exc, (MemoryError, RecursionError)):  # not a function of the values
+                    self._seen = -1
+                return FAILURE
+            if ok:
+                self.reason = self._why = None
+                self.status = self._outcome = SUCCESS
+                return SUCCESS
+            self.reason = self._why = self._false
+            self.status = self._outcome = FAILURE
             return FAILURE
-        if ok:
-            self.reason = None
-            self.status = SUCCESS
-            return SUCCESS
-        self.reason = f"{self.expr.source!r} is false"
-        self.status = FAILURE
-        return FAILURE
+        self.reason = self._why
+        status = self.status = self._outcome
+        return status
 
     def details(self) -> str:
         return self.expr.source
@@ -121,58 +148,104 @@ class SetValues(Node):
         one = self._one[1] if self._one is not None else None
         #: The one value's bare evaluator (None: a literal or several values).
         self._one_fn = one.compiled if one.__class__ is Expression else None
+        self._key = self._one[0] if self._one is not None else ""
 
     def bind(self, ctx: Context) -> None:
         super().bind(ctx)
-        self._bb = ctx.blackboard
+        self._bb = bb = ctx.blackboard
+        self._data = bb.data
+        reads: set[str] = set()
+        for value in self.values.values():
+            if isinstance(value, Expression):
+                reads |= value.names
+        # The memo watches the keys read and the keys written (as in Check). ``x: "x + 1"``
+        # changes x on every run: it runs every time.
+        self._stamp: Watch
+        self._key_stamp: Watch
+        if reads & self.values.keys():
+            self._stamp = self._key_stamp = _EVERY_TIME
+        else:
+            self._stamp = bb.stamp_of(reads)
+            self._key_stamp = bb.stamp_of(self.values)
+        self._seen = -1
+        self._outcome = FAILURE
+        self._why: str | None = None
 
     def tick(self) -> Status:
-        bb = self._bb
-        data = bb.data
-        fn = self._one_fn
-        if fn is not None:  # the commonest case: one key, an expression; no dict, no extra frames
-            key, expr = self._one  # type: ignore[misc]
+        """While no key read or written changed since the last run, running again
+        would write the values the keys already hold (a no-op, see
+        :func:`~bt_ros.blackboard.same_value`) or fail the same way: the last outcome
+        is returned without evaluating."""
+        seen = self._seen
+        if self._stamp.rev > seen or self._key_stamp.rev > seen:
+            fn = self._one_fn
+            if fn is None:
+                return self._run()
+            # the commonest case: one key, an expression; no dict, no extra frames
+            key = self._key
+            data = self._data
             try:
                 result = fn(data)
             except Exception as exc:  # noqa: BLE001 - as Expression.evaluate
-                self.reason = f"cannot set {key!r}: {expr.failure(exc)}"
-                self.status = FAILURE
-                return FAILURE
+                self.reason = f"cannot set {key!r}: {self._one[1].failure(exc)}"  # type: ignore[index]
+                return self._done(FAILURE, not isinstance(exc, (MemoryError, RecursionError)))
+            cls = result.__class__
             # The bounds Blackboard.set enforces; a small int (a counter) needs no call.
-            if result.__class__ is not int or result.bit_length() > MAX_INT_BITS:
+            if cls is not int or not -_INT_LIMIT < result < _INT_LIMIT:
                 error = refused(key, result)
                 if error is not None:
                     self.reason = f"cannot set {key!r}: its value {error.problem}"
-                    self.status = FAILURE
-                    return FAILURE
-            data[key] = result
-            bb.revision += 1
-            self.status = SUCCESS
+                    return self._done(FAILURE, True)
+            # Blackboard.set's write, inline: a value same_value as the current one is
+            # no change, and a rerun would find the same: remembered. After a change it
+            # is remembered when writing it again would be none (not a NaN, a list).
+            bb = self._bb
+            old = data.get(key, MISSING)
+            if old.__class__ is cls and cls in SCALARS and old == result and (
+                cls is not float or same_value(old, result)
+            ):
+                self._seen = bb.rev
+            else:
+                data[key] = result
+                bb.rev = revision = bb.rev + 1
+                bb.stamp(key).rev = revision
+                self._seen = revision if same_value(result, result) else -1  # not a NaN, a list
+            # (self._why is self.reason already: a success leaves the reason as it was)
+            self.status = self._outcome = SUCCESS
             return SUCCESS
+        self.reason = self._why
+        status = self.status = self._outcome
+        return status
+
+    def _done(self, status: Status, repeatable: bool) -> Status:
+        """Set and return ``status``; remember it when a rerun would repeat it."""
+        self._seen = self._bb.rev if repeatable else -1
+        self._why = self.reason
+        self.status = self._outcome = status
+        return status
+
+    def _run(self) -> Status:
+        """Several values or one literal: through Blackboard.set / update."""
+        bb = self._bb
         key = ""
         try:
             if self._one is not None:  # one literal value, without building a dict
                 key, value = self._one
-                error = refused(key, value)  # the bounds Blackboard.set enforces, inline
-                if error is not None:
-                    raise error
-                data[key] = value
-                bb.revision += 1
+                bb.set(key, value)
+                repeatable = same_value(value, value)
             else:
                 results = {}
                 for key, value in self.values.items():
-                    results[key] = value.evaluate(data) if isinstance(value, Expression) else value
+                    results[key] = value.evaluate(self._data) if isinstance(value, Expression) else value
                 bb.update(results)
+                repeatable = all(same_value(value, value) for value in results.values())
         except BlackboardValueError as exc:
             self.reason = f"cannot set {exc.key!r}: its value {exc.problem}"
-            self.status = FAILURE
-            return FAILURE
+            return self._done(FAILURE, True)
         except EvaluationError as exc:
             self.reason = f"cannot set {key!r}: {exc}"
-            self.status = FAILURE
-            return FAILURE
-        self.status = SUCCESS
-        return SUCCESS
+            return self._done(FAILURE, not isinstance(exc.__cause__, (MemoryError, RecursionError)))
+        return self._done(SUCCESS, repeatable)
 
     def details(self) -> str:
         return ", ".join(

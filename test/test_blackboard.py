@@ -62,16 +62,16 @@ def test_values_can_be_set_and_read_back():
     assert set(board) == set(INITIAL) | {"goal"}
 
 
-def test_the_revision_increments_on_every_write():
+def test_the_revision_increments_on_every_write_that_changes_a_value():
     board = load(TEXT).blackboard
     board.set("armed", True)
     assert board.revision == 1
-    board.set("armed", True)  # a write, even of the same value
-    assert board.revision == 2
+    board.set("armed", True)  # the value it holds: no change (test_memo.py has the cases)
+    assert board.revision == 1
     board.update({"a": 1, "b": 2})
-    assert board.revision == 3
+    assert board.revision == 2
     board.update({})  # nothing written
-    assert board.revision == 3
+    assert board.revision == 2
 
 
 def test_reading_does_not_change_the_revision():

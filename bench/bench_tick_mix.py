@@ -1,0 +1,176 @@
+"""In-process ``tree.tick()`` cost of bench_executor.py's generated trees (issue 11).
+
+The trees are bench_executor's ``generated_tree()`` with its ``tick`` action leaf
+(which needs ROS) replaced by ``always_success``: ``repeat -> sequence -> [check
+"x > 0" / always_success / set {y: "x + 1"} in turn]`` and a ``reactive_sequence`` of
+the same with a final ``wait``, blackboard ``{x: 1, y: 0}``, 4 and 1000 nodes. Three
+blackboard loads per tree, written from outside the tree between ticks (as a ROS
+condition's ``store`` or a plugin would):
+
+- ``quiet``: nothing else writes the blackboard;
+- ``other``: a key no expression reads (``z``) gets a new value before every tick;
+- ``input``: ``x``, which every ``check`` and ``set`` reads, gets a new value before
+  every tick (1, 2, 1, 2, ...), so nothing the tree computed last tick still holds.
+
+CPU time (``time.thread_time``) of a loop of ticks, in µs per tick; every checkout
+runs in its own worker process and, with ``--compare DIR`` (an older checkout, e.g.
+``git worktree add /tmp/old <commit>``), the two are measured in turn, round by round,
+so both see the same machine load. Reported: the median (and min) over the rounds and
+the ratio this checkout / the other.
+
+    python bench/bench_tick_mix.py                       # this checkout only
+    python bench/bench_tick_mix.py --compare /tmp/old    # this / old, interleaved
+    python bench/bench_tick_mix.py --rounds 7 --rep-s 0.2 --cases repeat-1000-quiet,reactive-1000-input
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from typing import Any
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+SHAPES = ("repeat", "reactive")
+SIZES = (1000, 4)
+LOADS = ("quiet", "other", "input")
+
+
+def generated_tree(n_nodes: int, shape: str) -> str:
+    """bench_executor.generated_tree with its ROS ``tick`` leaf as ``always_success``."""
+    cycle = ('check: "x > 0"', "always_success: {}", 'set: {values: {y: "x + 1"}}')
+    first = "always_success: {name: tick}"
+    if shape == "repeat":
+        head = ["  repeat:", "    name: forever", "    count: -1", "    child:",
+                "      sequence:", "        name: body", "        children:"]
+        indent, fillers, tail = "          - ", n_nodes - 3, []
+    elif shape == "reactive":
+        head = ["  reactive_sequence:", "    name: guarded", "    children:"]
+        indent, fillers, tail = "      - ", n_nodes - 3, ["wait: {name: forever, seconds: 1000000}"]
+    else:
+        raise ValueError(shape)
+    lines = ["blackboard: {x: 1, y: 0}", "root:", *head, indent + first]
+    lines += [indent + cycle[i % 3] for i in range(fillers)]
+    lines += [indent + t for t in tail]
+    return "\n".join(lines) + "\n"
+
+
+# -- worker: one checkout, answers one JSON request per line ------------------------
+
+def worker(checkout: str) -> None:
+    sys.path.insert(0, checkout)
+    import bt_ros
+    from bt_ros.loader import load_string
+
+    if os.path.dirname(os.path.abspath(bt_ros.__file__)) != os.path.join(os.path.abspath(checkout), "bt_ros"):
+        raise SystemExit(f"imported bt_ros from {bt_ros.__file__}, not from {checkout}")
+    trees: dict[str, Any] = {}
+    for line in sys.stdin:
+        request = json.loads(line)
+        case, ticks = request["case"], request["ticks"]
+        shape, size, load = case.split("-")
+        tree = trees.get(case)
+        if tree is None:
+            tree = trees[case] = load_string(generated_tree(int(size), shape))
+            tree.bind()
+            for _ in range(3):
+                tree.tick()
+        board = tree.blackboard
+        tick = tree.tick
+        if load == "quiet":
+            started = time.thread_time()
+            for _ in range(ticks):
+                tick()
+        else:
+            key = "x" if load == "input" else "z"
+            started = time.thread_time()
+            for i in range(ticks):
+                board.set(key, 1 + (i & 1))
+                tick()
+        elapsed = time.thread_time() - started
+        print(json.dumps({"us": elapsed / ticks * 1e6, "status": tree.root.status.name}), flush=True)
+
+
+class Worker:
+    def __init__(self, checkout: str) -> None:
+        self.checkout = checkout
+        self.proc = subprocess.Popen(
+            [sys.executable, os.path.abspath(__file__), "--worker", checkout],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+        )
+
+    def run(self, case: str, ticks: int) -> float:
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        self.proc.stdin.write(json.dumps({"case": case, "ticks": ticks}) + "\n")
+        self.proc.stdin.flush()
+        line = self.proc.stdout.readline()
+        if not line:
+            raise SystemExit(f"the worker for {self.checkout} stopped")
+        return float(json.loads(line)["us"])
+
+    def close(self) -> None:
+        if self.proc.stdin is not None:
+            self.proc.stdin.close()
+        self.proc.wait(timeout=10)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--compare", metavar="DIR", help="an older checkout, measured in turn with this one")
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--rep-s", type=float, default=0.1, help="CPU seconds per measurement (about)")
+    parser.add_argument("--cases", help="comma-separated shape-size-load (default: all 12)")
+    parser.add_argument("--worker", metavar="DIR", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.worker:
+        worker(args.worker)
+        return
+    cases = args.cases.split(",") if args.cases else [
+        f"{shape}-{size}-{load}" for size in SIZES for shape in SHAPES for load in LOADS
+    ]
+    workers = [Worker(ROOT)] + ([Worker(os.path.abspath(args.compare))] if args.compare else [])
+    labels = ["this"] + (["compare"] if args.compare else [])
+    try:
+        # calibrate on this checkout: ticks per measurement for about rep_s
+        ticks = {}
+        for case in cases:
+            us = workers[0].run(case, 20)
+            ticks[case] = max(20, int(args.rep_s / (us * 1e-6)))
+        results: dict[str, list[list[float]]] = {case: [[] for _ in workers] for case in cases}
+        for r in range(args.rounds):
+            for case in cases:
+                order = list(range(len(workers)))
+                if r % 2:
+                    order.reverse()  # alternate which checkout goes first
+                for w in order:
+                    results[case][w].append(workers[w].run(case, ticks[case]))
+            print(f"round {r + 1}/{args.rounds} done", file=sys.stderr)
+    finally:
+        for w in workers:
+            w.close()
+    print(f"Python {sys.version.split()[0]} | {args.rounds} rounds x ~{args.rep_s} s CPU, interleaved | "
+          f"thread_time µs per tick: median (min)")
+    if args.compare:
+        print(f"this: {ROOT}; compare: {os.path.abspath(args.compare)}\n")
+        print("| tree | load | this µs/tick | compare µs/tick | this / compare |")
+        print("|---|---|---|---|---|")
+    else:
+        print("\n| tree | load | µs/tick |")
+        print("|---|---|---|")
+    for case in cases:
+        shape, size, load = case.split("-")
+        cells = [f"{statistics.median(v):,.1f} ({min(v):,.1f})" for v in results[case]]
+        row = f"| {shape} {size} | {load} | " + " | ".join(cells)
+        if args.compare:
+            ratio = statistics.median(results[case][0]) / statistics.median(results[case][1])
+            row += f" | {ratio:.2f}×"
+        print(row + " |")
+    del labels
+
+
+if __name__ == "__main__":
+    main()
