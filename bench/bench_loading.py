@@ -289,6 +289,8 @@ def profile(mix: str, size: int, same_exprs: bool) -> None:
     tree = make_tree(mix, size, same_exprs)
     engine = BtRos()
     engine.check(tree)
+    if engine.compiled is not None and not WARM:  # cold, like a timed load
+        engine.compiled.clear()
     gc.collect()
     prof = cProfile.Profile()
     prof.enable()

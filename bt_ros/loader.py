@@ -905,6 +905,8 @@ class _Loader:
         """
         known = set(blackboard) | self.writes
         for names, locals_, file, mark, path in self.reads:
+            if names <= known:  # the usual case: nothing to warn about
+                continue
             for name in sorted(names - known - locals_):
                 hint = _did_you_mean(name, known | locals_)
                 self.error(file, mark, f"reads {name!r}, which is not on the initial blackboard and no node writes it{hint}", path, "warning")

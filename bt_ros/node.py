@@ -165,12 +165,20 @@ class Node:
         return {}
 
     def iterate(self) -> Iterator[Node]:
-        """This node and all its descendants, parents before children."""
+        """This node and all its descendants, parents before children.
+
+        Listed first, then iterated: a loaded tree lists its nodes with this, and a
+        list is made faster than a generator resumes once per node.
+        """
+        out: list[Node] = []
         stack: list[Node] = [self]
         while stack:
             node = stack.pop()
-            yield node
-            stack.extend(reversed(node.children))
+            out.append(node)
+            children = node.children
+            if children:
+                stack.extend(reversed(children))
+        return iter(out)
 
     def __repr__(self) -> str:
         return f"<{type(self).__name__} {self.path} {self.status.name}>"
