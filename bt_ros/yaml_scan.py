@@ -70,23 +70,26 @@ _WORD_FLOW = r"[^ :,\[\]{}\n]*(?::+[^ :,\[\]{}\n]+)*"
 _PLAIN_FLOW = (r"(?>(?:[^ \-?:,\[\]{}#&*!|>'\"%@`\n]|-(?=[^ ,\[\]{}\n]))" + _WORD_FLOW
                + r"(?: +[^ #:,\[\]{}\n]" + _WORD_FLOW + r")*)")
 
-# Every line of the text, one match each (so findall gives one row per line): indentation,
-# a '- ' entry and any further ones, a key with its ':', a value, a comment; or, for a line
-# that is none of these, the line as the last group.
-_LINES = re.compile(
-    r"^( *)"                                                            # 1 indentation
+# One line: indentation, a '- ' entry and any further ones, a key with its ':', a value, a comment.
+_LINE = re.compile(
+    r"( *)"                                                             # 1 indentation
     r"(?:(-(?: +|$))((?:-(?: +|$))*))?"                                 # 2 '- ', 3 more of them
     r"(?:(" + _PLAIN_BLOCK + "|" + _SQ + "|" + _DQ + r")( *:(?: +|$)))?"  # 4 a key, 5 its ':'
     r"(?:(" + _SQ + r")|(" + _DQ + r")|([\[{].*)|(" + _PLAIN_BLOCK + r"))?"  # 6-9 a value
     r" *(?:(?<![^ \n])#.*)?$"
-    r"|^(.+)$",                                                         # 10 anything else
-    re.M,
 )
+#: The row of a line that is none of these (the last field says so).
+_OTHER = ("",) * 9 + ("other",)
 _FLOW_SCALAR = re.compile(r"(" + _SQ + r")|(" + _DQ + r")|(" + _PLAIN_FLOW + r")")
 _SPACES = re.compile(r" *")
+# A flow text's quoted scalars, left to right: the text split at them (they at odd indexes).
+_QUOTED_SPLIT = re.compile("(" + _SQ + "|" + _DQ + ")").split
 # A one-line flow collection's tokens, every character in one (the last alternative takes
-# what no other does): spaces before it, and the token.
-_FLOW_TOKENS = re.compile(r"( *)(" + _SQ + "|" + _DQ + "|" + _PLAIN_FLOW + r"|[\[\]{},]|: +|#.*|.)")
+# what no other does): spaces before it, and 'key: value' (or 'key: ' before a collection), or
+# another token.
+_FLOW_SCALARS = "(?:" + _SQ + "|" + _DQ + "|" + _PLAIN_FLOW + ")"
+_FLOW_ENTRIES = re.compile(r"( *)(?:(" + _FLOW_SCALARS + r")(: +)(" + _FLOW_SCALARS + r")?|("
+                           + _FLOW_SCALARS + r"|[\[\]{},]|#.*|.))")
 _TAIL = re.compile(r" *(?:(?<![^ ])#.*)?$")
 _ESCAPE = re.compile(r"\\(.)")
 _ESCAPES = {"\\": "\\", '"': '"', "/": "/", "n": "\n", "t": "\t", "r": "\r", "0": "\0"}
@@ -95,6 +98,7 @@ _MAX_FLOW = 10_000
 _MAX_KEY = 1_000
 
 _new_mark, _new_dict, _new_list = tuple.__new__, dict.__new__, list.__new__
+_MISSING = object()
 
 
 def _unescape(body: str) -> str:
@@ -152,7 +156,7 @@ class _Flow:
     def __init__(self, text: str, lines: list[str], line: str, base: int, lineno: int, indent: int,
                  cache: dict[str, Any], duplicates: list[tuple[str, Mark]]) -> None:
         self.text = text
-        self.lines = lines  # the text's lines, split when first needed
+        self.lines = lines  # the text's lines
         self.index = lineno - 1  # of the line being read
         self.line = line  # that line from column ``base`` on
         self.base = base
@@ -167,8 +171,6 @@ class _Flow:
         line = self.line
         pos = _SPACES.match(line, pos).end()  # type: ignore[union-attr]
         while pos == len(line) or (line[pos] == "#" and (pos == 0 or line[pos - 1] == " ")):
-            if not self.lines:
-                self.lines.extend(self.text.split("\n"))
             self.index += 1
             if self.index >= len(self.lines):
                 raise _Unusual
@@ -243,109 +245,135 @@ class _Flow:
                 raise _Unusual
 
 
+def _scalar_value(token: str, cache: dict[str, Any]) -> tuple[Any, str | None]:
+    """A flow token's scalar value and style (quoted or plain); refuses what is no scalar."""
+    first = token[0]
+    if first == "'":
+        if len(token) < 2:
+            raise _Unusual
+        return token[1:-1].replace("''", "'"), "'"
+    if first == '"':
+        if len(token) < 2:
+            raise _Unusual
+        return _unescape(token[1:-1]), '"'
+    if first in "?&*!|>%@`:" or token == "-":  # what no other alternative took
+        raise _Unusual
+    try:
+        return cache[token], None
+    except KeyError:
+        return _plain(token, cache), None
+
+
 def _flow_line(flow: str, start: int, lineno: int, depth: int, cache: dict[str, Any],
                duplicates: list[tuple[str, Mark]]) -> tuple[Any, Mark, int] | None:
     """The flow collection ``flow`` (the rest of a line from column ``start`` on) and its node
     count; None when it goes on past the line (:class:`_Flow` reads that)."""
-    open_: list[list[Any]] = []  # [collection, is mapping, expecting, key, key mark]
+    # each open collection: [collection, is mapping, expecting, key, key mark, mark, still empty];
+    # expecting: 0 a key, 2 a value or item, 3 a ',' or the closing bracket
+    open_: list[list[Any]] = []
     nodes = 0
     pos = 0
     top: Any = None
     result: Any = None
-    key: Any = None
-    key_mark: Any = None
-    for spaces, token in _FLOW_TOKENS.findall(flow):
+    new_mark = _new_mark
+    for spaces, key, colon, entry, token in _FLOW_ENTRIES.findall(flow):
         here = pos + len(spaces)
-        pos = here + len(token)
-        first = token[0]
         if result is not None:  # after the collection: only a comment
-            if first == "#" and spaces:
+            if token[:1] == "#" and spaces:
                 break
             raise _Unusual
-        if top is None and first not in "{[":  # pragma: no cover - the line's value starts with one
-            raise _Unusual
+        if key:  # 'key: value' or 'key: ' before a collection
+            pos = here + len(key) + len(colon)
+            if top is None or top[2] != 0:
+                raise _Unusual  # 'key: value' in a list (a single-pair mapping), or out of place
+            if len(key) > _MAX_KEY:
+                raise _Unusual
+            # a key or value token is a whole scalar (its regex group allows no other token);
+            # the cache holds only plain scalars' texts, which no quoted token equals
+            key_value = cache.get(key, _MISSING)
+            if key_value is _MISSING:
+                key_value, style = _scalar_value(key, cache)
+            else:
+                style = None
+            key_mark = new_mark(Mark, (lineno, start + here + 1, style))
+            collection = top[0]
+            if key_value in collection:
+                duplicates.append((f"duplicate key {key_value!r} (the later value would silently win)", key_mark))
+            top[6] = False
+            if not entry:
+                nodes += 1
+                top[2] = 2
+                top[3] = key_value
+                top[4] = key_mark
+                continue
+            first = entry[0]
+            if first == "'":
+                value, style = entry[1:-1].replace("''", "'"), "'"
+            else:
+                value = cache.get(entry, _MISSING)
+                if value is _MISSING:
+                    value, style = _scalar_value(entry, cache)
+                else:
+                    style = None
+            nodes += 2
+            collection[key_value] = value
+            collection.key_marks[key_value] = key_mark
+            collection.value_marks[key_value] = new_mark(Mark, (lineno, start + pos + 1, style))
+            pos += len(entry)
+            top[2] = 3
+            continue
+        pos = here + len(token)
+        first = token[0]
         if first == "{" or first == "[":
-            if top is not None and top[2] != 0 and top[2] != 2:
+            if top is not None and top[2] != 2:
                 raise _Unusual  # a collection as a key, or where a ',' belongs
             if depth + len(open_) >= MAX_YAML_DEPTH:
                 raise _Unusual
             nodes += 1
-            mark = _new_mark(Mark, (lineno, start + here + 1, None))
+            mark = new_mark(Mark, (lineno, start + here + 1, None))
             is_map = first == "{"
-            collection = _new_map(mark) if is_map else _new_seq(mark)
-            if top is not None:
-                open_[-1] = top
-            top = [collection, is_map, 0 if is_map else 2, None, None, mark, True]
+            top = [_new_map(mark) if is_map else _new_seq(mark), is_map, 0 if is_map else 2, None, None, mark, True]
             open_.append(top)
             continue
+        if top is None:  # pragma: no cover - the line's value starts with a bracket
+            raise _Unusual
         if first == "}" or first == "]":
-            if top[1] != (first == "}") or top[2] == 1 or (top[2] != 3 and not top[6]):
-                raise _Unusual  # the other bracket, '{a}', '{a: }', a trailing ','
+            if top[1] != (first == "}") or (top[2] != 3 and not top[6]):
+                raise _Unusual  # the other bracket, '{a: }', a trailing ','
             open_.pop()
             value, mark = top[0], top[5]
             if not open_:
                 result = (value, mark)
                 continue
             top = open_[-1]
+            if top[2] != 2:  # pragma: no cover - a collection opens only where a value goes
+                raise _Unusual
         elif first == ",":
             if top[2] != 3:
                 raise _Unusual
             top[2] = 0 if top[1] else 2
-            top[6] = False
-            continue
-        elif first == ":":
-            if len(token) == 1 or top[2] != 1 or token.endswith(" ") is False:
-                raise _Unusual
-            if here - key_mark[1] + start + 1 > _MAX_KEY:
-                raise _Unusual
-            top[2] = 2
             continue
         elif first == "#":
             if not spaces:
                 raise _Unusual
             return None  # a comment: the collection goes on on the next line
-        else:  # a scalar
-            if first == "'":
-                if len(token) < 2:
-                    raise _Unusual
-                value = token[1:-1].replace("''", "'")
-                style: str | None = "'"
-            elif first == '"':
-                if len(token) < 2:
-                    raise _Unusual
-                value = _unescape(token[1:-1])
-                style = '"'
-            elif first in "?&*!|>%@`:" or token == "-":
+        else:  # a scalar: a list's item ('{a}' and such: a key without ': ')
+            if top[1] or top[2] != 2:
                 raise _Unusual
-            else:
-                try:
-                    value = cache[token]
-                except KeyError:
-                    value = _plain(token, cache)
-                style = None
+            value, style = _scalar_value(token, cache)
             nodes += 1
-            mark = _new_mark(Mark, (lineno, start + here + 1, style))
-            if top[2] == 0:  # a key
-                if value in top[0]:
-                    duplicates.append((f"duplicate key {value!r} (the later value would silently win)", mark))
-                top[3] = value
-                top[4] = mark
-                key_mark = mark
-                top[2] = 1
-                top[6] = False
-                continue
-            if top[2] != 2:
-                raise _Unusual
+            mark = new_mark(Mark, (lineno, start + here + 1, style))
         # a value (a scalar, or a collection just closed) for the open collection
         collection = top[0]
         if top[1]:
-            key = top[3]
-            collection[key] = value
-            collection.key_marks[key] = top[4]
-            collection.value_marks[key] = mark
+            key_value = top[3]
+            collection[key_value] = value
+            collection.key_marks[key_value] = top[4]
+            collection.value_marks[key_value] = mark
         else:
             collection.append(value)
             collection.item_marks.append(mark)
+            top[6] = False
         top[2] = 3
     if result is None:
         return None  # the line ends inside the collection
@@ -375,14 +403,13 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
     """
     if not text.isascii() or text.encode("ascii").translate(None, _PRINTABLE):
         raise _Unusual  # tabs, CR, control characters, non-ASCII
-    rows = _LINES.findall(text)
-    if len(rows) != text.count("\n") + 1:  # pragma: no cover - every line is one row
-        raise _Unusual
+    lines = text.split("\n")
     lineno = _start_line(text)
     duplicates: list[tuple[str, Mark]] = []
     cache: dict[str, Any] = {}  # plain scalar text -> its value
-    flows: dict[str, Any] = {}  # one-line flow text -> (nodes, nesting, template) once seen twice
-    lines: list[str] = []  # split when a flow collection continues on the next line
+    flows: dict[str, Any] = {}  # one-line flow skeleton -> (nodes, nesting, shape, slots) once seen twice
+    rows: dict[str, tuple[str, ...]] = {}  # a line's text -> its groups (tree files repeat lines)
+    match = _LINE.match
     nodes = budget.nodes
     floor = max(0, nodes - MAX_EXPANDED_NODES)
     clock = nodes - _CLOCK_EVERY
@@ -392,11 +419,16 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
     document: list[Any] = [-1, None, None, True, None, None, 0, 0]
     stack: list[list[Any]] = [document]
     new_mark, new_dict, new_list = _new_mark, _new_dict, _new_list
-    numbered = iter(rows)
+    numbered = iter(lines)
     for _ in range(lineno):
         next(numbered)
-    for indent, dash, dashes, key, colon, sq, dq, flow, plain, other in numbered:
+    for line in numbered:
         lineno += 1
+        row = rows.get(line)
+        if row is None:
+            m = match(line)
+            row = rows[line] = _OTHER if m is None else m.groups("") + ("",)
+        indent, dash, dashes, key, colon, sq, dq, flow, plain, other = row
         if nodes <= clock:
             clock = nodes - _CLOCK_EVERY
             if nodes < floor:
@@ -519,18 +551,45 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
                 value.item_marks = []
                 value.mark = mark
             else:
-                known = flows.get(flow)
-                if known and known[1] < MAX_YAML_DEPTH - len(stack):
-                    value, mark = _build(known[2], lineno, start)
-                    nodes -= known[0]
+                # a flow seen before in the same shape is rebuilt from its template: the same
+                # text but for its quoted scalars, which fill the template's slots
+                if "'" in flow or '"' in flow:
+                    parts = _QUOTED_SPLIT(flow)
+                    skeleton = "\0".join(parts[0::2])  # the text without its quoted scalars
+                    quoted = parts[1::2]
                 else:
+                    skeleton = flow
+                    quoted = []
+                known = flows.get(skeleton)
+                value = None
+                if known and known[1] < MAX_YAML_DEPTH - len(stack):
+                    shifts = [0]
+                    for scalar in quoted:
+                        shifts.append(shifts[-1] + len(scalar) - 2)
+                    try:
+                        value, mark = _build(known[2], lineno, start, shifts, quoted)
+                        nodes -= known[0]
+                    except _OtherQuote:  # "x" where the template has 'x': read it
+                        value = None
+                if value is None:
                     reported = len(duplicates)
                     one_line = _flow_line(flow, start, lineno, len(stack) - 1, cache, duplicates)
                     if one_line is not None:
                         value, mark, used = one_line
                         nodes -= used
-                        if len(duplicates) == reported:  # seen twice: kept as a template
-                            flows[flow] = (used, *_template(value, mark, start)) if flow in flows else None
+                        if skeleton not in flows:
+                            flows[skeleton] = None  # seen once
+                        elif flows[skeleton] is None and len(duplicates) == reported:  # twice: a template
+                            spans = []
+                            column = 1
+                            for n, part in enumerate(_QUOTED_SPLIT(flow)):
+                                if n % 2:
+                                    spans.append((column, len(part)))
+                                column += len(part)
+                            try:
+                                flows[skeleton] = (used, *_template(value, mark, start, spans))
+                            except ValueError:  # the expression's quotes are not the parser's
+                                flows[skeleton] = False
                     else:
                         del duplicates[reported:]
                         reader = _Flow(text, lines, flow, start, lineno, top[0], cache, duplicates)
@@ -571,48 +630,96 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
     return root, duplicates
 
 
-def _template(value: Any, mark: Mark, start: int) -> tuple[int, Any]:
+def _template(value: Any, mark: Mark, start: int, spans: list[tuple[int, int]]) -> tuple[int, Any]:
     """The nesting and the shape of a one-line flow collection read at column ``start``, to rebuild it.
 
-    Every scalar is immutable, so a rebuilt collection may share them; columns are relative.
+    ``spans`` are the (column, length) of the quoted scalars the regular expression found; in
+    the shape each is a slot, and each column is that of the skeleton (every quoted scalar
+    written as '' or "") with the number of quoted scalars before it. Raises ValueError when
+    the spans are not exactly the values the parser read as quoted (then no template is kept).
+    Every other scalar is immutable, so rebuilt collections share them.
     """
-    if type(value) is MarkedDict:
-        entries = [(k, value.key_marks[k][1] - start, value.key_marks[k][2], _template(v, value.value_marks[k], start))
-                   for k, v in value.items()]
-        return 1 + max((e[3][0] for e in entries), default=0), (True, mark[1] - start, entries)
-    if type(value) is MarkedList:
-        items = [_template(v, value.item_marks[i], start) for i, v in enumerate(value)]
-        return 1 + max((e[0] for e in items), default=0), (False, mark[1] - start, items)
-    return 0, (None, mark[1] - start, mark[2], value)
+    def place(column: int) -> tuple[int, int]:
+        before = 0
+        shift = 0
+        for span_column, length in spans:
+            if span_column >= column:
+                break
+            before += 1
+            shift += length - 2
+        return column - shift, before
+
+    def walk(value: Any, mark: Mark) -> tuple[int, Any]:
+        column, before = place(mark[1] - start)
+        if type(value) is MarkedDict:
+            entries = []
+            for k, v in value.items():
+                key_mark = value.key_marks[k]
+                if key_mark[2] is not None:  # a quoted key: its text decides duplicates
+                    raise ValueError
+                entries.append((k, *place(key_mark[1] - start), walk(v, value.value_marks[k])))
+            return 1 + max((e[3][0] for e in entries), default=0), (True, column, before, entries)
+        if type(value) is MarkedList:
+            items = [walk(v, value.item_marks[i]) for i, v in enumerate(value)]
+            return 1 + max((e[0] for e in items), default=0), (False, column, before, items)
+        slot = -1
+        if mark[2] is not None:
+            if before >= len(spans) or spans[before][0] != mark[1] - start:
+                raise ValueError
+            slot = before
+            quoted.append(slot)
+        return 0, (None, column, before, mark[2], value, slot)
+
+    quoted: list[int] = []
+    height, shape = walk(value, mark)
+    if quoted != list(range(len(spans))):
+        raise ValueError
+    return height, shape
 
 
-def _build(shape: Any, lineno: int, start: int) -> tuple[Any, Mark]:
-    """A new copy of a flow collection from its template, on line ``lineno`` at column ``start``."""
+class _OtherQuote(Exception):
+    """A flow text's quoted scalar is quoted otherwise than its template's."""
+
+
+def _slot(scalar: str, style: str) -> str:
+    if scalar[0] != style:
+        raise _OtherQuote
+    return scalar[1:-1].replace("''", "'") if style == "'" else _unescape(scalar[1:-1])
+
+
+def _build(shape: Any, lineno: int, start: int, shifts: list[int], quoted: list[str]) -> tuple[Any, Mark]:
+    """A new copy of a flow collection from its shape: on line ``lineno`` at column ``start``,
+    with these quoted scalars (``shifts[k]``: how much longer than '' the first k of them are)."""
     kind = shape[0]
-    mark = _new_mark(Mark, (lineno, start + shape[1], None))
+    mark = _new_mark(Mark, (lineno, start + shape[1] + shifts[shape[2]], None))
     out: Any
     if kind:
         out = _new_dict(MarkedDict)
         out.mark = mark
         out.key_marks = key_marks = {}
         out.value_marks = value_marks = {}
-        for key, column, style, (_, child) in shape[2]:
+        for key, column, before, (_, child) in shape[3]:
             if child[0] is None:
-                out[key] = child[3]
-                value_marks[key] = _new_mark(Mark, (lineno, start + child[1], child[2]))
+                slot = child[5]
+                if slot < 0:
+                    out[key] = child[4]
+                else:
+                    out[key] = _slot(quoted[slot], child[3])
+                value_marks[key] = _new_mark(Mark, (lineno, start + child[1] + shifts[child[2]], child[3]))
             else:
-                out[key], value_marks[key] = _build(child, lineno, start)
-            key_marks[key] = _new_mark(Mark, (lineno, start + column, style))
+                out[key], value_marks[key] = _build(child, lineno, start, shifts, quoted)
+            key_marks[key] = _new_mark(Mark, (lineno, start + column + shifts[before], None))
     else:
         out = _new_list(MarkedList)
         out.mark = mark
         out.item_marks = item_marks = []
-        for _, child in shape[2]:
+        for _, child in shape[3]:
             if child[0] is None:
-                out.append(child[3])
-                item_marks.append(_new_mark(Mark, (lineno, start + child[1], child[2])))
+                slot = child[5]
+                out.append(child[4] if slot < 0 else _slot(quoted[slot], child[3]))
+                item_marks.append(_new_mark(Mark, (lineno, start + child[1] + shifts[child[2]], child[3])))
             else:
-                value, child_mark = _build(child, lineno, start)
+                value, child_mark = _build(child, lineno, start, shifts, quoted)
                 out.append(value)
                 item_marks.append(child_mark)
     return out, mark

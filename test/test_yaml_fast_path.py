@@ -1,7 +1,7 @@
 """yaml_source's one-pass reader gives what the general reader (compose, then construct) gives.
 
-Plain files are read in one pass from the C parser's events; anything unusual is read
-again the general way. Both must agree on the data, every mark, alias sharing,
+Plain files are read in one pass from the C parser's events (when yaml_scan's line
+scanner, tried first, leaves them); anything unusual is read again the general way. Both must agree on the data, every mark, alias sharing,
 duplicate-key reports and every error, or a positioned message would change.
 """
 from __future__ import annotations
@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from bt_ros import yaml_source
+from bt_ros import yaml_scan, yaml_source
 from bt_ros.yaml_source import Budget, MarkedDict, MarkedList, YamlProblem, parse
 
 TREE_KEYS = ("blackboard", "subtrees", "include", "root")
@@ -74,9 +74,17 @@ def _outcome(text: str, tree_keys: tuple[str, ...] | None) -> Any:
     return ("ok", _canon(data), duplicates)
 
 
+def _no_scanner(monkeypatch: pytest.MonkeyPatch) -> None:
+    """parse() without yaml_scan's line scanner, which it tries first (test_yaml_scan tests it)."""
+    def unusual(text: str, budget: Budget) -> Any:
+        raise yaml_source._Unusual
+    monkeypatch.setattr(yaml_scan, "scan", unusual)
+
+
 def _general_only(monkeypatch: pytest.MonkeyPatch) -> None:
     def unusual(self: Any) -> Any:
         raise yaml_source._Unusual
+    _no_scanner(monkeypatch)
     monkeypatch.setattr(yaml_source._Loader, "read_plain", unusual)
 
 
@@ -84,7 +92,10 @@ def _general_only(monkeypatch: pytest.MonkeyPatch) -> None:
 @pytest.mark.parametrize("text", PLAIN + UNUSUAL)
 def test_one_pass_and_general_reader_agree(text: str, tree_keys: tuple[str, ...] | None,
                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    scanned = _outcome(text, tree_keys)  # the line scanner where it reads the text
+    _no_scanner(monkeypatch)
     fast = _outcome(text, tree_keys)
+    assert scanned == fast
     _general_only(monkeypatch)
     assert fast == _outcome(text, tree_keys)
 

@@ -381,3 +381,47 @@ def test_duplicate_keys_are_reported_with_the_later_mark() -> None:
         ("duplicate key True (the later value would silently win)", (7, 3, None)),
     ]
     assert data["root"]["a"] == ["x"] and data["root"][1] == "r"
+
+
+# -- flow collections seen before are rebuilt from a template ------------------------------
+QUOTED = ["'x'", "'x + 1 - 1'", "''", "'it''s'", "'a, b: {c}'", '"d\\"q"', '"a\\nb\\\\"', '""', "'#'", "'  '",
+          '"x # y"', "'{a: b}'"]
+# (shape, whether its lines after the second are rebuilt from a template)
+SHAPES = [
+    ("{values: {x: %s}}", True), ("{expr: %s, name: %s}", True), ("[%s, a, %s]", True),
+    ("{a: [%s, {b: %s}], c: d}", True), ("[%s]", True), ("{a: {b: {c: [%s, [%s]]}}}", True),
+    ("{queue: [SUCCESS, FAILURE]}", True), ("{}", False),
+    ("{%s: 1}", False),  # a quoted key decides duplicates: read every time
+    ("{a: %s}  # 'c'", False),  # a quote in the comment: the quotes are not all scalars
+    ("{a: %s, a: %s}", False),  # duplicates: reported every time
+    ("{a: it's, b: %s}", None),  # a quote in a plain scalar: whatever the template check says
+]
+
+
+@pytest.mark.parametrize(("shape", "templated"), SHAPES, ids=[s for s, _ in SHAPES])
+def test_repeated_flow_shapes_agree_when_rebuilt(shape: str, templated: bool | None,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    rng = random.Random(shape)
+    lines = ["root:", "  - x: 1"]
+    for _ in range(40):
+        values = tuple(rng.choice(QUOTED) for _ in range(shape.count("%s")))
+        lines.append(f"  - {rng.choice(['set', 'check'])}:{' ' * rng.randint(1, 3)}" + shape % values)
+    text = "\n".join(lines) + "\n"
+    built = []
+    original = yaml_scan._build
+
+    def counted(*args: Any) -> Any:
+        built.append(1)
+        return original(*args)
+    monkeypatch.setattr(yaml_scan, "_build", counted)
+    assert _agree(text)
+    if templated is not None:
+        assert bool(built) == templated
+
+
+def test_a_template_does_not_mix_up_quote_styles() -> None:
+    text = "root:\n" + "".join(f"  - check: {{expr: {q}}}\n" for q in ["'a'", "'b'", '"c\\n"', "'d'", '"e"', "'f'"])
+    assert _agree(text)
+    data, _ = yaml_scan.scan(text, Budget())
+    assert [item["check"]["expr"] for item in data["root"]] == ["a", "b", "c\n", "d", "e", "f"]
+    assert [item["check"].value_mark("expr").style for item in data["root"]] == ["'", "'", '"', "'", '"', "'"]
