@@ -2,9 +2,12 @@
 
 Tree files are untrusted input, so an expression is parsed with :mod:`ast`, checked
 against a whitelist and compiled ONCE into nested closures; no Python code object is
-ever built from user text. Every operation that could take long or allocate a lot is
-bounded: at compile time when its operands are constant, otherwise when evaluated.
-Evaluation runs on every tick, so the closures are specialised to keep it cheap.
+ever built from user text. Plain one-line ASCII expressions (nearly all of a tree's)
+skip ast: a small recursive-descent parser builds the same closures from the same node
+builders, and hands anything else, and every error, to the ast path. Every operation
+that could take long or allocate a lot is bounded: at compile time when its operands
+are constant, otherwise when evaluated. Evaluation runs on every tick, so the closures
+are specialised to keep it cheap.
 """
 from __future__ import annotations
 
@@ -1433,7 +1436,7 @@ def compile_expression(source: str) -> Expression:
         column = next(i for i, char in enumerate(source) if text_problem(char))
         raise ExpressionError(f"expression {problem}", source, column)
     text = source.lstrip()  # ast.parse refuses leading indentation
-    if not text.strip():
+    if not text:  # (only blanks: lstrip left nothing)
         raise ExpressionError("expression is empty", source)
     fast = _compile_fast(text)
     if fast is not None:

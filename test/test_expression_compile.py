@@ -162,11 +162,26 @@ def random_board(rng: random.Random) -> dict[str, Any]:
 
 # --- observable behaviour ----------------------------------------------------------
 
-def described(value: Any) -> str:
-    text = repr(value)
+def canonical(value: Any, depth: int = 0) -> str:
+    """repr() with sets in sorted order: their order follows str hashes, which differ
+    from one process to the next."""
+    if depth > 20:
+        return "..."
+    if isinstance(value, (set, frozenset)):
+        return type(value).__name__ + "{" + ", ".join(sorted(canonical(item, depth + 1) for item in value)) + "}"
+    if isinstance(value, list):
+        return "[" + ", ".join(canonical(item, depth + 1) for item in value) + "]"
+    if isinstance(value, tuple):
+        return "(" + ", ".join(canonical(item, depth + 1) for item in value) + ("," if len(value) == 1 else "") + ")"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{canonical(k, depth + 1)}: {canonical(v, depth + 1)}" for k, v in value.items()) + "}"
     if isinstance(value, float) and math.isnan(value):
-        text = "nan"
-    return f"{type(value).__name__}:{text[:300]}"
+        return "nan"
+    return repr(value)
+
+
+def described(value: Any) -> str:
+    return f"{type(value).__name__}:{canonical(value)[:300]}"
 
 
 def outcome(text: str, boards: list[dict[str, Any]]) -> dict[str, Any]:
