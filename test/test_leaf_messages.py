@@ -151,6 +151,31 @@ def test_latest_equals_a_fresh_build_after_any_sequence_of_writes():
     assert 0 < builds < 400  # some publishes were served from the cache, some rebuilt
 
 
+def test_a_rebuild_happens_exactly_when_a_key_the_fields_read_changes():
+    values = compile_value({"data": "${a} and ${b}"})
+    message = _Message(String, values)
+    bb = Blackboard({"a": "x", "b": "y", "c": 0})
+    first = message.latest(bb)
+    assert first == String(data="x and y")
+    bb.set("c", 1)  # a key the message does not read
+    bb.set("a", "x")  # the value a key already holds: no change
+    assert message.latest(bb) is first
+    bb.update({"b": "z", "c": 2})
+    second = message.latest(bb)
+    assert second is not first and second == String(data="x and z")
+    assert first == String(data="x and y")  # the earlier message was not reused and changed
+    bb.revision += 1  # a write around the API may have changed any key
+    third = message.latest(bb)
+    assert third is not second and third == second
+    bb.reset()
+    assert message.latest(bb) == String(data="x and y")
+    # With the blackboard's memo off, every activation builds a new message.
+    off = Blackboard({"a": "x", "b": "y"})
+    off.memo = False
+    built = [message.latest(off) for _ in range(3)]
+    assert len({id(m) for m in built}) == 3 and all(m == String(data="x and y") for m in built)
+
+
 def test_a_failed_build_is_not_cached_and_the_leaf_recovers_when_the_key_appears():
     tree = _publishing_tree(
         f"action: {{name: say, topic: say, type: std_msgs/msg/String, msg: {{data: '${{late}}'}}, "

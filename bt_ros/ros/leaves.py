@@ -25,6 +25,7 @@ from typing import Any
 
 from rclpy.serialization import serialize_message
 
+from bt_ros.blackboard import Blackboard
 from bt_ros.expressions import EvaluationError, Expression
 from bt_ros.node import Context, Leaf, Node
 from bt_ros.ros.binding import RosBinding
@@ -44,17 +45,6 @@ def _binding(ctx: Context, node: Node) -> RosBinding:
     return ros
 
 
-def _unchanged(board: Any, names: tuple[str, ...], since: int) -> bool:
-    """Whether no blackboard key in ``names`` can have changed since revision ``since``.
-
-    Per key when the blackboard keeps per-key revisions (``unchanged``), else by its
-    one revision (any write counts as a change of every key)."""
-    unchanged = getattr(board, "unchanged", None)
-    if unchanged is not None:
-        return bool(unchanged(names, since))
-    return bool(board.revision == since)
-
-
 class _Message:
     """A message to build from field values: prebuilt once when they are all constant;
     otherwise (:meth:`latest`) rebuilt only when a blackboard key its fields read changed."""
@@ -67,7 +57,9 @@ class _Message:
             self._fixed = build_message(msg_type, values.render({}) if values is not None else None)
         self._names: tuple[str, ...] = tuple(sorted(values.names)) if values is not None else ()
         self._last: Any = None
-        self._built_at = -1  # blackboard revision _last was built at (-1: none)
+        self._built_at = -1  # the watched keys' newest change when _last was built (-1: none)
+        self._board: Any = None
+        self._watch: Any = None  # the blackboard's stamps of the keys the fields read
 
     def build(self, data: Mapping[str, Any]) -> Any:
         """A message for ``data`` (a new one unless every field is constant)."""
@@ -75,18 +67,21 @@ class _Message:
             return self._fixed
         return build_message(self.msg_type, self.values.render(data))  # type: ignore[union-attr]
 
-    def latest(self, board: Any) -> Any:
+    def latest(self, board: Blackboard) -> Any:
         """The message for ``board``'s values now: the one built last time unless a key
-        the fields read has changed since. Why this is exact: templates are pure over
-        the names they read (:attr:`CompiledValue.names`), every blackboard write moves
-        its revision, and a failed build (a missing key, a bad value) is not kept."""
+        the fields read has changed since (``Blackboard.stamp_of``; with the
+        blackboard's ``memo`` off, every time). Why this is exact: templates are pure
+        over the names they read (:attr:`CompiledValue.names`), every change of a key
+        moves its stamp, and a failed build (a missing key, a bad value) is not kept."""
         if self._fixed is not None:
             return self._fixed
-        if self._built_at >= 0 and getattr(board, "memo", True) and _unchanged(board, self._names, self._built_at):
+        if board is not self._board:
+            self._board, self._watch, self._built_at = board, board.stamp_of(self._names), -1
+        changed = self._watch.rev
+        if 0 <= self._built_at and changed <= self._built_at:
             return self._last
-        revision = board.revision
         self._last = msg = build_message(self.msg_type, self.values.render(board.data))  # type: ignore[union-attr]
-        self._built_at = revision
+        self._built_at = changed
         return msg
 
 
