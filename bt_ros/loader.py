@@ -149,7 +149,7 @@ class _KindPlan:
     """
 
     __slots__ = ("spec", "kind", "category", "keys", "required", "default_fields", "defaults", "check",
-                 "writes", "construct", "needs_ros", "shorthand", "shorthand_given", "indexed")
+                 "writes", "construct", "bare", "needs_ros", "shorthand", "shorthand_given", "indexed")
 
     def __init__(self, spec: NodeKind, kind: str) -> None:
         self.spec = spec
@@ -178,6 +178,9 @@ class _KindPlan:
         self.writes = None if spec.writes is writes_nothing else spec.writes
         #: The class to call directly (a trusted class that keeps Node.create), else None.
         self.construct = spec.create.cls if type(spec.create) is DirectCreate else None
+        #: Only the constructor to call: a bt_ros leaf or control that writes nothing, no ROS kind.
+        self.bare = (self.construct is not None and self.writes is None and not spec.needs_ros
+                     and spec.category is not Category.DECORATOR)
         self.shorthand = _shorthand(spec) if spec.category is Category.LEAF else None
         self.shorthand_given = (self.shorthand,)
         #: ``kind_0``, ``kind_1``, ...: default names of a control's children, made once.
@@ -441,7 +444,7 @@ class _Loader:
             if self.node_count == MAX_NODES + 1:
                 self.error(file, mark, f"tree has more than {MAX_NODES} nodes", parent_path or "root")
             return None
-        if raw.__class__ is MarkedDict and len(raw) == 1 and self.fast:
+        if raw.__class__ is MarkedDict and len(raw) == 1:
             (kind, body), = raw.items()
             plan = self._plans.get(kind, _SLOW)
             if plan is _SLOW:
@@ -458,7 +461,7 @@ class _Loader:
         """The fast-path plan of the kind written ``kind`` (None: unknown, ``subtree``, or
         a structured kind, which the general path builds)."""
         spec = self.registry.get(kind) if isinstance(kind, str) else None
-        plan = _KindPlan(spec, kind) if spec is not None and spec.parse is None else None
+        plan = _KindPlan(spec, kind) if spec is not None and spec.parse is None and self.fast else None
         self._plans[kind] = plan
         return plan
 
@@ -521,7 +524,7 @@ class _Loader:
         elif plan.required:
             return _SLOW
         else:  # no options at all
-            values = dict(plan.defaults)
+            values = dict(plan.defaults) if plan.defaults else {}
         check = plan.check
         if check is not None:
             try:
@@ -546,8 +549,16 @@ class _Loader:
             if built is None:
                 return None
             children = built
+        cls = plan.construct
+        if plan.bare:  # a bt_ros class that writes nothing: only its constructor is left
+            try:
+                node = cls(name, **values) if category is _LEAF else cls(name, children, **values)  # type: ignore[call-arg,misc]
+            except Exception as exc:  # noqa: BLE001 - constructors must not crash loading
+                self.error(file, raw.key_marks.get(kind, raw.mark), f"{kind} could not be created: {type(exc).__name__}: {exc}", path)
+                return None
+            node.path = path
+            return node
         try:
-            cls = plan.construct
             if cls is None:
                 node = plan.spec.create(name, values, children)
             elif category is _LEAF:  # a bt_ros class: what Node.create would call
