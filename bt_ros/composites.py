@@ -19,7 +19,10 @@ from bt_ros.status import FAILURE, RUNNING, SKIPPED, SUCCESS, Status, skipped
 
 def _position(children: Seq[Node], child: Node, start: int = 0) -> int:
     """The index of ``child`` (tuple.index, in C; it compares with ``==`` after ``is``,
-    so a node class with its own ``__eq__`` gets the plain search)."""
+    so a node class with its own ``__eq__`` gets the plain search). The last child,
+    a reactive node's usual RUNNING action, without a search."""
+    if children[-1] is child:
+        return len(children) - 1
     i = children.index(child, start)
     if children[i] is not child:
         i = next(j for j in range(start, len(children)) if children[j] is child)

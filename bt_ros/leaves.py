@@ -14,7 +14,8 @@ from bt_ros.spec import NodeKind, Problem, specs_of
 from bt_ros.status import FAILURE, RUNNING, SUCCESS, Status
 from bt_ros.templates import MAX_LOG_LENGTH, Template, shown
 
-_INT_LIMIT = 1 << MAX_INT_BITS  # |i| < this: i.bit_length() <= MAX_INT_BITS
+#: low < i < high: i.bit_length() <= MAX_INT_BITS (two compares, no call)
+_INT_LOW, _INT_HIGH = -(1 << MAX_INT_BITS), 1 << MAX_INT_BITS
 #: Newer than every revision: a ``set`` that watches it runs on every tick (it
 #: remembers the blackboard's revision, never this).
 _EVERY_TIME = Stamp(2**62)
@@ -191,7 +192,7 @@ class SetValues(Node):
                 return self._done(FAILURE, not isinstance(exc, (MemoryError, RecursionError)))
             cls = result.__class__
             # The bounds Blackboard.set enforces; a small int (a counter) needs no call.
-            if cls is not int or not -_INT_LIMIT < result < _INT_LIMIT:
+            if cls is not int or not _INT_LOW < result < _INT_HIGH:
                 error = refused(key, result)
                 if error is not None:
                     self.reason = f"cannot set {key!r}: its value {error.problem}"
@@ -200,7 +201,10 @@ class SetValues(Node):
             # no change, and a rerun would find the same: remembered. After a change it
             # is remembered when writing it again would be none (not a NaN, a list).
             bb = self._bb
-            old = data.get(key, MISSING)
+            try:
+                old = data[key]
+            except KeyError:
+                old = MISSING
             if old.__class__ is cls and cls in SCALARS and old == result and (
                 cls is not float or same_value(old, result)
             ):
