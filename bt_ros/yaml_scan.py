@@ -78,8 +78,6 @@ _LINE = re.compile(
     r"(?:(" + _SQ + r")|(" + _DQ + r")|([\[{].*)|(" + _PLAIN_BLOCK + r"))?"  # 6-9 a value
     r" *(?:(?<![^ \n])#.*)?$"
 )
-#: The row of a line that is none of these (the last field says so).
-_OTHER = ("",) * 9 + ("other",)
 _FLOW_SCALAR = re.compile(r"(" + _SQ + r")|(" + _DQ + r")|(" + _PLAIN_FLOW + r")")
 _SPACES = re.compile(r" *")
 # A flow text's quoted scalars, left to right: the text split at them (they at odd indexes).
@@ -408,8 +406,7 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
     duplicates: list[tuple[str, Mark]] = []
     cache: dict[str, Any] = {}  # plain scalar text -> its value
     flows: dict[str, Any] = {}  # one-line flow skeleton -> (nodes, nesting, shape, slots) once seen twice
-    rows: dict[str, tuple[str, ...]] = {}  # a line's text -> its groups (tree files repeat lines)
-    match = _LINE.match
+    rows: dict[str, tuple[Any, ...]] = {}  # a line's text -> what _row makes of it
     nodes = budget.nodes
     floor = max(0, nodes - MAX_EXPANDED_NODES)
     clock = nodes - _CLOCK_EVERY
@@ -426,24 +423,19 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
         lineno += 1
         row = rows.get(line)
         if row is None:
-            m = match(line)
-            row = rows[line] = _OTHER if m is None else m.groups("") + ("",)
-        indent, dash, dashes, key, colon, sq, dq, flow, plain, other = row
+            row = rows[line] = _row(line, cache)
+        if not row:
+            continue  # blank or comment
+        column, dash, extra, keyed, key_value, key_style, offset, empty, kind, value, style = row
         if nodes <= clock:
             clock = nodes - _CLOCK_EVERY
             if nodes < floor:
                 raise _Unusual  # the general way refuses it, positioned
             if deadline is not None and time.monotonic() > deadline:
                 raise LoadTimeout(timeout_message(budget.timeout_s), new_mark(Mark, (lineno, 1, None)))
-        column = len(indent)
         if dash:
-            if dashes:  # '- - x': each '-' but the last opens an item that holds a list
-                full = dash + dashes
-                columns = [column + i for i, ch in enumerate(full) if ch == "-"]
-                for col in columns[:-1]:
-                    nodes = _item(stack, col, lineno, nodes)
-                dash = full[columns[-1] - column:]
-                column = columns[-1]
+            for col in extra:  # '- - x': each '-' but the last opens an item that holds a list
+                nodes = _item(stack, col, lineno, nodes)
             # the next item of the list at this column, or a new list
             top = stack[-1]
             while top[0] > column:
@@ -459,8 +451,8 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
                 nodes -= 1
             top[6] = column + 2  # where an empty item is marked
             top[7] = lineno
-            column += len(dash)
-            if key:  # '- key: ...': the item is a mapping at the key's column
+            column += dash
+            if keyed:  # '- key: ...': the item is a mapping at the key's column
                 if len(stack) > MAX_YAML_DEPTH:
                     raise _Unusual
                 nodes -= 1
@@ -476,8 +468,7 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
                 stack.append(top)
             else:
                 top[3] = True
-                start = column
-        elif key:
+        else:  # a key
             top = stack[-1]
             while top[0] > column:
                 stack.pop()
@@ -495,48 +486,26 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
             else:
                 top = _open(stack, top, column, True, lineno)
                 nodes -= 1
-        elif other or sq or dq or flow or plain:
-            raise _Unusual  # not YAML we read, or a value alone on its line (a continuation)
-        else:
-            continue  # blank or comment
-        if key:
+        if keyed:
             nodes -= 1
-            first = key[0]
-            if first == "'":
-                key_value: Any = key[1:-1].replace("''", "'")
-                key_mark = new_mark(Mark, (lineno, column + 1, "'"))
-            elif first == '"':
-                key_value = _unescape(key[1:-1])
-                key_mark = new_mark(Mark, (lineno, column + 1, '"'))
-            else:
-                try:
-                    key_value = cache[key]
-                except KeyError:
-                    key_value = _plain(key, cache)
-                key_mark = new_mark(Mark, (lineno, column + 1, None))
+            key_mark = new_mark(Mark, (lineno, column + 1, key_style))
             container = top[1]
             if key_value in container:
                 duplicates.append((f"duplicate key {key_value!r} (the later value would silently win)", key_mark))
-            start = len(key) + len(colon)
-            if start > _MAX_KEY:
-                raise _Unusual  # libyaml's limit for a key: the general way says so
-            start += column
-            if not (plain or flow or sq or dq):
+            if not kind:
                 top[3] = True
                 top[4] = key_value
                 top[5] = key_mark
-                top[6] = column + len(key) + colon.index(":") + 2
+                top[6] = column + empty
                 top[7] = lineno
                 continue
+        start = column + offset
         # the value on this line, for the key or the '- ' before it
-        if plain:
+        if kind == 1:  # a scalar
             nodes -= 1
-            try:
-                value: Any = cache[plain]
-            except KeyError:
-                value = _plain(plain, cache)
-            mark = new_mark(Mark, (lineno, start + 1, None))
-        elif flow:
+            mark = new_mark(Mark, (lineno, start + 1, style))
+        elif kind == 2:  # a flow collection
+            flow = value
             if flow == "{}":
                 nodes -= 1
                 mark = new_mark(Mark, (lineno, start + 1, None))
@@ -581,11 +550,11 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
                             flows[skeleton] = None  # seen once
                         elif flows[skeleton] is None and len(duplicates) == reported:  # twice: a template
                             spans = []
-                            column = 1
+                            at = 1
                             for n, part in enumerate(_QUOTED_SPLIT(flow)):
                                 if n % 2:
-                                    spans.append((column, len(part)))
-                                column += len(part)
+                                    spans.append((at, len(part)))
+                                at += len(part)
                             try:
                                 flows[skeleton] = (used, *_template(value, mark, start, spans))
                             except ValueError:  # the expression's quotes are not the parser's
@@ -600,18 +569,10 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
                         for _ in range(reader.index + 1 - lineno):  # the lines it continued on
                             next(numbered)
                         lineno = reader.index + 1
-        elif sq:
-            nodes -= 1
-            value = sq[1:-1].replace("''", "'")
-            mark = new_mark(Mark, (lineno, start + 1, "'"))
-        elif dq:
-            nodes -= 1
-            value = _unescape(dq[1:-1])
-            mark = new_mark(Mark, (lineno, start + 1, '"'))
         else:
             continue  # '- ' alone: the item comes on the next lines, or is empty
         container = top[1]
-        if key:
+        if keyed:
             container[key_value] = value
             container.key_marks[key_value] = key_mark
             container.value_marks[key_value] = mark
@@ -723,6 +684,57 @@ def _build(shape: Any, lineno: int, start: int, shifts: list[int], quoted: list[
                 out.append(value)
                 item_marks.append(child_mark)
     return out, mark
+
+
+def _row(line: str, cache: dict[str, Any]) -> tuple[Any, ...]:
+    """What ``scan`` needs of a line, worked out once per distinct line (tree files repeat lines).
+
+    () for a blank or comment line; else (column of its last '-' or of its key, length of
+    that '- ', columns of the '-' before it, whether it has a key, the key's value and style,
+    where the value starts after the key or '- ', where an empty value is marked after the
+    key, 0/1/2 for no value, a scalar or a flow collection, the value or the flow's text, the
+    scalar's style). Raises :class:`_Unusual` for a line outside the subset.
+    """
+    m = _LINE.match(line)
+    if m is None:
+        raise _Unusual
+    indent, dash, dashes, key, colon, sq, dq, flow, plain = m.groups("")
+    if not dash and not key:
+        if sq or dq or flow or plain:
+            raise _Unusual  # a value alone on its line (a continuation, a top-level scalar)
+        return ()
+    column = len(indent)
+    extra: tuple[int, ...] = ()
+    if dashes:
+        full = dash + dashes
+        columns = [column + i for i, ch in enumerate(full) if ch == "-"]
+        extra = tuple(columns[:-1])
+        dash = full[columns[-1] - column:]
+        column = columns[-1]
+    key_value: Any = None
+    key_style: str | None = None
+    offset = empty = 0
+    if key:
+        if len(key) + len(colon) > _MAX_KEY:
+            raise _Unusual  # libyaml's limit for a key: the general way says so
+        first = key[0]
+        if first == "'":
+            key_value, key_style = key[1:-1].replace("''", "'"), "'"
+        elif first == '"':
+            key_value, key_style = _unescape(key[1:-1]), '"'
+        else:
+            key_value = _plain(key, cache)
+        offset = len(key) + len(colon)
+        empty = len(key) + colon.index(":") + 2
+    if plain:
+        return column, len(dash), extra, bool(key), key_value, key_style, offset, empty, 1, _plain(plain, cache), None
+    if sq:
+        return column, len(dash), extra, bool(key), key_value, key_style, offset, empty, 1, sq[1:-1].replace("''", "'"), "'"
+    if dq:
+        return column, len(dash), extra, bool(key), key_value, key_style, offset, empty, 1, _unescape(dq[1:-1]), '"'
+    if flow:
+        return column, len(dash), extra, bool(key), key_value, key_style, offset, empty, 2, flow, None
+    return column, len(dash), extra, bool(key), key_value, key_style, offset, empty, 0, None, None
 
 
 def _item(stack: list[list[Any]], column: int, lineno: int, nodes: int) -> int:
