@@ -3,15 +3,22 @@
 Why: PyYAML's C parser turns every token into a Python event object, and those
 objects alone cost more than a whole 10,000-node load may (issue 11). Tree files use
 a small part of YAML: block mappings and lists by indentation, ``key: value``,
-``- item``, one-line flow collections (``{a: 1, b: [x, y]}``), plain and quoted
-one-line scalars, comments. :func:`scan` reads exactly that part, one regular
-expression per line, into the data :meth:`yaml_source._Loader.read_plain` builds:
-the same MarkedDict/MarkedList, scalar values, marks, duplicate-key reports and
-budget counting. On anything else (anchors, aliases, tags, block or multi-line
-scalars, ``?`` keys, merge keys, tabs, non-ASCII text, directives, a second document,
-odd indentation, any YAML error) it raises :class:`_Unusual` and :func:`parse` reads
-the text with PyYAML, which also gives every error its positioned message. When in
-doubt it falls back: a fallback costs time, a wrong value would be a bug.
+``- item``, flow collections (``{a: 1, b: [x, y]}``, on one line or broken after
+their tokens), plain and quoted one-line scalars, comments. :func:`scan` reads
+exactly that part into the data :meth:`yaml_source._Loader.read_plain` builds: the
+same MarkedDict/MarkedList, scalar values, marks, duplicate-key reports and budget
+counting. On anything else (anchors, aliases, tags, block or multi-line scalars,
+``?`` keys, merge keys, tabs, CR, non-ASCII text, directives, a second document, odd
+indentation, escapes it does not handle, any YAML error) it raises :class:`_Unusual`
+and :func:`yaml_source.parse` reads the text with PyYAML, which also gives every
+error its positioned message. When in doubt it falls back: a fallback costs time, a
+wrong value would be a bug.
+
+Tree files repeat themselves, so the work is cached within one scan: each distinct
+line is matched once (its columns, key and scalar are kept), and a one-line flow
+collection seen twice in the same shape (the same text but for its quoted scalars)
+is rebuilt from a template, once the template's quoted slots are checked to be
+exactly the scalars the parser read as quoted.
 """
 from __future__ import annotations
 
@@ -149,11 +156,10 @@ class _Flow:
     indented more than the block collection it is in; a scalar must end on its line.
     """
 
-    __slots__ = ("text", "lines", "index", "line", "base", "indent", "cache", "duplicates", "nodes", "chars")
+    __slots__ = ("lines", "index", "line", "base", "indent", "cache", "duplicates", "nodes", "chars")
 
-    def __init__(self, text: str, lines: list[str], line: str, base: int, lineno: int, indent: int,
+    def __init__(self, lines: list[str], line: str, base: int, lineno: int, indent: int,
                  cache: dict[str, Any], duplicates: list[tuple[str, Mark]]) -> None:
-        self.text = text
         self.lines = lines  # the text's lines
         self.index = lineno - 1  # of the line being read
         self.line = line  # that line from column ``base`` on
@@ -561,7 +567,7 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
                                 flows[skeleton] = False
                     else:
                         del duplicates[reported:]
-                        reader = _Flow(text, lines, flow, start, lineno, top[0], cache, duplicates)
+                        reader = _Flow(lines, flow, start, lineno, top[0], cache, duplicates)
                         value, mark, end = reader.collection(0, len(stack) - 1)
                         if _TAIL.match(reader.line, end) is None:
                             raise _Unusual

@@ -105,6 +105,30 @@ def test_bench_loading_trees_take_the_scanner(mix: str) -> None:
     assert _agree(make_tree(mix, 200, same_exprs=True).yaml)
 
 
+EDGES = [
+    "a: {b: 1,\n# comment\n  c: 2}\nroot: x\n", "root: {b: 1,\n\n  c: 2}\n", "root: [a,\n b]\n", "root:\n  k: [a,\n  b]\n",
+    "root:\n  k: [a,\n   b]\n", "root:\n- a\n- b\nx: 1\n", "root:\n  - a\n  -\n  - b\n", "root: \n", "root:\nx:\n",
+    "root: - \n", "root: 'a' # c\n", "root: x #c\n", "root: x#c\n", "root: [a, b] #c\n", "root: {a: b}#c\n",
+    "root:\n  - - a\n    - b\n  - c\n", "root:\n  - - - a\n", "root:\n  -   - a\n      - b\n", "root: ---\n",
+    "root: ...\n", "root: a ---\n", "---\nroot: 1\n", "# c\n---\nroot: 1\n", "\n---\nroot: 1\n", "root: a!\n",
+    "'root': 1\n", '"root": 1\n', "root:    x   \n", "root  :  x\n", "root: [ ]\n", "root: { }\n", "root: [ a ]\n",
+    "root: {a: [ ]}\n", "root: 0o17\n", "root: 1_000\n", "root: 1:20\n", "root: [1:20]\n", "root: {a: 1:20}\n",
+    "root: 2001-12-14 21:59:43.10 -5\n", "root: [2001-12-14 21:59:43.10 -5]\n", "root: a\n  # c\n",
+    "root:\n  a: 1\n # c\n  b: 2\n", "root:\n  - a: 1\n    b: 2\n  - c\n", "root:\n  - a:\n    - x\n  - b\n",
+    "root:\n  a:\n  - x\n  b: 1\n", "root:\n  a:\n  - x\n  - y\n  c:\n    - z\n", "root:\n  -\n    a: 1\n",
+    "root:\n  - \n    - a\n", "root: {a: {b: {c: {}}}}\n", "root: [[], [[]], {}]\n", "root: x\n\n\n", "root: x",
+]
+
+
+@pytest.mark.parametrize("text", EDGES)
+def test_edge_cases_agree(text: str) -> None:
+    _agree(text)
+
+
+def test_most_edge_cases_take_the_scanner() -> None:
+    assert sum(_agree(text) for text in EDGES) >= len(EDGES) - 5
+
+
 # -- seeded random trees ----------------------------------------------------------------
 PLAIN_SCALARS = [
     "x", "always_success", "x + 1", "a b  c", "msg.data > 0.5", "not done", "a#b", "http://host/path", "a:b",
@@ -240,7 +264,7 @@ def test_random_trees_agree_or_fall_back() -> None:
     texts = taken = 0
     mutants = mutants_taken = 0
     started = time.process_time()
-    for _ in range(600):
+    for _ in range(1200):
         text = _Gen(rng).document()
         texts += 1
         taken += _agree(text)
