@@ -40,6 +40,7 @@ Run (from the repository root; bt_ros is imported from this checkout):
     python bench/bench_loading.py --sizes 10000 --mixes mixed --reps 7
     python bench/bench_loading.py --compare /tmp/load-old   # + an older checkout, same run
     python bench/bench_loading.py --profile mixed --sizes 10000   # cProfile of one load
+    python bench/bench_loading.py --phases --sizes 10000          # read YAML / build / free, apart
 
 The Markdown table goes to stdout, progress to stderr.
 """
@@ -282,6 +283,48 @@ def run_row(engines: dict[str, Any], tree: TreeText, reps: int) -> dict[str, lis
     return times
 
 
+def phases(mixes: list[str], sizes: list[int], reps: int, same_exprs: bool) -> None:
+    """Where one bt_ros load's CPU time goes: reading the YAML, building (every check, the
+    nodes, the Tree) and freeing the YAML data, each timed alone (median of ``reps``)."""
+    from bt_ros import expressions
+    from bt_ros.loader import LoadLimits, _finish, _Loader, resolve_relative
+    from bt_ros.registry import default_registry
+
+    registry = default_registry()
+    limits = LoadLimits(timeout_s=300.0)
+    clock = CLOCKS[CLOCK]
+    print("| mix | nodes | read YAML ms | build ms | free YAML ms | all ms | build µs/node |")
+    print("|---|---|---|---|---|---|---|")
+    for size in sizes:
+        for mix in mixes:
+            tree = make_tree(mix, size, same_exprs)
+            rows = []
+            for _ in range(reps):
+                compiled = getattr(expressions, "_COMPILED", None)
+                if compiled is not None and not WARM:
+                    compiled.clear()
+                gc.collect()
+                gc.disable()  # as load_string does
+                try:
+                    loader = _Loader(registry, resolve_relative)
+                    loader.set_limits(limits)
+                    start = clock()
+                    data = loader.parse_text(tree.yaml, "<string>")
+                    read = clock()
+                    built = _finish(loader, data, "<string>", (os.path.realpath("<string>"),))
+                    done = clock()
+                    del data
+                    freed = clock()
+                finally:
+                    gc.enable()
+                assert built is not None and len(built.nodes) == tree.nodes
+                del built
+                rows.append((read - start, done - read, freed - done))
+            med = [statistics.median(r[i] for r in rows) for i in range(3)]
+            print(f"| {mix} | {tree.nodes:,} | {med[0] * 1e3:.1f} | {med[1] * 1e3:.1f} | {med[2] * 1e3:.1f} | "
+                  f"{sum(med) * 1e3:.1f} | {med[1] * 1e6 / tree.nodes:.2f} |", flush=True)
+
+
 def profile(mix: str, size: int, same_exprs: bool) -> None:
     import cProfile
     import pstats
@@ -311,6 +354,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-btcpp", action="store_true", help="leave BehaviorTree.CPP out")
     parser.add_argument("--no-events", action="store_true", help="leave out the libyaml events floor")
     parser.add_argument("--profile", metavar="MIX", help="cProfile one bt_ros load of MIX at the largest size, then exit")
+    parser.add_argument("--phases", action="store_true",
+                        help="time bt_ros's parts alone (read YAML, build, free the YAML data), then exit")
     parser.add_argument("--clock", choices=sorted(CLOCKS), default="cpu",
                         help="cpu: the process's CPU time (default; steady on a busy machine); wall: elapsed time")
     parser.add_argument("--warm", action="store_true",
@@ -330,6 +375,9 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"unknown mix {m!r}")
     if args.profile:
         profile(args.profile, max(sizes), args.same_exprs)
+        return 0
+    if args.phases:
+        phases(mixes, sizes, args.reps, args.same_exprs)
         return 0
 
     import bt_ros
