@@ -983,7 +983,6 @@ _FAST_TOKEN = re.compile(  # (commonest first: the alternatives are tried in tur
     r"|'[ -&(-\[\]-~]*'|\"[ !#-\[\]-~]*\"",  # printable ASCII but the quote and backslash
     re.ASCII,
 )
-_FAST_SPACED_TOKEN = re.compile(r"[ \t]*(?:" + _FAST_TOKEN.pattern + ")", re.ASCII)
 # Every AST node owns at least one token, so this many tokens hold at most this many
 # nodes nested at most this deep (and as few brackets): check_size and check_brackets
 # have nothing to refuse.
@@ -1031,29 +1030,28 @@ class _Fallback(Exception):
 class _FastParser:
     """One expression's tokens as a stack: ``toks[-1]`` is the next, "" the end."""
 
-    __slots__ = ("text", "toks", "count", "names", "groups", "spaced", "ends")
+    __slots__ = ("text", "tokens", "toks", "count", "names", "groups", "starts")
 
     def __init__(self, text: str, tokens: list[str]) -> None:
         self.text = text
+        self.tokens = tokens
         self.count = len(tokens)
-        tokens.append("")
-        tokens.append("")  # two ends, so one token of lookahead never runs out
-        tokens.reverse()
-        self.toks = tokens
+        self.toks = ["", ""]  # two ends, so one token of lookahead never runs out
+        self.toks += reversed(tokens)  # a stack: toks[-1] is the next token
         self.names: set[str] = set()
-        self.groups: dict[int, int] | None = None  # '(' -> ')' (token numbers) of a parenthesised expression
-        self.spaced: list[str] | None = None  # for segments, once one is needed
-        self.ends: list[int] = []
+        self.groups: dict[int, int] | None = None  # '(' -> ')' (places) of a parenthesised expression
+        self.starts: list[int] = []  # where tokens start, found as far as segments need
 
     def segment(self, first: int, last: int) -> str:
         """The text of tokens first..last (places counted from the end of the stack, as
         ``len(toks)`` was before each was taken): what runtime errors call a value."""
-        if self.spaced is None:  # each token with the blanks before it, and where it ends
-            self.spaced = _FAST_SPACED_TOKEN.findall(self.text)
-            self.ends = list(itertools.accumulate(map(len, self.spaced)))
         first, last = self.count + 2 - first, self.count + 2 - last
-        start = self.ends[first] - len(self.spaced[first].lstrip(" \t"))
-        return self.text[start:self.ends[last]]
+        text, tokens, starts = self.text, self.tokens, self.starts
+        while len(starts) <= last:  # only blanks lie between one token and the next
+            known = len(starts)
+            after = starts[-1] + len(tokens[known - 1]) if known else 0
+            starts.append(text.find(tokens[known], after))
+        return text[starts[first]:starts[last] + len(tokens[last])]
 
     def top(self) -> _Compiled:
         value = self.expression()
