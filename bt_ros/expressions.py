@@ -1012,7 +1012,7 @@ class _PlainNames(dict[str, bool]):
     def __missing__(self, token: str) -> bool:
         plain = (token[:1].isalpha() and token.isidentifier() and token not in _KEYWORDS
                  and token not in _NAMED_CONSTANTS)
-        if len(self) < 4096:  # bounded: names come from untrusted files
+        if len(self) < 4096 and len(token) <= 64:  # bounded: names come from untrusted files
             self[token] = plain
         return plain
 
@@ -1429,7 +1429,7 @@ def compile_expression(source: str) -> Expression:
             f"expression is too long ({len(source)} characters, limit {MAX_SOURCE_LENGTH})",
             source,
         )
-    problem = text_problem(source)
+    problem = None if source.isascii() else text_problem(source)
     if problem is not None:
         column = next(i for i, char in enumerate(source) if text_problem(char))
         raise ExpressionError(f"expression {problem}", source, column)
