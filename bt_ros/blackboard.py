@@ -165,7 +165,9 @@ class Blackboard:
 
     @revision.setter
     def revision(self, value: int) -> None:
-        self.rev = self.everything_at = value
+        """A write around this class: a change of every key. Never goes back (nodes
+        compare revisions), so ``revision = 0`` is taken for ``revision += 1``."""
+        self.rev = self.everything_at = value = max(value, self.rev + 1)
         for stamp in self._stamps.values():
             stamp.rev = value
 

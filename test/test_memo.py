@@ -106,6 +106,8 @@ def test_reset_and_writes_around_the_api_count_as_changes_of_every_key():
     board.data["a"] = 5
     board.revision += 1  # what code that writes data directly must do
     assert board.revision == 3 and board.revision_of("a") == 3 and board.revision_of("never") == 3
+    board.revision = 0  # never back: later writes must stay newer than what nodes saw
+    assert board.revision == 4
 
 
 # -- check ---------------------------------------------------------------------------
