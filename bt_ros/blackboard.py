@@ -29,6 +29,8 @@ from bt_ros.expressions import EvaluationError
 __all__ = ["ALWAYS", "FIXED", "Stamps", "Watch", "Blackboard", "BlackboardValueError", "SCALARS", "Stamp", "same_value"]
 
 _PLAIN = frozenset({bool, float, type(None)})  # never over a limit: skip the call
+#: low < i < high: i.bit_length() <= MAX_INT_BITS (two compares, no call)
+INT_LOW, INT_HIGH = -(1 << MAX_INT_BITS), 1 << MAX_INT_BITS
 #: Immutable classes whose equal values are interchangeable (float: see same_value).
 SCALARS = frozenset({int, str, bool, bytes, float, type(None)})
 MISSING: Any = object()  # a key not on the blackboard (no value is this object)
@@ -204,12 +206,17 @@ class Blackboard:
         its object) and does not move the revision.
         """
         cls = value.__class__
-        if cls not in _PLAIN:
+        if cls is int and INT_LOW < value < INT_HIGH:
+            pass  # a counter: refused() without the call
+        elif cls not in _PLAIN:
             error = refused(key, value)
             if error is not None:
                 raise error
         data = self.data
-        old = data.get(key, MISSING)
+        try:
+            old = data[key]
+        except KeyError:
+            old = MISSING
         if old.__class__ is cls and cls in SCALARS and old == value and (cls is not float or same_value(old, value)):
             return  # same_value, inline for the common classes
         data[key] = value

@@ -4,8 +4,18 @@ from __future__ import annotations
 
 from typing import Any, Mapping, Sequence
 
-from bt_ros.blackboard import MISSING, SCALARS, BlackboardValueError, Stamp, Watch, refused, same_value
-from bt_ros.bounds import MAX_INT_BITS, encodable
+from bt_ros.blackboard import (
+    INT_HIGH,
+    INT_LOW,
+    MISSING,
+    SCALARS,
+    BlackboardValueError,
+    Stamp,
+    Watch,
+    refused,
+    same_value,
+)
+from bt_ros.bounds import encodable
 from bt_ros.clock import EPSILON
 from bt_ros.expressions import EvaluationError, Expression
 from bt_ros.fields import ASSIGNMENTS, EXPRESSION, SECONDS, STATUS, STATUS_LIST, STRING, TEMPLATE, Field
@@ -14,8 +24,6 @@ from bt_ros.spec import NodeKind, Problem, specs_of
 from bt_ros.status import FAILURE, RUNNING, SUCCESS, Status
 from bt_ros.templates import MAX_LOG_LENGTH, Template, shown
 
-#: low < i < high: i.bit_length() <= MAX_INT_BITS (two compares, no call)
-_INT_LOW, _INT_HIGH = -(1 << MAX_INT_BITS), 1 << MAX_INT_BITS
 #: Newer than every revision: a ``set`` that watches it runs on every tick (it
 #: remembers the blackboard's revision, never this).
 _EVERY_TIME = Stamp(2**62)
@@ -192,7 +200,7 @@ class SetValues(Node):
                 return self._done(FAILURE, not isinstance(exc, (MemoryError, RecursionError)))
             cls = result.__class__
             # The bounds Blackboard.set enforces; a small int (a counter) needs no call.
-            if cls is not int or not _INT_LOW < result < _INT_HIGH:
+            if cls is not int or not INT_LOW < result < INT_HIGH:
                 error = refused(key, result)
                 if error is not None:
                     self.reason = f"cannot set {key!r}: its value {error.problem}"
