@@ -293,8 +293,8 @@ def phases(mixes: list[str], sizes: list[int], reps: int, same_exprs: bool) -> N
     registry = default_registry()
     limits = LoadLimits(timeout_s=300.0)
     clock = CLOCKS[CLOCK]
-    print("| mix | nodes | read YAML ms | build ms | free YAML ms | all ms | build µs/node |")
-    print("|---|---|---|---|---|---|---|")
+    print("| mix | nodes | read YAML ms | build ms | free YAML ms | all ms | build µs/node | build calls/node |")
+    print("|---|---|---|---|---|---|---|---|")
     for size in sizes:
         for mix in mixes:
             tree = make_tree(mix, size, same_exprs)
@@ -321,8 +321,34 @@ def phases(mixes: list[str], sizes: list[int], reps: int, same_exprs: bool) -> N
                 del built
                 rows.append((read - start, done - read, freed - done))
             med = [statistics.median(r[i] for r in rows) for i in range(3)]
+            calls = _build_calls(tree, registry, limits, _Loader, _finish, resolve_relative)
             print(f"| {mix} | {tree.nodes:,} | {med[0] * 1e3:.1f} | {med[1] * 1e3:.1f} | {med[2] * 1e3:.1f} | "
-                  f"{sum(med) * 1e3:.1f} | {med[1] * 1e6 / tree.nodes:.2f} |", flush=True)
+                  f"{sum(med) * 1e3:.1f} | {med[1] * 1e6 / tree.nodes:.2f} | {calls / tree.nodes:.1f} |", flush=True)
+
+
+def _build_calls(tree: TreeText, registry: Any, limits: Any, loader_class: Any, finish: Any, resolve: Any) -> int:
+    """Function calls (Python and C) the build makes, cold: a count no other process changes."""
+    from bt_ros import expressions
+
+    compiled = getattr(expressions, "_COMPILED", None)
+    if compiled is not None and not WARM:
+        compiled.clear()
+    loader = loader_class(registry, resolve)
+    loader.set_limits(limits)
+    data = loader.parse_text(tree.yaml, "<string>")
+    count = 0
+
+    def counter(frame: Any, event: str, arg: Any) -> None:
+        nonlocal count
+        if event in ("call", "c_call"):
+            count += 1
+
+    sys.setprofile(counter)
+    try:
+        finish(loader, data, "<string>", (os.path.realpath("<string>"),))
+    finally:
+        sys.setprofile(None)
+    return count
 
 
 def profile(mix: str, size: int, same_exprs: bool) -> None:
