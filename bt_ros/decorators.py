@@ -295,15 +295,24 @@ class Guard(Decorator):
     def bind(self, ctx: Context) -> None:
         super().bind(ctx)
         self._data = ctx.blackboard.data
+        # The memo of the condition, as in ``check``: evaluated again only after a
+        # key it reads changed (an error from running out of memory or stack: always).
+        self._stamp = ctx.blackboard.stamp_of(self.expr.names)
+        self._seen = -1
+        self._held: tuple[bool, str] = (False, "")
+        self._false = f"guard {self.expr.source!r} is false"
 
     def tick(self) -> Status:
-        try:
-            ok = self.expr.holds(self._data)
-        except EvaluationError as exc:
-            ok = False
-            why = str(exc)
-        else:
-            why = f"guard {self.expr.source!r} is false"
+        changed = self._stamp.rev
+        if changed > self._seen:
+            self._seen = changed
+            try:
+                self._held = (self.expr.holds(self._data), self._false)
+            except EvaluationError as exc:
+                self._held = (False, str(exc))
+                if isinstance(exc.__cause__, (MemoryError, RecursionError)):
+                    self._seen = -1
+        ok, why = self._held
         if not ok:
             self.child.halt()
             self.blocked = True

@@ -22,7 +22,7 @@ from bt_ros.composites import Sequence
 from bt_ros.leaves import AlwaysFailure, AlwaysSuccess, Check
 from bt_ros.node import Node
 
-from engine_helpers import Harness, control, decorator, leaf, load, tree_text
+from engine_helpers import Harness, control, decorator, leaf, load, queue, tree_text
 
 
 class Counted:
@@ -164,6 +164,24 @@ def test_a_check_with_several_names_watches_all_of_them():
         assert h.tick() == row
 
 
+def test_a_guard_evaluates_its_condition_again_only_when_a_key_it_reads_changed():
+    h = Harness(decorator("guard", "g", queue("work", "R"), expr="n > 0"), blackboard={"n": 0, "t": 0})
+    counted = Counted(1)
+    board = h.tree.blackboard
+    board.set("n", counted)
+    for i in range(4):
+        board.set("t", i + 1)  # the revision moves; n does not
+        assert h.tick() == "R R"
+    assert counted.compared == 1
+    board.set("n", Counted(-1))
+    assert h.tick() == "F -" and h.halted == ["work"]
+    assert h.tree.failure() == ("g", "guard 'n > 0' is false")
+    board.set("n", "text")
+    assert h.tick() == "F -"
+    assert h.tree.failure() == ("g", "TypeError: '>' not supported between instances of 'str' and 'int' "
+                                     "(expression 'n > 0')")
+
+
 def test_a_check_of_a_constant_is_evaluated_once():
     tree = bound(tree_text(leaf("check", "c", expr="1 > 2")))
     for _ in range(3):
@@ -290,15 +308,19 @@ def _leaf(rng: random.Random) -> dict[str, Any]:
     if pick < 0.75:
         steps = [{rng.choice(KEYS): rng.choice(EXPRESSIONS)} for _ in range(rng.randint(1, 3))]
         return {"script": {"steps": steps}}
+    if pick < 0.85:
+        queue = [rng.choice(("SUCCESS", "FAILURE", "RUNNING")) for _ in range(rng.randint(1, 4))]
+        return {"status_queue": {"queue": queue}}
     return {rng.choice(("always_success", "always_failure")): {}}
 
 
 def _node(rng: random.Random, depth: int) -> dict[str, Any]:
     if depth >= 3 or rng.random() < 0.35:
         return _leaf(rng)
-    if rng.random() < 0.2:
-        kind = rng.choice(("inverter", "force_success", "force_failure"))
-        return {kind: {"child": _node(rng, depth + 1)}}
+    if rng.random() < 0.25:
+        kind = rng.choice(("inverter", "force_success", "force_failure", "guard", "guard"))
+        options = {"expr": rng.choice(EXPRESSIONS)} if kind == "guard" else {}
+        return {kind: {"child": _node(rng, depth + 1), **options}}
     kind = rng.choice(("sequence", "fallback", "reactive_sequence", "reactive_fallback"))
     return {kind: {"children": [_node(rng, depth + 1) for _ in range(rng.randint(1, 5))]}}
 
@@ -342,7 +364,7 @@ def _state(tree: Tree) -> tuple[Any, ...]:
 
 def test_the_memo_is_invisible_on_random_trees_under_random_writes():
     compared = 0
-    for seed in range(250):
+    for seed in range(400):
         rng = random.Random(seed)
         text = json.dumps({"blackboard": _initial(rng), "root": _node(rng, 0)})
         fast, plain = bound(text), bound(text, memo=False)
@@ -352,14 +374,14 @@ def test_the_memo_is_invisible_on_random_trees_under_random_writes():
             assert fast.tick() is plain.tick()
             assert _state(fast) == _state(plain), f"seed {seed}, tick {tick}: {text}"
             compared += 1
-    assert compared == 250 * 25
+    assert compared == 400 * 25
 
 
 def test_the_random_trees_do_exercise_the_memo():
     """The differential test above means something only if the memo does skip work
     in those trees (and evaluations do fail and writes do happen)."""
     hits = evaluations = failures = 0
-    for seed in range(60):
+    for seed in range(100):
         rng = random.Random(seed)
         text = json.dumps({"blackboard": _initial(rng), "root": _node(rng, 0)})
         tree = bound(text)
@@ -377,4 +399,4 @@ def test_the_random_trees_do_exercise_the_memo():
                     else:
                         evaluations += 1
                         failures += node.status is FAILURE and "is false" not in (node.reason or "")
-    assert hits > 200 and evaluations > 200 and failures > 20, (hits, evaluations, failures)
+    assert hits > 300 and evaluations > 300 and failures > 20, (hits, evaluations, failures)
