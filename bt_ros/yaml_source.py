@@ -72,12 +72,17 @@ NOWHERE = Mark(0, 0)
 
 
 class MarkedDict(dict):
-    """A mapping from YAML with the position of itself, its keys and its values."""
+    """A mapping from YAML with the position of itself, its keys and its values.
 
-    mark: Mark = NOWHERE
+    Slots, not an instance dict: a 10,000-node file has about 20,000 of these, and each
+    instance dict made creating and freeing one about twice as slow.
+    """
+
+    __slots__ = ("mark", "key_marks", "value_marks")
 
     def __init__(self) -> None:
         super().__init__()
+        self.mark: Mark = NOWHERE
         self.key_marks: dict[Any, Mark] = {}
         self.value_marks: dict[Any, Mark] = {}
 
@@ -89,12 +94,13 @@ class MarkedDict(dict):
 
 
 class MarkedList(list):
-    """A sequence from YAML with the position of itself and of each item."""
+    """A sequence from YAML with the position of itself and of each item (slots: see MarkedDict)."""
 
-    mark: Mark = NOWHERE
+    __slots__ = ("mark", "item_marks")
 
     def __init__(self) -> None:
         super().__init__()
+        self.mark: Mark = NOWHERE
         self.item_marks: list[Mark] = []
 
     def item_mark(self, index: int) -> Mark:
