@@ -19,6 +19,7 @@ import math
 import operator
 import os
 import random
+import re
 import sys
 from types import FunctionType, SimpleNamespace
 from typing import Any
@@ -181,7 +182,8 @@ def canonical(value: Any, depth: int = 0) -> str:
 
 
 def described(value: Any) -> str:
-    return f"{type(value).__name__}:{canonical(value)[:300]}"
+    text = re.sub(r" at 0x[0-9a-f]+", " at 0x...", canonical(value))  # ``'a'.upper``
+    return f"{type(value).__name__}:{text[:300]}"
 
 
 def outcome(text: str, boards: list[dict[str, Any]]) -> dict[str, Any]:
