@@ -176,6 +176,8 @@ class SetValues(Node):
         else:
             self._stamp = bb.stamp_of(reads)
             self._key_stamp = bb.stamp_of(self.values)
+        #: The stamp of the one key (what Blackboard.set moves, inline below).
+        self._written = bb.stamp(self._key) if self._one is not None else Stamp()
         self._seen = -1
         self._outcome = FAILURE
         self._why: str | None = None
@@ -219,8 +221,7 @@ class SetValues(Node):
                 self._seen = bb.rev
             else:
                 data[key] = result
-                bb.rev = revision = bb.rev + 1
-                bb.stamp(key).rev = revision
+                bb.rev = self._written.rev = revision = bb.rev + 1
                 self._seen = revision if same_value(result, result) else -1  # not a NaN, a list
             # (self._why is self.reason already: a success leaves the reason as it was)
             self.status = self._outcome = SUCCESS
