@@ -195,6 +195,13 @@ class _KindPlan:
         return names[index]
 
 
+def _plannable(spec: NodeKind) -> bool:
+    """Whether the fast path may build this kind's nodes: not a structured kind, and a spec
+    as the registry checks them (a registry subclass may hand out others)."""
+    return (spec.parse is None and isinstance(spec.category, Category) and isinstance(spec.fields, tuple)
+            and all(isinstance(f, Field) and f.name not in ("name", "children", "child") for f in spec.fields))
+
+
 def _converter(f: Field) -> Callable[[Any], Any]:
     """The field's conversion: its type's alone when the Field adds no bound or choice."""
     if type(f) is Field and f.minimum is None and not f.special and not f.choices:
@@ -461,7 +468,7 @@ class _Loader:
         """The fast-path plan of the kind written ``kind`` (None: unknown, ``subtree``, or
         a structured kind, which the general path builds)."""
         spec = self.registry.get(kind) if isinstance(kind, str) else None
-        plan = _KindPlan(spec, kind) if spec is not None and spec.parse is None and self.fast else None
+        plan = _KindPlan(spec, kind) if self.fast and spec is not None and _plannable(spec) else None
         self._plans[kind] = plan
         return plan
 

@@ -473,3 +473,33 @@ def test_a_plugin_kind_that_writes_a_list_fails_alike_both_ways(monkeypatch):
     outcome, (errors, _) = both_ways(
         lambda: load_string("root: {probe: {tag: listy}}", "t.yaml", registry=registry), monkeypatch)
     assert outcome == "errors" and "TypeError" in errors[-1]
+
+
+class _Unchecked(Registry):
+    """A registry subclass that hands out specs it never checked (the loader may be given one)."""
+
+    def __init__(self, extra: dict[str, NodeKind]) -> None:
+        super().__init__(builtin_kinds())
+        self.extra = extra
+
+    def get(self, kind: str) -> NodeKind | None:
+        return self.extra.get(kind) or super().get(kind)
+
+
+def _keeps(name: str, values: dict[str, Any], children: list[Node]) -> Node:
+    node = Probe(name, 1, "a", "b", 1.0) if not children else children[0]
+    node.given = (name, sorted(values))  # type: ignore[attr-defined]
+    return node
+
+
+@pytest.mark.parametrize("text", [
+    "root: {named: {name: x}}", "root: {named: {children: [{always_success: {}}]}}",
+    "root: {stringly: {}}", "root: {stringly: {child: {always_success: {}}}}",
+])
+def test_a_spec_no_registry_checked_loads_alike_both_ways(text, monkeypatch):
+    registry = _Unchecked({
+        "named": NodeKind("named", Category.LEAF, create=_keeps,
+                          fields=(Field("name", STRING), Field("children", INTEGER))),
+        "stringly": NodeKind("stringly", "leaf", create=_keeps),  # type: ignore[arg-type]
+    })
+    both_ways(lambda: load_string(text, "t.yaml", registry=registry), monkeypatch)
