@@ -27,7 +27,7 @@ import traceback
 from typing import Any
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
@@ -41,6 +41,7 @@ from std_srvs.srv import Trigger
 from bt_ros.bounds import encodable
 from bt_ros.node import Context, Node
 from bt_ros.ros.binding import RosBinding
+from bt_ros.ros.diagnostics_wire import DiagnosticsEncoder
 from bt_ros.ros.groot2 import PARAMETERS as GROOT2_PARAMETERS
 from bt_ros.ros.groot2 import start_groot2
 from bt_ros.ros.observers import Observers
@@ -85,7 +86,7 @@ CLOCK_STALL_MIN_S = 1.0
 #: Identical "tree finished" lines (on_finish:=restart with a tree that fails at once):
 #: the first is logged, then at most one per this many seconds with the count.
 REPEAT_LOG_INTERVAL = 10.0
-#: /diagnostics KeyValue messages kept for reuse, keyed by (key, value), beyond twice
+#: /diagnostics KeyValue encodings kept for reuse, keyed by (key, value), beyond twice
 #: the values of one report (rebuilding 1000 of them with safe_text cost ~10 ms).
 KEY_VALUE_CACHE_SLACK = 256
 #: While nobody watches ~/tree, its latched snapshot (what a late joiner such as
@@ -271,7 +272,7 @@ class BtExecutor(RosNode):
         #: Recording, Groot2 and other watchers of the running tree (see observers.py).
         self.observers = Observers(self._log)
         self._last_headline: tuple[Any, ...] = ()
-        self._key_values: dict[tuple[str, str], KeyValue] = {}
+        self._diag_wire = DiagnosticsEncoder(KEY_VALUE_CACHE_SLACK)
         self._tree_period = float(self._param("tree_topic_period"))
         self._ticking = False
         self._last_tree_check = -1e9
@@ -805,22 +806,13 @@ class BtExecutor(RosNode):
         if not force and key == self._last_headline:
             return
         self._last_headline = key
-        name = safe_text(self.state.name)
-        status = DiagnosticStatus(level=level, name=name, message=safe_text(message), hardware_id=name)
-        values = self._diagnostic_values(tree)
-        cache = self._key_values
-        if len(cache) > 2 * len(values) + KEY_VALUE_CACHE_SLACK:
-            cache.clear()
-        kvs = []
-        for pair in values:  # most pairs (node paths and statuses) repeat from report to report
-            kv = cache.get(pair)
-            if kv is None:
-                kv = cache[pair] = KeyValue(key=safe_text(pair[0]), value=safe_text(pair[1]))
-            kvs.append(kv)
-        status.values = kvs
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self._clock_ros.now().to_msg()
-        self._diag_pub.publish(array)
+        if self._diag_pub.get_subscription_count() == 0:
+            return  # a volatile topic nobody reads: a subscriber that comes gets the next report
+        # The CDR bytes of the DiagnosticArray, from cached KeyValue encodings (see
+        # diagnostics_wire.py: converting 1000 KeyValues to C cost ~4 ms per report).
+        name = self.state.name
+        self._diag_pub.publish(self._diag_wire.encode(
+            self._clock_ros.now().nanoseconds, level, name, message, name, self._diagnostic_values(tree)))
 
     def _headline(self, tree: Tree | None) -> tuple[bytes, str]:
         return headline(tree, self.state)

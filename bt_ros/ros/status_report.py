@@ -7,9 +7,11 @@ Kept apart from the node so the wording (what a person reads in
 from __future__ import annotations
 
 import time
+import weakref
 from dataclasses import dataclass
 from typing import Any
 
+from bt_ros.node import Node
 from bt_ros.status import FAILURE, RUNNING, SUCCESS, Status
 from bt_ros.tree import Tree
 
@@ -198,17 +200,33 @@ def diagnostic_values(tree: Tree | None, state: ExecutorState, node_statuses: bo
     if state.clock_wait:
         values.append(("clock", state.clock_wait))
     if tree is not None:
-        for node in tree.nodes:
+        for node in _with_extra_status(tree):
             for key, value in node.extra_status().items():
                 values.append((f"{node.path}.{key}", value))
     if tree is not None and node_statuses:
+        names, by_path = _NAMES, tree.by_path
         for path, status in tree.statuses().items():
-            node = tree.by_path[path]
-            text = status.name
-            if status is FAILURE and node.reason:
-                text += f": {node.reason}"
-            values.append((path, text))
+            if status is FAILURE:
+                reason = by_path[path].reason
+                values.append((path, f"FAILURE: {reason}" if reason else "FAILURE"))
+            else:
+                values.append((path, names[status]))
     return values
+
+
+#: Each status's name (``Status.name`` is a property of the enum, looked up per node).
+_NAMES = {status: status.name for status in Status}
+#: Per tree, the nodes that can have an extra_status (a report of 1000 nodes called the
+#: base method, which returns {}, 1000 times).
+_EXTRA: weakref.WeakKeyDictionary[Tree, list[Node]] = weakref.WeakKeyDictionary()
+
+
+def _with_extra_status(tree: Tree) -> list[Node]:
+    nodes = _EXTRA.get(tree)
+    if nodes is None:
+        nodes = _EXTRA[tree] = [n for n in tree.nodes
+                                if type(n).extra_status is not Node.extra_status or "extra_status" in getattr(n, "__dict__", ())]
+    return nodes
 
 
 def snapshot(tree: Tree | None, state: ExecutorState, statuses: dict[str, Status] | None = None) -> dict[str, Any]:
