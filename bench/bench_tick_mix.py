@@ -21,6 +21,7 @@ the ratio this checkout / the other.
     python bench/bench_tick_mix.py                       # this checkout only
     python bench/bench_tick_mix.py --compare /tmp/old    # this / old, interleaved
     python bench/bench_tick_mix.py --rounds 7 --rep-s 0.2 --cases repeat-1000-quiet,reactive-1000-input
+    python bench/bench_tick_mix.py --calls --compare /tmp/old   # function calls per tick instead
 """
 from __future__ import annotations
 
@@ -81,18 +82,37 @@ def worker(checkout: str) -> None:
                 tree.tick()
         board = tree.blackboard
         tick = tree.tick
+        key = "x" if load == "input" else "z"
+        if request.get("calls"):  # function calls in one tick: a count the load does not change
+            calls = _count_calls(tick, board, key if load != "quiet" else None)
+            print(json.dumps({"python": calls["call"] - 1, "c": calls["c_call"] - 1}), flush=True)
+            continue
         if load == "quiet":
             started = time.thread_time()
             for _ in range(ticks):
                 tick()
         else:
-            key = "x" if load == "input" else "z"
             started = time.thread_time()
             for i in range(ticks):
                 board.set(key, 1 + (i & 1))
                 tick()
         elapsed = time.thread_time() - started
         print(json.dumps({"us": elapsed / ticks * 1e6, "status": tree.root.status.name}), flush=True)
+
+
+def _count_calls(tick: Any, board: Any, key: str | None) -> dict[str, int]:
+    """Python and C calls of one tick (after a write of ``key``, when given)."""
+    calls = {"call": 0, "c_call": 0}
+
+    def count(frame: Any, event: str, arg: Any) -> None:
+        if event in calls:
+            calls[event] += 1
+    if key is not None:
+        board.set(key, 3 - board.data[key] if board.data.get(key) in (1, 2) else 1)
+    sys.setprofile(count)
+    tick()
+    sys.setprofile(None)
+    return calls
 
 
 class Worker:
@@ -103,14 +123,18 @@ class Worker:
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
         )
 
-    def run(self, case: str, ticks: int) -> float:
+    def ask(self, request: dict[str, Any]) -> dict[str, Any]:
         assert self.proc.stdin is not None and self.proc.stdout is not None
-        self.proc.stdin.write(json.dumps({"case": case, "ticks": ticks}) + "\n")
+        self.proc.stdin.write(json.dumps(request) + "\n")
         self.proc.stdin.flush()
         line = self.proc.stdout.readline()
         if not line:
             raise SystemExit(f"the worker for {self.checkout} stopped")
-        return float(json.loads(line)["us"])
+        answer: dict[str, Any] = json.loads(line)
+        return answer
+
+    def run(self, case: str, ticks: int) -> float:
+        return float(self.ask({"case": case, "ticks": ticks})["us"])
 
     def close(self) -> None:
         if self.proc.stdin is not None:
@@ -124,6 +148,8 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--rep-s", type=float, default=0.1, help="CPU seconds per measurement (about)")
     parser.add_argument("--cases", help="comma-separated shape-size-load (default: all 12)")
+    parser.add_argument("--calls", action="store_true",
+                        help="print the Python and C function calls of one tick instead of timing")
     parser.add_argument("--worker", metavar="DIR", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
@@ -133,7 +159,23 @@ def main() -> None:
         f"{shape}-{size}-{load}" for size in SIZES for shape in SHAPES for load in LOADS
     ]
     workers = [Worker(ROOT)] + ([Worker(os.path.abspath(args.compare))] if args.compare else [])
-    labels = ["this"] + (["compare"] if args.compare else [])
+    if args.calls:
+        try:
+            print("| tree | load | " + " | ".join(
+                f"{label} Python / C calls per tick" for label in ["this", "compare"][:len(workers)]) + " |")
+            print("|---|---|" + "---|" * len(workers))
+            for case in cases:
+                cells = []
+                for w in workers:
+                    w.ask({"case": case, "ticks": 1, "calls": True})  # warm (first write, memos)
+                    answer = w.ask({"case": case, "ticks": 1, "calls": True})
+                    cells.append(f"{answer['python']:,} / {answer['c']:,}")
+                shape, size, load = case.split("-")
+                print(f"| {shape} {size} | {load} | " + " | ".join(cells) + " |")
+        finally:
+            for w in workers:
+                w.close()
+        return
     try:
         # calibrate on this checkout: ticks per measurement for about rep_s
         ticks = {}
@@ -169,7 +211,6 @@ def main() -> None:
             ratio = statistics.median(results[case][0]) / statistics.median(results[case][1])
             row += f" | {ratio:.2f}×"
         print(row + " |")
-    del labels
 
 
 if __name__ == "__main__":
