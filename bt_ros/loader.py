@@ -178,9 +178,8 @@ class _KindPlan:
         self.writes = None if spec.writes is writes_nothing else spec.writes
         #: The class to call directly (a trusted class that keeps Node.create), else None.
         self.construct = spec.create.cls if type(spec.create) is DirectCreate else None
-        #: Only the constructor to call: a bt_ros leaf or control that writes nothing, no ROS kind.
-        self.bare = (self.construct is not None and self.writes is None and not spec.needs_ros
-                     and spec.category is not Category.DECORATOR)
+        #: Only the constructor to call: a bt_ros class that writes nothing, no ROS kind.
+        self.bare = self.construct is not None and self.writes is None and not spec.needs_ros
         self.shorthand = _shorthand(spec) if spec.category is Category.LEAF else None
         self.shorthand_given = (self.shorthand,)
         #: ``kind_0``, ``kind_1``, ...: default names of a control's children, made once.
@@ -559,7 +558,12 @@ class _Loader:
         cls = plan.construct
         if plan.bare:  # a bt_ros class that writes nothing: only its constructor is left
             try:
-                node = cls(name, **values) if category is _LEAF else cls(name, children, **values)  # type: ignore[call-arg,misc]
+                if category is _LEAF:
+                    node = cls(name, **values)  # type: ignore[misc]
+                elif category is _CONTROL:
+                    node = cls(name, children, **values)  # type: ignore[call-arg,misc]
+                else:
+                    node = cls(name, children[0], **values)  # type: ignore[call-arg,misc]
             except Exception as exc:  # noqa: BLE001 - constructors must not crash loading
                 self.error(file, raw.key_marks.get(kind, raw.mark), f"{kind} could not be created: {type(exc).__name__}: {exc}", path)
                 return None
