@@ -98,7 +98,9 @@ _FLOW_ENTRIES = re.compile(r"( *)(?:(" + _FLOW_SCALARS + r")(: +)(" + _FLOW_SCAL
 _TAIL = re.compile(r" *(?:(?<![^ ])#.*)?$")
 _ESCAPE = re.compile(r"\\(.)")
 _ESCAPES = {"\\": "\\", '"': '"', "/": "/", "n": "\n", "t": "\t", "r": "\r", "0": "\0"}
-#: Longer flow collections and keys are left to PyYAML (its deadline checks, its key limit).
+#: Longer lines, flow collections (over lines) and keys are left to PyYAML (its deadline
+#: checks, its key limit).
+_MAX_LINE = 2_000
 _MAX_FLOW = 10_000
 _MAX_KEY = 1_000
 
@@ -701,6 +703,8 @@ def _row(line: str, cache: dict[str, Any]) -> tuple[Any, ...]:
     key, 0/1/2 for no value, a scalar or a flow collection, the value or the flow's text, the
     scalar's style). Raises :class:`_Unusual` for a line outside the subset.
     """
+    if len(line) > _MAX_LINE:
+        raise _Unusual  # a line this long is read faster by libyaml (and between deadline checks)
     m = _LINE.match(line)
     if m is None:
         raise _Unusual

@@ -335,6 +335,10 @@ UNUSUAL = {
     "key too long": "k" * 1100 + ": x\nroot: y\n",
     "huge number": "root: " + "9" * 5000 + "\n",
     "deep flow": "root: " + "[" * (MAX_YAML_DEPTH + 5) + "]" * (MAX_YAML_DEPTH + 5) + "\n",
+    "long line": "root: " + "a " * 1500 + "\n",
+    "long flow line": "root: [" + "a, " * 1000 + "b]\n",
+    "long flow over lines": "root: [a,\n" + "  b,\n" * 3000 + "  c]\n",
+    "deep flow, long line": "root: " + "[" * 100_000 + "\n",
     "error": "root: {a: b]\n",
     "unclosed quote": "root: 'x\n",
 }
