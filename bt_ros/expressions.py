@@ -1021,10 +1021,20 @@ _PLAIN_NAMES = _PlainNames()
 # Tokens after which a name is a whole operand (not called, indexed or an attribute's owner).
 _AFTER_PLAIN_NAME = frozenset({*_FAST_BINARY, *_FAST_COMPARE_START, "and", "or", "if", "else",
                                ")", "]", ",", ":", ""})
+_AFTER_NUMBER = _AFTER_PLAIN_NAME - {"**"}  # a signed number is the sign's whole operand
 
 
 class _Fallback(Exception):
     """The fast parser does not take this text; the AST compiler will."""
+
+
+def _number(token: str) -> int | float:
+    """A number token's value, as Python's parser gives it."""
+    if not token.isdigit():
+        return float(token)
+    if token[0] == "0" and token.strip("0"):
+        raise _Fallback  # ``0123``: Python refuses leading zeros (``00`` is 0)
+    return int(token)
 
 
 class _FastParser:
@@ -1142,16 +1152,24 @@ class _FastParser:
         if token == "-" or token == "+":
             toks.pop()
             sign = _FAST_UNARY[token]
-            operand = self.arithmetic(_UNARY_POWER)
-            if type(operand) is _Const and type(operand.value) in (int, float):
-                left = _Const(sign(operand.value))  # ``-5``: what folding gives, sooner
+            if toks[-1][:1].isdigit() and toks[-2] in _AFTER_NUMBER:  # ``-5``, not ``-5 ** 2``
+                left = _Const(sign(_number(toks.pop())))  # what folding gives, sooner
             else:
-                left = _build_unary(sign, operand)
-        elif toks[-2] in _AFTER_PLAIN_NAME and _PLAIN_NAMES[token]:
-            # the commonest operand, a name: what primary() would do, without its frame
-            toks.pop()
-            self.names.add(token)
-            left = operator.itemgetter(token)
+                operand = self.arithmetic(_UNARY_POWER)
+                if type(operand) is _Const and type(operand.value) in (int, float):
+                    left = _Const(sign(operand.value))
+                else:
+                    left = _build_unary(sign, operand)
+        elif toks[-2] in _AFTER_PLAIN_NAME:
+            # the commonest operands, a name or a number: what primary() would do, without its frame
+            if _PLAIN_NAMES[token]:
+                toks.pop()
+                self.names.add(token)
+                left = operator.itemgetter(token)
+            elif token[:1].isdigit():
+                left = _Const(_number(toks.pop()))
+            else:
+                left = self.primary()
         else:
             left = self.primary()
         while True:
@@ -1195,12 +1213,7 @@ class _FastParser:
                 self.names.add(token)
                 value = operator.itemgetter(token)
         elif head.isdigit():
-            if not token.isdigit():
-                value = _Const(float(token))
-            elif head == "0" and token.strip("0"):
-                raise _Fallback  # ``0123``: Python refuses leading zeros (``00`` is 0)
-            else:
-                value = _Const(int(token))
+            value = _Const(_number(token))
         elif head == "'" or head == '"':
             value = _Const(token[1:-1])
         elif token == "(":
