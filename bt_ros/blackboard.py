@@ -26,7 +26,17 @@ from typing import Any, Iterable, Iterator, Mapping, Protocol
 from bt_ros.bounds import MAX_INT_BITS, MAX_TEXT_LENGTH, value_problem
 from bt_ros.expressions import EvaluationError
 
-__all__ = ["ALWAYS", "FIXED", "Stamps", "Watch", "Blackboard", "BlackboardValueError", "SCALARS", "Stamp", "same_value"]
+__all__ = [
+    "ALWAYS",
+    "FIXED",
+    "SCALARS",
+    "Blackboard",
+    "BlackboardValueError",
+    "Stamp",
+    "Stamps",
+    "Watch",
+    "same_value",
+]
 
 _PLAIN = frozenset({bool, float, type(None)})  # never over a limit: skip the call
 #: low < i < high: i.bit_length() <= MAX_INT_BITS (two compares, no call)
@@ -119,6 +129,8 @@ class Stamps:
 
 #: A stamp no write ever moves (for nodes that read no key).
 FIXED = Stamp(0)
+
+
 class _Always:
     """A stamp newer on every read than on the one before (for nodes that must run on
     every tick: ``memo`` off)."""
@@ -134,6 +146,7 @@ class _Always:
         return self.count
 
 
+#: What nodes watch when :attr:`Blackboard.memo` is off: they evaluate on every tick.
 ALWAYS = _Always()
 
 
