@@ -7,6 +7,10 @@ are none. Nothing here touches ROS; kinds that need ROS check their own fields
 
 File format (see README): optional ``blackboard:``, ``subtrees:``, ``include:``,
 and a required ``root:``. A node is a mapping with exactly one key, its kind.
+
+A node written the usual way with valid values is built on a fast path (per-kind tables
+made once per load); every other node, and every problem, goes the general way, which
+is what reports errors (see :meth:`_Loader.build`; ``FAST_PATH = False`` turns it off).
 """
 from __future__ import annotations
 
