@@ -652,8 +652,8 @@ class BtExecutor(RosNode):
             self.scheduler.ticked(early)
             if self.slot.pending is not None:
                 self._install(*self.slot.pending)
-            tree = self.tree
-            if tree is None or not self.state.running or self._still_waiting_to_start():
+            tree = self.slot.tree
+            if tree is None or not self.state.running or (not self._waited and self._still_waiting_to_start()):
                 return
             started = time.perf_counter()
             try:

@@ -43,7 +43,6 @@ from rclpy.executors import Executor, ExternalShutdownException, TimeoutObject
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.subscription import Subscription
 from rclpy.task import Future, Task
-from rclpy.utilities import timeout_sec_to_nsec
 from rclpy.waitable import NumberOfEntities
 
 #: Kinds of rcl entity, in rclpy's dispatch order, and the WaitSet method adding each.
@@ -255,7 +254,8 @@ class LeanExecutor(Executor):
             self._rebuild()
         ws = self._wait_set
         now = time.monotonic_ns()
-        timeout_ns = timeout_sec_to_nsec(timeout_sec)
+        # rclpy's timeout_sec_to_nsec, inline (this runs at every wake-up)
+        timeout_ns = -1 if timeout_sec is None or timeout_sec < 0 else int(float(timeout_sec) * NS)
         alarms = self._alarms
         if alarms:  # wait no longer than until the soonest alarm
             left = min([a.next_ns for a in alarms]) - now
@@ -292,7 +292,7 @@ class LeanExecutor(Executor):
         # A context shut down wakes the executor (rclpy registers wake() for it).
         if self._stale and not self._context.ok():
             raise ExternalShutdownException()
-        ready = [(waitable, node) for waitable, node in waitables if waitable.is_ready(ws)]
+        ready = [(waitable, node) for waitable, node in waitables if waitable.is_ready(ws)] if waitables else ()
         work: list[_Work] = []
         for kind in kinds:
             pointers = ws.get_ready_entities(kind)
