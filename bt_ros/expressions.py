@@ -575,13 +575,19 @@ def _getter_key(compiled: _Compiled) -> str:
     return cast(str, cast(Any, compiled).__reduce__()[1][0])
 
 
-def _build_binop(op_type: type[ast.operator], left: _Compiled, right: _Compiled) -> _Compiled:
+def _build_binop(
+    op_type: type[ast.operator], left: _Compiled, right: _Compiled, key: str | None = None
+) -> _Compiled:
+    """``key``: the name ``left`` reads when it is a bare name (else found from it)."""
     if (type(left) is operator.itemgetter and type(right) is _Const
             and type(right.value) in (int, float) and (op_type is ast.Add or op_type is ast.Sub)
             and abs(right.value) < 2**64):
         # ``count + 1``: adding a small number cannot blow up, so no bound check is due.
-        return _step(_getter_key(left), right.value if op_type is ast.Add else -right.value)
-    return _folded(_binary(_BINARY_OPS[op_type], left, right), (left, right))
+        return _step(key or _getter_key(left), right.value if op_type is ast.Add else -right.value)
+    fn = _binary(_BINARY_OPS[op_type], left, right)
+    if type(left) is not _Const or type(right) is not _Const:
+        return fn  # (what _folded would say)
+    return _folded(fn, (left, right))
 
 
 def _build_unary(op: Callable[[Any], Any], operand: _Compiled) -> _Compiled:
@@ -597,15 +603,21 @@ def _build_boolop(is_and: bool, values: list[_Compiled]) -> _Compiled:
     return _folded(combine(list(map(_as_fn, values))), values)
 
 
-def _build_compare(op_types: list[type[ast.cmpop]], operands: list[_Compiled]) -> _Compiled:
+def _build_compare(
+    op_types: list[type[ast.cmpop]], operands: list[_Compiled], key: str | None = None
+) -> _Compiled:
+    """``key``: the name the first operand reads when it is a bare name (else found from it)."""
     if len(op_types) > 1:
         ops = [_COMPARE_OPS[op_type] for op_type in op_types]
         return _folded(_chain(ops, list(map(_as_fn, operands))), operands)
     left, right = operands
-    fast = None
     if type(left) is operator.itemgetter and type(right) is _Const:
-        fast = _name_against_constant(op_types[0], _getter_key(left), right.value)
-    fn = fast if fast is not None else _binary(_COMPARE_OPS[op_types[0]], left, right)
+        fast = _name_against_constant(op_types[0], key or _getter_key(left), right.value)
+        if fast is not None:
+            return fast  # (a name is not constant: nothing to fold)
+    fn = _binary(_COMPARE_OPS[op_types[0]], left, right)
+    if type(left) is not _Const or type(right) is not _Const:
+        return fn
     return _folded(fn, operands)
 
 
@@ -1040,7 +1052,7 @@ def _number(token: str) -> int | float:
 class _FastParser:
     """One expression's tokens as a stack: ``toks[-1]`` is the next, "" the end."""
 
-    __slots__ = ("text", "tokens", "toks", "count", "names", "groups", "starts")
+    __slots__ = ("text", "tokens", "toks", "count", "names", "groups", "starts", "name")
 
     def __init__(self, text: str, tokens: list[str]) -> None:
         self.text = text
@@ -1051,6 +1063,9 @@ class _FastParser:
         self.names: set[str] = set()
         self.groups: dict[int, int] | None = None  # '(' -> ')' (places) of a parenthesised expression
         self.starts: list[int] = []  # where tokens start, found as far as segments need
+        # The last bare name read: when an operand comes back as an itemgetter, it is
+        # this name's (nothing else is read between the two), so no __reduce__ is due.
+        self.name = ""
 
     def segment(self, first: int, last: int) -> str:
         """The text of tokens first..last (places counted from the end of the stack, as
@@ -1119,6 +1134,7 @@ class _FastParser:
         left = self.arithmetic(0)
         if toks[-1] not in _FAST_COMPARE_START:
             return left
+        key = self.name
         op_types: list[type[ast.cmpop]] = []
         operands = [left]
         while True:
@@ -1142,7 +1158,7 @@ class _FastParser:
             operands.append(self.arithmetic(0))
         if not op_types:
             return left
-        return _build_compare(op_types, operands)
+        return _build_compare(op_types, operands, key)
 
     def arithmetic(self, floor: int) -> _Compiled:
         """Signs and binary operators binding tighter than ``floor`` (precedence climbing)."""
@@ -1165,6 +1181,7 @@ class _FastParser:
             if _PLAIN_NAMES[token]:
                 toks.pop()
                 self.names.add(token)
+                self.name = token
                 left = operator.itemgetter(token)
             elif token[:1].isdigit():
                 left = _Const(_number(toks.pop()))
@@ -1172,6 +1189,7 @@ class _FastParser:
                 left = self.primary()
         else:
             left = self.primary()
+        key = self.name
         while True:
             binary = _FAST_BINARY.get(toks[-1])
             if binary is None or binary[0] <= floor:
@@ -1190,7 +1208,7 @@ class _FastParser:
                     raise
                 except Exception:  # noqa: BLE001 - ``1 / 0``: left to fail when evaluated
                     pass
-            left = _build_binop(op_type, left, right)
+            left = _build_binop(op_type, left, right, key)
 
     def primary(self) -> _Compiled:
         toks = self.toks
@@ -1211,6 +1229,7 @@ class _FastParser:
                 value = _Const(_NAMED_CONSTANTS[token])
             else:
                 self.names.add(token)
+                self.name = token
                 value = operator.itemgetter(token)
         elif head.isdigit():
             value = _Const(_number(token))
