@@ -151,22 +151,36 @@ class PrePost(Decorator):
 
     def bind(self, ctx: Context) -> None:
         super().bind(ctx)
-        self._bb = ctx.blackboard
+        self._bb = bb = ctx.blackboard
+        #: The preconditions given, in BT.CPP's order: (field, expression), and for each
+        #: the memo of ``check``: what it watches, the revision it saw, what it gave.
+        self._checks = tuple(
+            (field, expression) for field, attribute in _PRE
+            if (expression := getattr(self, attribute)) is not None
+        )
+        self._stamps = [bb.stamp_of(expression.names) for _, expression in self._checks]
+        self._seen = [-1] * len(self._checks)
+        self._held: list[bool | str] = [False] * len(self._checks)
+        self._while = next((i for i, (field, _) in enumerate(self._checks) if field == "while"), -1)
 
-    def _holds(self, expression: Expression) -> bool | str:
-        """True/False, or the reason it could not be evaluated."""
-        try:
-            return expression.holds(self._bb.data)
-        except EvaluationError as exc:
-            return str(exc)
+    def _holds(self, i: int) -> bool | str:
+        """Precondition ``i``: True/False, or the reason it could not be evaluated;
+        evaluated again only after a key it reads changed."""
+        changed = self._stamps[i].rev
+        if changed > self._seen[i]:
+            self._seen[i] = changed
+            try:
+                self._held[i] = self._checks[i][1].holds(self._bb.data)
+            except EvaluationError as exc:
+                self._held[i] = str(exc)
+                if isinstance(exc.__cause__, (MemoryError, RecursionError)):  # not a function of the values
+                    self._seen[i] = -1
+        return self._held[i]
 
     def _pre(self) -> Status | str | None:
         """The status the preconditions decide (None: tick the child), or a reason."""
-        for field, attribute in _PRE:
-            expression = getattr(self, attribute)
-            if expression is None:
-                continue
-            held = self._holds(expression)
+        for i, (field, _) in enumerate(self._checks):
+            held = self._holds(i)
             if isinstance(held, str):
                 return f"{field}: {held}"
             if field == "while":
@@ -180,8 +194,8 @@ class PrePost(Decorator):
         result: Status | str | None
         if self.status is RUNNING:
             result = None
-            if self.while_ is not None:
-                held = self._holds(self.while_)
+            if self._while >= 0:
+                held = self._holds(self._while)
                 if held is not True:
                     self.child.halt()
                     problem = self._run(self.on_halted)

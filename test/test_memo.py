@@ -317,9 +317,17 @@ def _leaf(rng: random.Random) -> dict[str, Any]:
 def _node(rng: random.Random, depth: int) -> dict[str, Any]:
     if depth >= 3 or rng.random() < 0.35:
         return _leaf(rng)
-    if rng.random() < 0.25:
-        kind = rng.choice(("inverter", "force_success", "force_failure", "guard", "guard"))
-        options = {"expr": rng.choice(EXPRESSIONS)} if kind == "guard" else {}
+    if rng.random() < 0.3:
+        kind = rng.choice(("inverter", "force_success", "force_failure", "guard", "guard", "pre_post", "pre_post"))
+        options: dict[str, Any] = {}
+        if kind == "guard":
+            options["expr"] = rng.choice(EXPRESSIONS)
+        elif kind == "pre_post":
+            for field in rng.sample(("failure_if", "success_if", "skip_if", "while", "on_success", "post"), 2):
+                if field in ("on_success", "post"):
+                    options[field] = [{rng.choice(KEYS): rng.choice(EXPRESSIONS)}]
+                else:
+                    options[field] = rng.choice(EXPRESSIONS)
         return {kind: {"child": _node(rng, depth + 1), **options}}
     kind = rng.choice(("sequence", "fallback", "reactive_sequence", "reactive_fallback"))
     return {kind: {"children": [_node(rng, depth + 1) for _ in range(rng.randint(1, 5))]}}
