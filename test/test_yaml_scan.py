@@ -354,13 +354,25 @@ def test_unusual_input_falls_back(text: str) -> None:
         pass
 
 
-def test_deep_block_nesting_falls_back_at_the_bound() -> None:
-    def nested(levels: int) -> str:
-        return "root:\n" + "".join(" " * (i + 1) + "k:\n" for i in range(levels - 1)) + " " * levels + "k: x\n"
-    assert _agree(nested(MAX_YAML_DEPTH - 2))
-    assert _scanned(nested(MAX_YAML_DEPTH + 2)) == FELL_BACK
+def _nested(levels: int, flow: str = "x") -> str:
+    return "root:\n" + "".join(" " * (i + 1) + "k:\n" for i in range(levels - 1)) + " " * levels + f"k: {flow}\n"
+
+
+NESTINGS = {"block": _nested, "flow": lambda n: "root: " + "[" * n + "]" * n + "\n",
+            "block and flow": lambda n: _nested(n - 5, "[" * 5 + "]" * 5)}
+
+
+@pytest.mark.parametrize("form", NESTINGS)
+def test_nesting_bound_is_where_read_plain_has_it(form: str) -> None:
+    for levels in range(MAX_YAML_DEPTH - 3, MAX_YAML_DEPTH + 2):
+        text = NESTINGS[form](levels)
+        if _read_plain(text) == "unusual":
+            assert _scanned(text) == FELL_BACK, levels
+        else:
+            assert _agree(text), levels
+    assert _scanned(NESTINGS[form](MAX_YAML_DEPTH - 2)) != FELL_BACK
     with pytest.raises(YamlProblem, match="deeper than"):
-        parse(nested(MAX_YAML_DEPTH + 2))
+        parse(NESTINGS[form](MAX_YAML_DEPTH + 2))
 
 
 def test_node_budget_refuses_through_the_general_reader() -> None:
