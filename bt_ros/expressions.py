@@ -1178,13 +1178,14 @@ class _FastParser:
                     left = _build_unary(sign, operand)
         elif toks[-2] in _AFTER_PLAIN_NAME:
             # the commonest operands, a name or a number: what primary() would do, without its frame
-            if _PLAIN_NAMES[token]:
+            head = token[:1]
+            if head.isdigit():
+                left = _Const(_number(toks.pop()))
+            elif head.isalpha() and _PLAIN_NAMES[token]:
                 toks.pop()
                 self.names.add(token)
                 self.name = token
                 left = operator.itemgetter(token)
-            elif token[:1].isdigit():
-                left = _Const(_number(toks.pop()))
             else:
                 left = self.primary()
         else:
