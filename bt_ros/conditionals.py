@@ -103,13 +103,25 @@ class Switch(Control):
     def bind(self, ctx: Context) -> None:
         super().bind(ctx)
         self._data = ctx.blackboard.data
+        # The memo of ``check``: the case is chosen again only after a key the variable reads changed.
+        self._stamp = ctx.blackboard.stamp_of(self.variable.names)
+        self._seen = -1
+        self._chosen = len(self.cases)
 
     def choose(self) -> int:
+        changed = self._stamp.rev
+        if changed <= self._seen:
+            return self._chosen
+        self._seen = changed
         try:
             value = self.variable.evaluate(self._data)
-        except EvaluationError:
-            return len(self.cases)  # BT.CPP: no variable, the default
-        return next((i for i, case in enumerate(self.cases) if matches(value, case)), len(self.cases))
+        except EvaluationError as exc:
+            if isinstance(exc.__cause__, (MemoryError, RecursionError)):  # not a function of the values
+                self._seen = -1
+            self._chosen = len(self.cases)  # BT.CPP: no variable, the default
+            return self._chosen
+        self._chosen = next((i for i, case in enumerate(self.cases) if matches(value, case)), len(self.cases))
+        return self._chosen
 
     def tick(self) -> Status:
         match = self.choose()

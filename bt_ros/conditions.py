@@ -59,17 +59,30 @@ class Precondition(Decorator):
     def bind(self, ctx: Context) -> None:
         super().bind(ctx)
         self._data = ctx.blackboard.data
+        # The memo of ``check``: evaluated again only after a key the condition reads changed.
+        self._stamp = ctx.blackboard.stamp_of(self.condition.names)
+        self._seen = -1
+        self._held: bool | str = False
 
     def tick(self) -> Status:
         if not self.started:
             self.reason = None
             self.ticked = False
-            try:
-                self.started = self.condition.holds(self._data)
-            except EvaluationError as exc:
-                self.reason = str(exc)
+            changed = self._stamp.rev
+            if changed > self._seen:
+                self._seen = changed
+                try:
+                    self._held = self.condition.holds(self._data)
+                except EvaluationError as exc:
+                    self._held = str(exc)
+                    if isinstance(exc.__cause__, (MemoryError, RecursionError)):  # not a function of the values
+                        self._seen = -1
+            held = self._held
+            if isinstance(held, str):
+                self.reason = held
                 self.status = FAILURE
                 return FAILURE
+            self.started = held
             if not self.started:
                 if self.otherwise is SKIPPED:
                     return skipped(self)

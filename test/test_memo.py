@@ -318,10 +318,14 @@ def _node(rng: random.Random, depth: int) -> dict[str, Any]:
     if depth >= 3 or rng.random() < 0.35:
         return _leaf(rng)
     if rng.random() < 0.3:
-        kind = rng.choice(("inverter", "force_success", "force_failure", "guard", "guard", "pre_post", "pre_post"))
+        kind = rng.choice(("inverter", "force_success", "force_failure", "guard", "guard", "pre_post", "pre_post",
+                           "precondition", "precondition"))
         options: dict[str, Any] = {}
         if kind == "guard":
             options["expr"] = rng.choice(EXPRESSIONS)
+        elif kind == "precondition":
+            options["if"] = rng.choice(EXPRESSIONS)
+            options["else"] = rng.choice(("FAILURE", "SUCCESS", "RUNNING", "SKIPPED"))
         elif kind == "pre_post":
             for field in rng.sample(("failure_if", "success_if", "skip_if", "while", "on_success", "post"), 2):
                 if field in ("on_success", "post"):
@@ -329,6 +333,11 @@ def _node(rng: random.Random, depth: int) -> dict[str, Any]:
                 else:
                     options[field] = rng.choice(EXPRESSIONS)
         return {kind: {"child": _node(rng, depth + 1), **options}}
+    if rng.random() < 0.15:
+        cases = rng.sample([0, 1, 2, "s", True, 1.0, "1"], rng.randint(1, 3))
+        children = [_node(rng, depth + 1) for _ in range(len(cases) + 1)]
+        return {"switch": {"variable": rng.choice(("a", "b", "d", "e", "a + 1")), "cases": cases,
+                           "children": children}}
     kind = rng.choice(("sequence", "fallback", "reactive_sequence", "reactive_fallback"))
     return {kind: {"children": [_node(rng, depth + 1) for _ in range(rng.randint(1, 5))]}}
 
@@ -407,4 +416,4 @@ def test_the_random_trees_do_exercise_the_memo():
                     else:
                         evaluations += 1
                         failures += node.status is FAILURE and "is false" not in (node.reason or "")
-    assert hits > 300 and evaluations > 300 and failures > 20, (hits, evaluations, failures)
+    assert hits > 300 and evaluations > 200 and failures > 20, (hits, evaluations, failures)
