@@ -991,7 +991,7 @@ class _Compiler:
 _FAST_TOKEN = re.compile(  # (commonest first: the alternatives are tried in turn)
     r"[A-Za-z_]\w*"
     r"|\*\*|//|==|!=|<=|>=|[-+*/%<>()\[\],.:]"
-    r"|\d+(?:\.\d+)?(?:[eE][-+]?\d+)?(?![\w.])"  # (an int with leading zeros: see primary)
+    r"|\d+(?:\.\d+)?(?:[eE][-+]?\d+)?(?![\w.])"  # (an int with leading zeros: see _number)
     r"|'[ -&(-\[\]-~]*'|\"[ !#-\[\]-~]*\"",  # printable ASCII but the quote and backslash
     re.ASCII,
 )
