@@ -549,7 +549,9 @@ class _Loader:
             locals_ = plan.spec.locals
             for names, key in reads:
                 if options is not None:
-                    vmark = options.value_mark(key)
+                    vmark = options.value_marks.get(key)  # what value_mark(key) gives, without its two calls
+                    if vmark is None:
+                        vmark = options.value_mark(key)
                 else:  # the shorthand: the body's own position
                     vmark = raw.value_marks.get(kind, raw.key_marks.get(kind, raw.mark))
                 self.reads.append((names, locals_, file, vmark, path))
