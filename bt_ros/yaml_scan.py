@@ -431,7 +431,20 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
         lineno += 1
         row = rows.get(line)
         if row is None:
-            row = rows[line] = _row(line, cache)
+            if "'" in line or '"' in line:  # a line that differs from others in its quotes only?
+                parts = _QUOTED_SPLIT(line)
+                skeleton = "\0".join(parts[0::2])
+                row = rows.get(skeleton)
+                if row is None or len(line) > _MAX_LINE:
+                    row = _row(line, cache)
+                    # kept for lines of this skeleton when the quotes are all in a flow value
+                    # (the block part before it, matched the same, gives the same row)
+                    if row and row[8] == 2 and len(parts[0]) >= row[0] + row[1] + row[6]:
+                        rows[skeleton] = row
+                    else:
+                        rows[line] = row
+            else:
+                row = rows[line] = _row(line, cache)
         if not row:
             continue  # blank or comment
         column, dash, extra, keyed, key_value, key_style, offset, empty, kind, value, style = row
@@ -513,7 +526,7 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
             nodes -= 1
             mark = new_mark(Mark, (lineno, start + 1, style))
         elif kind == 2:  # a flow collection
-            flow = value
+            flow = line[start:]  # this line's (its row may be another line's of the same skeleton)
             if flow == "{}":
                 nodes -= 1
                 mark = new_mark(Mark, (lineno, start + 1, None))

@@ -465,3 +465,16 @@ def test_a_template_does_not_mix_up_quote_styles() -> None:
     data, _ = yaml_scan.scan(text, Budget())
     assert [item["check"]["expr"] for item in data["root"]] == ["a", "b", "c\n", "d", "e", "f"]
     assert [item["check"].value_mark("expr").style for item in data["root"]] == ["'", "'", '"', "'", '"', "'"]
+
+
+LINE_SHAPES = ["- set: {values: {x: %s}}", "- %s: {a: %s}", "- k: %s", "- k: {a: %s}  # %s", "- {a: %s, b: [%s]}",
+               "- - {a: %s}", "- k: [%s,\n      %s]", "- k: {a: 'x', b: %s}", "- %s", "- k: {%s: %s}"]
+
+
+@pytest.mark.parametrize("shape", LINE_SHAPES)
+def test_lines_that_differ_in_their_quotes_only_agree(shape: str) -> None:
+    rng = random.Random(shape)
+    lines = ["root:"]
+    for _ in range(40):
+        lines.append("  " + shape % tuple(rng.choice(QUOTED) for _ in range(shape.count("%s"))))
+    assert _agree("\n".join(lines) + "\n")
