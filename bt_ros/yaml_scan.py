@@ -430,6 +430,7 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
     for line in numbered:
         lineno += 1
         row = rows.get(line)
+        parts = None  # the line split at its quoted scalars, when it was
         if row is None:
             if "'" in line or '"' in line:  # a line that differs from others in its quotes only?
                 parts = _QUOTED_SPLIT(line)
@@ -543,10 +544,13 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
             else:
                 # a flow seen before in the same shape is rebuilt from its template: the same
                 # text but for its quoted scalars, which fill the template's slots
-                if "'" in flow or '"' in flow:
-                    parts = _QUOTED_SPLIT(flow)
-                    skeleton = "\0".join(parts[0::2])  # the text without its quoted scalars
+                if parts is not None and len(parts[0]) >= start:  # the line's split, from the flow on
+                    skeleton = "\0".join([parts[0][start:], *parts[2::2]])
                     quoted = parts[1::2]
+                elif "'" in flow or '"' in flow:
+                    flow_parts = _QUOTED_SPLIT(flow)
+                    skeleton = "\0".join(flow_parts[0::2])  # the text without its quoted scalars
+                    quoted = flow_parts[1::2]
                 else:
                     skeleton = flow
                     quoted = []
