@@ -18,6 +18,7 @@ import itertools
 import keyword
 import operator
 import re
+import sys
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, cast
@@ -1183,6 +1184,7 @@ class _FastParser:
                 left = _Const(_number(toks.pop()))
             elif head.isalpha() and _PLAIN_NAMES[token]:
                 toks.pop()
+                token = sys.intern(token)  # as ast's names are: a dict finds the key by identity
                 self.names.add(token)
                 self.name = token
                 left = operator.itemgetter(token)
@@ -1229,6 +1231,7 @@ class _FastParser:
             elif token in _NAMED_CONSTANTS:
                 value = _Const(_NAMED_CONSTANTS[token])
             else:
+                token = sys.intern(token)
                 self.names.add(token)
                 self.name = token
                 value = operator.itemgetter(token)
@@ -1261,7 +1264,7 @@ class _FastParser:
                     raise _Fallback
                 what = self.segment(start, last)
                 del toks[-2:]
-                value = _build_attribute(value, attr, what)
+                value = _build_attribute(value, sys.intern(attr), what)
             elif token == "[":
                 what = self.segment(start, last)
                 toks.pop()

@@ -329,6 +329,36 @@ def test_error_columns_next_to_the_fast_forms(text: str, message: str, column: i
     assert caught.value.column is not None and caught.value.column + 1 == column
 
 
+def test_names_are_interned_as_ast_makes_them() -> None:
+    """A blackboard lookup by an interned key is found by identity: the fast parser's
+    names and attributes must be interned like ast's, or every tick pays a compare."""
+    text = "battery_level < 0.25 and msg.pose_x.value_x > limit_y + 1"
+    assert expressions._compile_fast(text) is not None
+    expressions._COMPILED.clear()
+    expr = compile_expression(text)
+    assert expr.names == {"battery_level", "msg", "limit_y"}
+    held: list[str] = []
+
+    def walk(obj: Any) -> None:  # the keys and attribute names the closures look up
+        if isinstance(obj, FunctionType):
+            for var, cell in zip(obj.__code__.co_freevars, obj.__closure__ or ()):
+                if var in ("key", "attr"):
+                    held.append(cell.cell_contents)
+                walk(cell.cell_contents)
+        elif isinstance(obj, (list, tuple)):
+            for item in obj:
+                walk(item)
+        elif isinstance(obj, operator.itemgetter):
+            held.append(obj.__reduce__()[1][0])
+
+    walk(expr.compiled)
+    assert sorted(held) == ["battery_level", "limit_y", "msg", "pose_x", "value_x"]
+    for item in held:
+        assert sys.intern(item) is item, item
+    for name in expr.names:
+        assert sys.intern(name) is name
+
+
 def test_value_text_in_runtime_errors_is_the_source_of_the_value() -> None:
     """Attribute and index errors name the value as written, without its own brackets."""
     board = {"a": {}, "b": 1, "x": [[1]], "msg": {"pose": {}}}
