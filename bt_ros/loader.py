@@ -148,8 +148,9 @@ class _KindPlan:
     """One kind's tables for the loader's fast path, worked out once per load.
 
     ``keys`` maps every key a body of this kind may hold when all is well to a field's
-    (argument, converter, may it read names) or to a marker (``name``, or the key that
-    holds the children); any other key sends the node to the general path.
+    (argument, converter, does its value need plain(), may it read names) or to a marker
+    (``name``, or the key that holds the children); any other key sends the node to the
+    general path.
     """
 
     __slots__ = ("spec", "kind", "category", "keys", "required", "default_fields", "defaults", "check",
@@ -166,13 +167,16 @@ class _KindPlan:
         elif spec.category is Category.DECORATOR:
             keys["child"] = _STRUCTURE_KEY
         for f in spec.fields:
-            keys[f.name] = (f.argument or f.name, _converter(f), f.type is not STATUS_LIST,
+            # a status list makes a new list of statuses from the marked list itself: no copy first
+            needs_plain = not (type(f) is Field and f.type is STATUS_LIST)
+            keys[f.name] = (f.argument or f.name, _converter(f), needs_plain,
                             not any(f.type is t for t in _NAMELESS_TYPES))
         self.keys = keys
         self.required = tuple(f.name for f in spec.fields if f.required)
-        #: (field, argument, default) of each field with a default, and as the values of a body without them.
+        #: (field, argument, default) of each optional field with a default ...
         self.default_fields = tuple((f.name, f.argument or f.name, f.default) for f in spec.fields
                                     if not f.required and f.default is not None)
+        #: ... and the values of a body that gives no field at all.
         self.defaults: dict[str, Any] = {}
         for _, argument, default in self.default_fields:
             self.defaults.setdefault(argument, default)
