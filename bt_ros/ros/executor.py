@@ -273,6 +273,8 @@ class BtExecutor(RosNode):
         self.observers = Observers(self._log)
         self._last_headline: tuple[Any, ...] = ()
         self._diag_wire = DiagnosticsEncoder(KEY_VALUE_CACHE_SLACK)
+        #: During a status report: () or (tree, its statuses), walked once; else None.
+        self._report_statuses: tuple[Any, ...] | None = None
         self._tree_period = float(self._param("tree_topic_period"))
         self._ticking = False
         self._last_tree_check = -1e9
@@ -763,7 +765,23 @@ class BtExecutor(RosNode):
         if self._cleanup_at is not None and now >= self._cleanup_at:
             self._cleanup_at = None
             self.binding.retain_used()
-        self.publish_status(force=True, tree_force=self._tree_refresh_due(now))
+        # One walk of the tree's statuses for the whole report (/diagnostics, the ~/tree
+        # check and snapshot): nothing ticks in between (1000 nodes: ~1.5 ms a walk).
+        self._report_statuses = ()
+        try:
+            self.publish_status(force=True, tree_force=self._tree_refresh_due(now))
+        finally:
+            self._report_statuses = None
+
+    def _statuses(self, tree: Tree) -> dict[str, Any]:
+        """``tree.statuses()``, walked once per status report (see _on_status_timer)."""
+        memo = self._report_statuses
+        if memo and memo[0] is tree:
+            return memo[1]
+        statuses = tree.statuses()
+        if memo is not None:
+            self._report_statuses = (tree, statuses)
+        return statuses
 
     def _check_clock(self, now: float) -> None:
         """With use_sim_time, notice ROS time standing still (no /clock yet, or a paused
@@ -818,7 +836,8 @@ class BtExecutor(RosNode):
         return headline(tree, self.state)
 
     def _diagnostic_values(self, tree: Tree | None) -> list[tuple[str, str]]:
-        return diagnostic_values(tree, self.state, bool(self._param("diagnostics_node_statuses")))
+        listed = bool(self._param("diagnostics_node_statuses"))
+        return diagnostic_values(tree, self.state, listed, self._statuses(tree) if tree is not None and listed else None)
 
     def _on_tree_timer(self) -> None:
         if self._tree_timer is not None:
@@ -834,7 +853,7 @@ class BtExecutor(RosNode):
         if self._tree_pub.get_subscription_count() > 0 or now - self._tree_published_at >= TREE_LATCH_REFRESH_S:
             return True
         tree = self.tree
-        return self._tree_signature_of(tree, None if tree is None else tree.statuses()) != self._tree_signature
+        return self._tree_signature_of(tree, None if tree is None else self._statuses(tree)) != self._tree_signature
 
     def _tree_signature_of(self, tree: Tree | None, statuses: dict[str, Any] | None) -> Any:
         """What a viewer of ~/tree sees change: statuses, blackboard revision, executor state."""
@@ -868,7 +887,7 @@ class BtExecutor(RosNode):
                 return
         self._last_tree_check = now
         tree = self.tree
-        statuses = None if tree is None else tree.statuses()
+        statuses = None if tree is None else self._statuses(tree)
         st = self.state
         signature = self._tree_signature_of(tree, statuses)
         if signature == self._tree_signature and not force:

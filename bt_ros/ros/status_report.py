@@ -171,7 +171,9 @@ def no_tree_reason(state: ExecutorState) -> str:
     return f"{state.refused_file} refused: {detail}" if state.refused_file else detail
 
 
-def diagnostic_values(tree: Tree | None, state: ExecutorState, node_statuses: bool) -> list[tuple[str, str]]:
+def diagnostic_values(tree: Tree | None, state: ExecutorState, node_statuses: bool,
+                      statuses: dict[str, Status] | None = None) -> list[tuple[str, str]]:
+    """The /diagnostics values; ``statuses``: ``tree.statuses()`` if the caller has it."""
     stats = state.stats
     values = [
         ("tree_file", state.tree_file),
@@ -205,7 +207,7 @@ def diagnostic_values(tree: Tree | None, state: ExecutorState, node_statuses: bo
                 values.append((f"{node.path}.{key}", value))
     if tree is not None and node_statuses:
         names, by_path = _NAMES, tree.by_path
-        for path, status in tree.statuses().items():
+        for path, status in (tree.statuses() if statuses is None else statuses).items():
             if status is FAILURE:
                 reason = by_path[path].reason
                 values.append((path, f"FAILURE: {reason}" if reason else "FAILURE"))
