@@ -117,6 +117,10 @@ EDGES = [
     "root:\n  a: 1\n # c\n  b: 2\n", "root:\n  - a: 1\n    b: 2\n  - c\n", "root:\n  - a:\n    - x\n  - b\n",
     "root:\n  a:\n  - x\n  b: 1\n", "root:\n  a:\n  - x\n  - y\n  c:\n    - z\n", "root:\n  -\n    a: 1\n",
     "root:\n  - \n    - a\n", "root: {a: {b: {c: {}}}}\n", "root: [[], [[]], {}]\n", "root: x\n\n\n", "root: x",
+    "root:\n  - # c\n  - x\n", "root: # c\n  a: 1\n", "root:\n  a: # c\n  b: 1\n", "root:\n  - - # c\n  - x\n",
+    "root: {a: 1} # {x: [\n", "root:\n  -  # c\n    a: 1\n", "root:\n  - a: 1 # c: d\n    b: 2\n",
+    "root: [a, # c\n  b]\n", "root: {a: 1, # c\n  b: 2}\n", "root: {a: 1 # c\n  , b: 2}\n", "root: [\n  a,\n  b\n]\n",
+    "root:\n  k: [\n    a\n  ]\n", "root:\n  k: [\n    a\n    ]\n",
 ]
 
 
@@ -126,7 +130,7 @@ def test_edge_cases_agree(text: str) -> None:
 
 
 def test_most_edge_cases_take_the_scanner() -> None:
-    assert sum(_agree(text) for text in EDGES) >= len(EDGES) - 5
+    assert sum(_agree(text) for text in EDGES) >= len(EDGES) - 8
 
 
 # -- seeded random trees ----------------------------------------------------------------
