@@ -279,3 +279,24 @@ def test_lifecycle_deactivate_stops_the_alarm_and_activate_starts_it() -> None:
         assert n.ticks_in(0.3) >= 20
     finally:
         n.close()
+
+
+def test_destroying_the_node_ends_its_alarms() -> None:
+    n = Node("lean")
+    try:
+        n.ticks_in(0.1)
+        assert len(n.executor._alarms) == 2
+        count = n.bt.state.stats.count
+        n.bt.destroy_node()
+        assert n.executor._alarms == ()
+        end = time.monotonic() + 0.2
+        while time.monotonic() < end:
+            n.executor.spin_once(timeout_sec=0.05)  # would raise from a tick of the destroyed node
+        assert n.bt.state.stats.count == count
+        # Leaving the executor after the node is gone brings no rcl timer back to it.
+        n.executor.remove_node(n.bt)
+        assert n.bt._tick_timer is not None and n.bt._tick_timer.timer is None and n.bt._tick_timer.alarm is None
+    finally:
+        n.executor.shutdown(timeout_sec=1.0)
+        rclpy.shutdown(context=n.context)
+        os.unlink(n.path)

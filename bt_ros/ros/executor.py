@@ -328,6 +328,13 @@ class BtExecutor(RosNode):
         if self._tick_timer is None:
             self._tick_timer = Periodic(self, self.scheduler.period, self._on_timer, lean=self._lean, sim=self._sim)
 
+    def destroy_node(self) -> None:
+        """Also the alarms (an rcl timer goes with its node; an alarm would go on calling)."""
+        for periodic in (self._tick_timer, getattr(self, "_status_timer", None)):
+            if periodic is not None:
+                periodic.destroy()
+        super().destroy_node()
+
     def on_lean_executor(self, executor: LeanExecutor | None) -> None:
         """A LeanExecutor now spins this node (None: no longer): the tick and status
         timers become its alarms (see periodic.py)."""

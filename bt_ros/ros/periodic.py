@@ -31,6 +31,7 @@ class Periodic:
         self._sim = sim
         self.timer: Any = None
         self.alarm: Alarm | None = None
+        self._destroyed = False  # destroy() was called: no timer or alarm comes back
         self._place(first_in=None)
 
     @property
@@ -74,6 +75,9 @@ class Periodic:
 
     def use(self, lean: LeanExecutor | None) -> None:
         """The node is now spun by ``lean`` (None: by another executor, or none)."""
+        if self._destroyed:
+            self._lean = lean  # for a restart()
+            return
         if lean is self._lean:
             return
         first_in = self._next_in()
@@ -87,16 +91,18 @@ class Periodic:
         if sim == self._sim:
             return
         self._sim = sim
-        if self.steady is None:
+        if self.steady is None and not self._destroyed:
             self._place(first_in=None)
 
     def restart(self, period: float) -> None:
         """A new period; the first call is one new period from now (as a new timer)."""
         self.destroy()
+        self._destroyed = False
         self.period = period
         self._place(first_in=None)
 
     def destroy(self) -> None:
+        self._destroyed = True
         if self.timer is not None:
             self.node.destroy_timer(self.timer)
             self.timer = None
