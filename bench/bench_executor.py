@@ -95,7 +95,9 @@ from pathlib import Path
 from typing import Any, Callable
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+# $BT_ROS_BENCH_ROOT: the checkout whose bt_ros the in-process parts (--only calls) import,
+# for a before/after in one session (the executables of the other parts: --executor).
+sys.path.insert(0, os.environ.get("BT_ROS_BENCH_ROOT") or str(ROOT))
 from machine import cpu_model  # noqa: E402  bench/machine.py, beside this script
 
 # Targets of the brief.
@@ -233,6 +235,17 @@ class ExecutorProc:
         fields = text[text.rindex(")") + 2:].split()  # fields from 3 (state) on
         utime, stime = int(fields[11]), int(fields[12])  # fields 14 and 15
         return (utime + stime) / os.sysconf("SC_CLK_TCK")
+
+    def thread_ns(self) -> dict[int, int]:
+        """CPU time of each thread in ns (/proc/<pid>/task/<tid>/schedstat, finer than stat's ticks)."""
+        out: dict[int, int] = {}
+        for tid in os.listdir(f"/proc/{self.pid}/task"):
+            try:
+                with open(f"/proc/{self.pid}/task/{tid}/schedstat", encoding="ascii") as f:
+                    out[int(tid)] = int(f.read().split()[0])
+            except (OSError, ValueError, IndexError):
+                pass
+        return out
 
     def status_kib(self, key: str) -> int:
         with open(f"/proc/{self.pid}/status", encoding="ascii") as f:
@@ -827,12 +840,14 @@ def run_cpu(label: str, n_nodes: int, shape: str, rate_hz: float, warmup_s: floa
         _, diag0 = probe.next_diag(0, 3.0, proc)
         diag0_ns = probe.diag_ns
         n0 = len(probe.receipts)
+        threads0 = proc.thread_ns()
         cpu0, wall0, self0 = proc.cpu_seconds(), time.monotonic(), time.process_time()
         end = wall0 + duration_s
         while time.monotonic() < end:
             time.sleep(min(0.2, max(0.0, end - time.monotonic())))
             proc.check_alive()
         cpu1, wall1, self1 = proc.cpu_seconds(), time.monotonic(), time.process_time()
+        threads1 = proc.thread_ns()
         n1 = len(probe.receipts)
         rss_kib, hwm_kib = proc.status_kib("VmRSS"), proc.status_kib("VmHWM")
         threads = proc.status_kib("Threads")
@@ -857,7 +872,9 @@ def run_cpu(label: str, n_nodes: int, shape: str, rate_hz: float, warmup_s: floa
     # should hold at the nominal rate, minus those received (a late tick is not lost).
     span_ticks = round((stamps[-1] - stamps[0]) / 1e9 * rate_hz) + 1 if len(stamps) > 1 else 0
     res = {
-        "kind": "cpu", "label": label, "executor_type": executor_type, "shape": shape,
+        "kind": "cpu", "label": label, "executor_type": executor_type, "executable": executor_command(), "shape": shape,
+        "main_thread_cpu_pct": 100.0 * (threads1.get(proc.pid, 0) - threads0.get(proc.pid, 0)) / 1e9 / wall,
+        "other_threads_cpu_pct": 100.0 * sum(v - threads0.get(t, 0) for t, v in threads1.items() if t != proc.pid) / 1e9 / wall,
         "ticks_lost": max(0, span_ticks - len(stamps)), "nodes": nodes, "tick_rate_hz": rate_hz,
         "warmup_s": warmup_s, "window_s": wall,
         "cpu_pct": 100.0 * (cpu1 - cpu0) / wall, "driver_cpu_pct": 100.0 * (self1 - self0) / wall,
@@ -896,8 +913,12 @@ def run_calls(n_nodes: int, ticks: int, tmp: str) -> list[dict[str, Any]]:
     from rclpy.context import Context
     from rclpy.parameter import Parameter
 
+    from bt_ros.ros import executor as executor_module
     from bt_ros.ros.executor import BtExecutor
     from bt_ros.ros.spin import LeanExecutor
+
+    # As make_executor builds it (an older checkout, on PYTHONPATH for a before/after, has no service_period).
+    lean_options = {"service_period": executor_module.SERVICE_PERIOD} if hasattr(executor_module, "SERVICE_PERIOD") else {}
 
     tree_path = os.path.join(tmp, f"calls-{n_nodes}.yaml")
     Path(tree_path).write_text(generated_tree(n_nodes, "repeat"), encoding="utf-8")
@@ -911,7 +932,8 @@ def run_calls(n_nodes: int, ticks: int, tmp: str) -> list[dict[str, Any]]:
             from rclpy.experimental import EventsExecutor
             executor: Any = EventsExecutor(context=context)
         else:
-            executor = LeanExecutor(context=context) if kind == "lean" else SingleThreadedExecutor(context=context)
+            executor = (LeanExecutor(context=context, **lean_options) if kind == "lean"
+                        else SingleThreadedExecutor(context=context))
         executor.add_node(node)
         try:
             deadline = time.monotonic() + 60.0
@@ -1172,19 +1194,24 @@ def report(meta: dict[str, Any], reactions: list[dict], cpus: list[dict], args: 
                    f"(window {cpus[0]['window_s']:.0f} s after a {cpus[0]['warmup_s']:g} s warm-up)" if cpus else
                    "**2–3. CPU and memory**: not measured")
         out.append("")
-        out.append("| tree | executor | nodes visited / nodes | CPU % of a core | achieved Hz: /tick receipts / diag "
+        out.append("| tree | executor | nodes visited / nodes | CPU % of a core (Python thread + the others) | "
+                   "achieved Hz: /tick receipts / diag "
                    "achieved_rate_hz | ticks lost | period err p50 / abs p99 / abs max ms | tick_ms last / worst | "
                    "overruns window / total | VmRSS (VmHWM) MiB | driver CPU % |")
         out.append("|---|---|---|---|---|---|---|---|---|---|---|")
+        several_exe = len({c.get("executable") for c in cpus}) > 1
         for c in cpus:
-            out.append(f"| {c['label']} | {c['executor_type']} | {c['nodes_not_idle']} / {c['nodes']} | "
-                       f"{_f(c['cpu_pct'], 1)} | {_f(c['achieved_hz_topic'])} / {_f(c['diag_achieved_rate_hz'])} | "
+            who = c["executor_type"] + (f", {c['executable']}" if several_exe else "")
+            out.append(f"| {c['label']} | {who} | {c['nodes_not_idle']} / {c['nodes']} | "
+                       f"{_f(c['cpu_pct'], 1)} ({_f(c['main_thread_cpu_pct'], 2)} + {_f(c['other_threads_cpu_pct'], 2)}) | "
+                       f"{_f(c['achieved_hz_topic'])} / {_f(c['diag_achieved_rate_hz'])} | "
                        f"{c['ticks_lost']} | "
                        f"{_f(c['period_err_p50_ms'], 3)} / {_f(c['period_abs_err_p99_ms'])} / {_f(c['period_abs_err_max_ms'])} | "
                        f"{_f(c['tick_ms_last'], 3)} / {_f(c['tick_ms_worst'], 3)} | "
                        f"{c['overruns_window']} / {c['overruns_total']} | {_f(c['rss_mib'], 1)} ({_f(c['hwm_mib'], 1)}) | "
                        f"{_f(c['driver_cpu_pct'], 1)} |")
-    checked = [c for c in cpus if c["executor_type"] == EXECUTOR_TYPES[0]]
+    checked = [c for c in cpus if c["executor_type"] == EXECUTOR_TYPES[0]
+               and c.get("executable") == cpus[0].get("executable")]  # the first --executor
     for c in checked:
         if c["nodes"] >= 100:
             summary.append({"target": f"CPU ≤ {TARGET_CPU_PCT:g}% of one core at 100 Hz ({c['label']}, "
@@ -1251,7 +1278,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument("--fleet-rate", type=float, default=10.0, help="--only fleet: tick rate of each (10 Hz)")
     ap.add_argument("--executor", metavar="PATH[,PATH...]", help="executable to run instead of the venv's "
                     "bt_executor (e.g. an instrumented wrapper; it gets the same --ros-args); a comma list runs "
-                    "every reaction row with each in turn (e.g. an old checkout's), the other parts with the first")
+                    "every reaction and CPU row with each in turn (e.g. an old checkout's; the targets are checked on the "
+                    "first), the other parts with the first ($BT_ROS_BENCH_ROOT picks the checkout of --only calls)")
     ap.add_argument("--keep-logs", action="store_true", help="keep the executor logs and tree files")
     ap.add_argument("--executor-type", default="lean", metavar="TYPE[,TYPE...]",
                     help="bt_executor's `executor` parameter (lean, single, events); a comma list runs every "
@@ -1345,7 +1373,8 @@ def main(argv: list[str] | None = None) -> int:
                     ("repeat root, 4 nodes", 4, "repeat")]
             for _round in range(args.rounds):
                 for label, n, shape in runs:
-                    for kind in EXECUTOR_TYPES:
+                    for kind, exe in [(k, e) for k in EXECUTOR_TYPES for e in executables]:
+                        EXECUTOR_OVERRIDE[:] = [exe] if exe else []  # interleaved with the other executables
                         try:
                             cpus.append(run_cpu(label, n, shape, 100.0, args.warmup, args.cpu_seconds, tmp, kind))
                         except BenchError as exc:
