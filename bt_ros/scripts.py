@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from bt_ros.blackboard import Blackboard, BlackboardValueError
+from bt_ros.blackboard import Blackboard, BlackboardValueError, Stamp, Watch, same_value
 from bt_ros.expressions import EvaluationError, Expression, ExpressionError, compile_expression
 from bt_ros.fields import Field, FieldError, FieldType, check_key
 from bt_ros.node import Context, Node
@@ -25,6 +25,8 @@ from bt_ros.status import FAILURE, SUCCESS, Status
 
 #: Steps in one list: a script is a few statements, not a program.
 MAX_STEPS = 100
+#: Newer than every revision: a script that watches it runs on every tick.
+_EVERY_TIME = Stamp(2**62)
 
 
 class Steps:
@@ -48,16 +50,21 @@ class Steps:
     def run(self, blackboard: Blackboard) -> str | None:
         """Write each step in order; None, or why a step failed (the ones before it stay
         written, as in BehaviorTree.CPP)."""
+        return self.attempt(blackboard)[0]
+
+    def attempt(self, blackboard: Blackboard) -> tuple[str | None, bool]:
+        """:meth:`run`, and whether its outcome is a function of the values (False
+        after running out of memory or stack)."""
         data = blackboard.data
         for key, value in self.items:
             try:
                 result = value.evaluate(data) if isinstance(value, Expression) else value
                 blackboard.set(key, result)
             except BlackboardValueError as exc:
-                return f"cannot set {key!r}: its value {exc.problem}"
+                return f"cannot set {key!r}: its value {exc.problem}", True
             except EvaluationError as exc:
-                return f"cannot set {key!r}: {exc}"
-        return None
+                return f"cannot set {key!r}: {exc}", not isinstance(exc.__cause__, (MemoryError, RecursionError))
+        return None, True
 
     def text(self) -> str:
         return "; ".join(
@@ -126,17 +133,43 @@ class Script(Node):
 
     def bind(self, ctx: Context) -> None:
         super().bind(ctx)
-        self._bb = ctx.blackboard
+        self._bb = bb = ctx.blackboard
+        # The memo of ``set``: while no key read or written changed, a rerun would write
+        # what the keys hold and fail (or not) the same way. Only for steps whose values
+        # read no key the script writes, each key written once.
+        reads: set[str] = set()
+        for _, value in self.steps.items:
+            if isinstance(value, Expression):
+                reads |= value.names
+        self._stamp: Watch
+        self._key_stamp: Watch
+        if reads & self.steps.keys or len(self.steps.keys) < len(self.steps.items):
+            self._stamp = self._key_stamp = _EVERY_TIME
+        else:
+            self._stamp = bb.stamp_of(reads)
+            self._key_stamp = bb.stamp_of(self.steps.keys)
+        self._seen = -1
+        self._outcome = FAILURE
+        self._why: str | None = None
 
     def tick(self) -> Status:
-        problem = self.steps.run(self._bb)
-        if problem is not None:
-            self.reason = problem
-            self.status = FAILURE
-            return FAILURE
-        self.reason = None
-        self.status = SUCCESS
-        return SUCCESS
+        seen = self._seen
+        if self._stamp.rev > seen or self._key_stamp.rev > seen:
+            bb = self._bb
+            problem, repeatable = self.steps.attempt(bb)
+            status = SUCCESS if problem is None else FAILURE
+            self.reason = self._why = problem
+            self.status = self._outcome = status
+            data = bb.data
+            # Remembered when writing the same values again would change nothing.
+            repeatable = repeatable and all(
+                key not in data or same_value(data[key], data[key]) for key in self.steps.keys
+            )
+            self._seen = bb.rev if repeatable else -1
+            return status
+        self.reason = self._why
+        status = self.status = self._outcome
+        return status
 
     def details(self) -> str:
         return self.steps.text()

@@ -262,6 +262,20 @@ def test_set_with_several_values_and_literals_keeps_its_swap_and_its_one_revisio
     assert lit.tree.blackboard.revision == 1
 
 
+def test_a_script_is_skipped_while_its_inputs_and_keys_hold_unless_it_reads_what_it_writes():
+    board = {"n": 0, "a": 0, "b": 0, "c": 0}
+    tree = bound(tree_text(control("sequence", "s", leaf("script", "copy", steps=[{"a": "n + 1"}, {"b": "n + 2"}]),
+                                   leaf("script", "count", steps=[{"c": "c + 1"}])), board))
+    counted = Counted(1)
+    tree.blackboard.set("n", counted)
+    for i in range(1, 5):
+        assert tree.tick() is SUCCESS
+        assert tree.blackboard["c"] == i  # reads what it writes: runs every tick
+    assert counted.compared == 2 and (tree.blackboard["a"], tree.blackboard["b"]) == (2, 3)
+    tree.blackboard.set("b", 0)  # a key it writes changed: it runs again
+    assert tree.tick() is SUCCESS and tree.blackboard["b"] == 3 and counted.compared == 4
+
+
 # -- composites ----------------------------------------------------------------------
 
 class AnyEqual(AlwaysSuccess):
