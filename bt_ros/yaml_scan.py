@@ -8,8 +8,9 @@ their tokens), plain and quoted one-line scalars, comments. :func:`scan` reads
 exactly that part into the data :meth:`yaml_source._Loader.read_plain` builds: the
 same MarkedDict/MarkedList, scalar values, marks, duplicate-key reports and budget
 counting. On anything else (anchors, aliases, tags, block or multi-line scalars,
-``?`` keys, merge keys, tabs, CR, non-ASCII text, directives, a second document, odd
-indentation, escapes it does not handle, any YAML error) it raises :class:`_Unusual`
+``?`` keys, merge keys, tabs, CR, control characters, Unicode line separators or a byte
+order mark, directives, a second document, odd indentation, escapes it does not handle,
+any YAML error) it raises :class:`_Unusual`
 and :func:`yaml_source.parse` reads the text with PyYAML, which also gives every
 error its positioned message. When in doubt it falls back: a fallback costs time, a
 wrong value would be a bug.
@@ -58,8 +59,11 @@ class _Scalars(SafeConstructor, Resolver):
 
 _SCALARS = _Scalars()
 
-# Printable ASCII and newlines: the characters the scanner reads.
+# Printable ASCII and newlines: the characters the scanner reads in an ASCII text; in
+# others also YAML's printable characters beyond ASCII but for the line and paragraph
+# separators and the byte order mark (libyaml counts columns in characters, as str does).
 _PRINTABLE = bytes([10, *range(32, 127)])
+_ODD = re.compile("[^\n -~\xa0-\u2027\u202a-\ud7ff\ue000-\ufefe\uff00-\ufffd\U00010000-\U0010ffff]")
 # A document marker or directive at the start of a line.
 _MARKER = re.compile(r"^(?:---|\.\.\.|%)", re.M)
 _BLANK_LINES = re.compile(r"(?:[ ]*(?:#[^\n]*)?\n)*")
@@ -407,8 +411,11 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
     Raises :class:`_Unusual` for anything outside the subset (nothing is spent from
     ``budget`` then) and :class:`LoadTimeout` when the budget's deadline passes.
     """
-    if not text.isascii() or text.encode("ascii").translate(None, _PRINTABLE):
-        raise _Unusual  # tabs, CR, control characters, non-ASCII
+    if text.isascii():
+        if text.encode("ascii").translate(None, _PRINTABLE):
+            raise _Unusual  # tabs, CR, control characters
+    elif _ODD.search(text) is not None:
+        raise _Unusual  # those, or what YAML does not print, breaks lines with, or a BOM
     lines = text.split("\n")
     lineno = _start_line(text)
     duplicates: list[tuple[str, Mark]] = []

@@ -142,21 +142,21 @@ PLAIN_SCALARS = [
     "true", "True", "TRUE", "false", "False", "yes", "no", "on", "off", "Yes", "y", "n", "Y", "~", "null", "Null",
     "NULL", "nil", "=", "a=", "<<", "x!", "a&b", "a*b", "a|b", "a>b", "a?", "a'b", 'a"b', "a%b", "a@b", "a]b",
     "a}b", "a[b", "a, b", "SUCCESS", "sensor_msgs/msg/BatteryState", "geometry_msgs::msg::Pose", "0.", "1__0",
-    "9" * 30, "1_2:3", "x" * 40,
+    "9" * 30, "1_2:3", "x" * 40, "caf\u00e9", "\u65e5\u672c\u8a9e", "\U0001f600", "a\xa0b", "x\u3000y",
 ]
 QUOTED_SCALARS = [
     "''", '""', "' '", "'x'", "'it''s'", "'a # b'", "'a: b'", "'#x'", "'x + 1'", "'{a}'", "'\\n'", "'1'", "'true'",
     '"x"', '"a\\"b"', '"a\\\\b"', '"a\\nb"', '"\\t"', '"a/b\\/c"', '"\\r"', '"\\0"', '"a # b"', '"1"', '"~"',
-    '"\\x41"', '"\\u00e9"', '"\\e"', '"a\\ b"', "'a''''b'", '"${x}"',
+    '"\\x41"', '"\\u00e9"', '"\\e"', '"a\\ b"', "'a''''b'", '"${x}"', "'\u00e9t\u00e9'", '"\u65e5 \u672c"',
 ]
 KEYS = ["root", "sequence", "a", "b", "my key", "x.y", "1", "1.0", "true", "on", "~", "null", "-k", "k-", "a#b",
-        "'quoted key'", '"dq key"', "'a: b'", "''", "0x10", "2001-12-14", "k", "k", "name", "<<", "=", "a:b", "a b"]
+        "'quoted key'", '"dq key"', "'a: b'", "''", "0x10", "2001-12-14", "k", "k", "name", "<<", "=", "a:b", "a b", "cl\u00e9"]
 # flow texts written as they are, many of them odd or wrong
 FLOWS = ["{a: }", "{a}", "[a, ]", "{a: 1,}", "[,]", "{: a}", "[a b]", "{a: b: c}", "[[a], {b: c}]", "{a: [b, {c: d}]}",
          "{'a': \"b\"}", "{a: 'b' }", "{ a : b }", "[ a , b ]", "{a:b}", "{a: b}#c", "[a]]", "[[a]", "{a: [b}]",
          "{a: b, a: c}", "[a: b]", "{a: {b: {c: [d, [e]]}}}", "[-1, - 1, -a]", "{x: y} # c", "{a:b: c}", "[a:b, c]",
          "{a: 1}  ", "[]", "{}", "[{}, []]", "{? a: b}", "{a: &x b}", "[*x]", "{a: !t b}", "[a, 'b''c', \"d\\\"e\"]"]
-COMMENTS = ["", "", "", "", " # c", "  #comment: with {stuff}", " #", "   ", " "]
+COMMENTS = ["", "", "", "", " # c", "  #comment: with {stuff}", " #", "   ", " ", " # caf\u00e9 \u2615"]
 
 
 class _Gen:
@@ -247,7 +247,7 @@ class _Gen:
         return text + ("\n" if rng.random() < 0.9 else "")
 
 
-MUTATIONS = list(":-#'\"{}[], \t&*!|>?%@`\\\r\n") + ["\u00e9", "  ", "- ", ": ", "---\n", "...\n"]
+MUTATIONS = list(":-#'\"{}[], \t&*!|>?%@`\\\r\n") + ["\u00e9", "\u2028", "\x85", "  ", "- ", ": ", "---\n", "...\n"]
 
 
 def _mutated(text: str, rng: random.Random) -> str:
@@ -299,7 +299,11 @@ UNUSUAL = {
     "tab": "root:\n\tsequence: []\n",
     "tab in a value": "root: a\tb\n",
     "CR LF": "root: x\r\n",
-    "non-ASCII": "root: caf\u00e9\n",
+    "line separator": "root: a\u2028b\n",
+    "paragraph separator": "root: a\u2029b\n",
+    "next line (NEL)": "root: a\x85b\n",
+    "BOM inside": "root: a\ufeffb\n",
+    "C1 control": "root: a\x9bb\n",
     "BOM": "\ufeffroot: x\n",
     "control character": "root: \x07\n",
     "complex key": "? root\n: x\n",
