@@ -950,6 +950,7 @@ def run_calls(n_nodes: int, ticks: int, tmp: str) -> list[dict[str, Any]]:
             stats = pstats.Stats(profile)
             waits = sum(v[1] for k, v in stats.stats.items()  # type: ignore[attr-defined]
                         if k[2] == "<built-in method rclpy._rclpy_pybind11.wait>")
+            report_ms = periodic_report_ms(node, executor)
         finally:
             node.shutdown_tree(executor, grace=0.1)
             executor.shutdown(timeout_sec=1.0)
@@ -959,11 +960,30 @@ def run_calls(n_nodes: int, ticks: int, tmp: str) -> list[dict[str, Any]]:
             raise BenchError(f"calls ({kind}): the executor did not tick")
         res = {"kind": "calls", "executor_type": kind, "nodes": n_nodes, "ticks": done,
                "calls_per_tick": stats.total_calls / done,  # type: ignore[attr-defined]
-               "waits_per_tick": waits / done}
+               "waits_per_tick": waits / done, "report_ms": report_ms}
         log(f"calls {n_nodes} nodes, executor:={kind}: {res['calls_per_tick']:.0f} Python calls and "
             f"{res['waits_per_tick']:.2f} rcl waits per tick")
         out.append(res)
     return out
+
+
+def periodic_report_ms(node: Any, executor: Any, reports: int = 20) -> float:
+    """Thread CPU of one status-timer report (what ``status_period`` costs), median of
+    ``reports``, with a /diagnostics subscriber in this process (a report is not built
+    for nobody)."""
+    sub = node.create_subscription(DiagnosticArray, "/diagnostics", lambda _m: None, 10)
+    try:
+        deadline = time.monotonic() + 5.0
+        while node._diag_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        times = []
+        for _ in range(reports):
+            started = time.thread_time_ns()
+            node._on_status_timer()
+            times.append((time.thread_time_ns() - started) / 1e6)
+        return sorted(times)[len(times) // 2]
+    finally:
+        node.destroy_subscription(sub)
 
 
 # --------------------------------------------------------------------------------------
@@ -1232,9 +1252,10 @@ def report(meta: dict[str, Any], reactions: list[dict], cpus: list[dict], args: 
     if callrows:
         out += ["", "**5. Work per tick, independent of load** (repeat tree at 100 Hz, BtExecutor in the "
                 "benchmark's process; cProfile's count of Python function calls, and calls of rcl's wait)", "",
-                "| tree nodes | executor | Python calls per tick | rcl waits per tick | ticks |", "|---|---|---|---|---|"]
+                "| tree nodes | executor | Python calls per tick | rcl waits per tick | ticks | "
+                "status report (/diagnostics, ~/tree check), CPU ms |", "|---|---|---|---|---|---|"]
         out += [f"| {c['nodes']} | {c['executor_type']} | {c['calls_per_tick']:.0f} | {c['waits_per_tick']:.2f} | "
-                f"{c['ticks']} |" for c in callrows]
+                f"{c['ticks']} | {_f(c.get('report_ms', float('nan')), 2)} |" for c in callrows]
     out.append("")
     out.append("**Targets**")
     out.append("")
