@@ -226,3 +226,33 @@ def test_guard_condition_left_for_the_next_wait_is_not_lost(rig: Rig) -> None:
     rig.spin_until(lambda: "guard" in fired and "sub" in fired)
     rig.spin_for(0.05)
     assert sorted(fired) == ["guard", "sub"]
+
+
+def test_work_in_progress_is_seen_from_another_thread(rig: Rig) -> None:
+    """The executor's work count (what rclpy's shutdown is meant to wait on; rclpy 7.1's
+    shutdown skips the wait) sees a callback in progress and its end, without a lock."""
+    import threading
+
+    state: list[str] = []
+
+    def slow() -> None:
+        state.append("started")
+        time.sleep(0.3)
+        state.append("finished")
+
+    timer = rig.node.create_timer(0.01, slow)
+    answers: list[bool] = []
+
+    def watch() -> None:
+        while "started" not in state:
+            time.sleep(0.005)
+        answers.append(rig.executor._work_tracker.wait(0.05))  # still running
+        answers.append(rig.executor._work_tracker.wait(2.0))
+        answers.append("finished" in state)
+
+    watcher = threading.Thread(target=watch)
+    watcher.start()
+    rig.spin_until(lambda: "finished" in state)
+    rig.node.destroy_timer(timer)
+    watcher.join(timeout=5.0)
+    assert answers == [False, True, True]

@@ -18,9 +18,10 @@ timeout, and the callbacks that are ready run directly, without a guard round tr
 Semantics kept from rclpy: callback groups (``beginning_execution``/``ending_execution``),
 coroutine callbacks (one that awaits is finished as a task, its group held until then),
 tasks and future done-callbacks (``create_task``), a callback's exception raised from
-``spin_once``, ``shutdown`` waiting for work in progress. The cached handles stay
-entered (rclpy's in-use count) until the next rebuild, so an entity destroyed by
-another thread is freed only after the executor has stopped waiting on it.
+``spin_once``, the count of callbacks in progress that ``shutdown`` is meant to wait
+on (rclpy 7.1's skips that wait). The cached handles stay entered (rclpy's in-use
+count) until the next rebuild, so an entity destroyed by another thread is freed only
+after the executor has stopped waiting on it.
 
 Alarms (:meth:`LeanExecutor.add_alarm`): periodic callbacks the executor makes from its
 own loop on the steady clock, with an rcl timer's schedule but no rcl timer. The wait's
@@ -32,6 +33,7 @@ an ``on_lean_executor(executor_or_None)`` method, called by ``add_node``/``remov
 from __future__ import annotations
 
 import inspect
+import threading
 import time
 from collections.abc import Callable, Coroutine, Generator
 from contextlib import ExitStack
@@ -100,6 +102,37 @@ class Alarm:
         self.next_ns = nxt
 
 
+class _WorkCount:
+    """rclpy's ``_WorkTracker`` (``shutdown`` waits on it for callbacks in progress) with
+    an enter and exit that take no lock: only the spinning thread counts (under the GIL),
+    and the condition is notified only while a ``shutdown`` waits. rclpy's takes and
+    notifies a Condition twice per wake-up (about 5% of a 4-node tree's CPU at 100 Hz)."""
+
+    def __init__(self) -> None:
+        self._num_work_executing = 0
+        self._waiters = 0
+        self._work_condition = threading.Condition()
+
+    def __enter__(self) -> None:
+        self._num_work_executing += 1
+
+    def __exit__(self, *exc: Any) -> None:
+        self._num_work_executing -= 1
+        if self._waiters:  # read after the decrement: a waiter that came later sees 0 itself
+            with self._work_condition:
+                self._work_condition.notify_all()
+
+    def wait(self, timeout_sec: float | None = None) -> bool:
+        if timeout_sec is not None and timeout_sec < 0.0:
+            timeout_sec = None
+        with self._work_condition:
+            self._waiters += 1
+            try:
+                return self._work_condition.wait_for(lambda: self._num_work_executing == 0, timeout_sec)
+            finally:
+                self._waiters -= 1
+
+
 class LeanExecutor(Executor):
     """Runs every callback on the calling thread, like ``SingleThreadedExecutor``,
     with the wait set cached between wake-ups (see the module docstring)."""
@@ -111,6 +144,7 @@ class LeanExecutor(Executor):
         """``service_period``: seconds a service request may wait before the executor
         looks (0: services are in every wait, as with rclpy's executors)."""
         super().__init__(context=context)
+        self._work_tracker: Any = _WorkCount()
         self._service_period_ns = max(0, round(service_period * NS))
         self._next_service_ns = 0
         self._stale = True
