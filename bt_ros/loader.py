@@ -568,8 +568,8 @@ class _Loader:
         cls = plan.construct
         if plan.bare:  # a bt_ros class that writes nothing: only its constructor is left
             try:
-                if category is _LEAF:
-                    node = cls(name, **values)  # type: ignore[misc]
+                if category is _LEAF:  # no values (always_success: {}): a call without **{}
+                    node = cls(name, **values) if values else cls(name)  # type: ignore[misc]
                 elif category is _CONTROL:
                     node = cls(name, children, **values)  # type: ignore[call-arg,misc]
                 else:
@@ -661,18 +661,39 @@ class _Loader:
         children: list[Node] = []
         seen: set[str] = set()
         ok = True
-        build = self.build
+        build, build_fast, plans = self.build, self._build_fast, self._plans
+        # build()'s steps inline for a child whose kind has a plan already (most children):
+        # the same checks, in its order; a child that does not pass them all goes to build()
+        child_depth = depth + 1
+        inline = child_depth <= MAX_DEPTH
+        deadline = self.budget.deadline
         for i, child_raw in enumerate(kids):
             cmark = marks[i]
-            child = build(child_raw, cmark, file, path, i, subtrees, expanding, depth + 1,
-                          auto.get(i) if auto else None)
+            child = _SLOW
+            if inline and child_raw.__class__ is MarkedDict and len(child_raw) == 1:
+                (kind, kind_body), = child_raw.items()
+                plan = plans.get(kind)
+                # the clock last, read once a node as build() reads it: a child that goes to
+                # build() is timed there alone (one past the deadline is timed out there)
+                if (plan is not None and self.node_count < MAX_NODES
+                        and (deadline is None or _monotonic() <= deadline)):
+                    self.node_count += 1
+                    child = build_fast(plan, child_raw, kind, kind_body, file, path, i, subtrees, expanding,
+                                       child_depth, auto.get(i) if auto else None, None)
+                    if child is _SLOW:
+                        child = self._build_general(child_raw, cmark, file, path, i, subtrees, expanding,
+                                                    child_depth, auto.get(i) if auto else None, None)
+            if child is _SLOW:
+                child = build(child_raw, cmark, file, path, i, subtrees, expanding, child_depth,
+                              auto.get(i) if auto else None)
             if child is None:
                 ok = False
                 continue
-            if child.name in seen:
-                self.error(file, cmark, f"two children of {path!r} are named {child.name!r}; sibling names must differ", path)
+            child_name = child.name
+            if child_name in seen:
+                self.error(file, cmark, f"two children of {path!r} are named {child_name!r}; sibling names must differ", path)
                 ok = False
-            seen.add(child.name)
+            seen.add(child_name)
             children.append(child)
         return children if ok else None
 

@@ -91,15 +91,17 @@ class Node:
 
     children: Sequence[Node]
     ctx: Context
+    # Class-level defaults: most nodes keep them, so a node costs no store for them (a
+    # load builds thousands). An assignment shadows them on the instance, as before.
+    #: Why the node last failed, when it was the one that decided to fail.
+    reason: str | None = None
+    parent: Node | None = None
 
     def __init__(self, name: str) -> None:
         self.name = name
         self.path = name
         self.status: Status = IDLE
-        #: Why the node last failed, when it was the one that decided to fail.
-        self.reason: str | None = None
-        self.children = _NO_CHILDREN
-        self.parent: Node | None = None
+        self.children = _NO_CHILDREN  # an instance's own: read at every status walk
 
     # -- loading ---------------------------------------------------------------
     @classmethod
