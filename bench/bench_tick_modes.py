@@ -1,0 +1,137 @@
+"""The executor's tick modes compared inside one process, interleaved: CPU per tick.
+
+Why: on a shared 2-core VM the CPU % of a subprocess moves by a point from one minute
+to the next, more than the differences measured here. One ``BtExecutor`` on one
+``LeanExecutor`` switches between two modes every ``--slice`` seconds, so both modes
+see the same load; the figure is the median thread CPU (``time.thread_time_ns``) per
+tick of each mode over its slices, with a subscriber to /tick and /diagnostics in a
+child process (as the bench_executor driver has).
+
+Modes:
+    timer    the tick and status timers are rcl timers (as with executor:=single)
+    alarm    they are LeanExecutor alarms (the default), services in every wait
+    svc50    alarms, services waited on every 50 ms (what bt_executor runs)
+    nosvc    alarms, services never waited on (the bound of the service_period idea)
+
+Run (from the repository root; ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST is set here):
+    python bench/bench_tick_modes.py --nodes 4 --seconds 24 timer alarm
+    python bench/bench_tick_modes.py --nodes 4 alarm svc50
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "bench"))
+sys.path.insert(0, os.environ.get("BT_ROS_BENCH_ROOT") or str(ROOT))
+
+MODES = ("timer", "alarm", "svc50", "nosvc")
+SUBSCRIBER = """
+import sys, time, rclpy
+from std_msgs.msg import Empty
+from diagnostic_msgs.msg import DiagnosticArray
+rclpy.init()
+node = rclpy.create_node("tick_modes_probe", namespace=sys.argv[1])
+node.create_subscription(Empty, "tick", lambda m: None, 100)
+node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: None, 10)
+end = time.monotonic() + float(sys.argv[2])
+while time.monotonic() < end:
+    rclpy.spin_once(node, timeout_sec=0.2)
+"""
+
+
+class Modes:
+    """Puts the node and executor in one mode (see the module docstring)."""
+
+    def __init__(self, node: Any, executor: Any) -> None:
+        self.node, self.executor = node, executor
+        self.saved: tuple[Any, Any] | None = None
+
+    def apply(self, mode: str) -> None:
+        ex = self.executor
+        if self.saved is not None:
+            ex._adds, ex._kinds = self.saved
+            self.saved = None
+        self.node.on_lean_executor(None if mode == "timer" else ex)
+        ex._service_period_ns = 50_000_000 if mode == "svc50" else 0
+        if mode == "nosvc":
+            self.saved = (ex._adds, ex._kinds)
+            ex._adds = [(add, handles) for add, handles in ex._adds if add.__name__ != "add_service"]
+            ex._kinds = tuple(kind for kind in ex._kinds if kind != "service")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("modes", nargs=2, choices=MODES)
+    ap.add_argument("--nodes", type=int, default=4, help="size of bench_executor's repeat tree (4)")
+    ap.add_argument("--seconds", type=float, default=24.0, help="measured seconds in all (24)")
+    ap.add_argument("--slice", type=float, default=0.5, help="seconds per mode before switching (0.5)")
+    ap.add_argument("--domain", type=int, default=60 + os.getpid() % 30, help="ROS_DOMAIN_ID")
+    args = ap.parse_args(argv)
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ.pop("ROS_STATIC_PEERS", None)
+    os.environ["ROS_DOMAIN_ID"] = str(args.domain)
+
+    import rclpy
+    from bench_executor import generated_tree
+    from rclpy.parameter import Parameter
+    from rclpy.signals import SignalHandlerOptions
+
+    from bt_ros.ros.executor import BtExecutor
+    from bt_ros.ros.spin import LeanExecutor
+
+    tree = Path(tempfile.mkdtemp(prefix="bt_ros_tick_modes_")) / "tree.yaml"
+    tree.write_text(generated_tree(args.nodes, "repeat"), encoding="utf-8")
+    namespace = f"/bt_tick_modes_{os.getpid()}"
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = BtExecutor(namespace=namespace, parameter_overrides=[
+        Parameter("tree_file", value=str(tree)), Parameter("tick_rate_hz", value=100.0)])
+    executor = LeanExecutor()
+    executor.add_node(node)
+    probe = subprocess.Popen([sys.executable, "-c", SUBSCRIBER, namespace, str(args.seconds * 1.2 + 10)])
+    modes = Modes(node, executor)
+
+    def spin(seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.2)
+
+    per_tick: dict[str, list[float]] = {m: [] for m in args.modes}
+    ticks: dict[str, int] = {m: 0 for m in args.modes}
+    try:
+        spin(3.0)  # discovery and warm-up
+        for k in range(max(2, round(args.seconds / args.slice))):
+            mode = args.modes[k % 2]
+            modes.apply(mode)
+            spin(0.1)  # the switch itself is not measured
+            count, cpu = node.state.stats.count, time.thread_time_ns()
+            spin(args.slice)
+            done = node.state.stats.count - count
+            per_tick[mode].append((time.thread_time_ns() - cpu) / max(done, 1) / 1e3)
+            ticks[mode] += done
+    finally:
+        probe.kill()
+        probe.wait(timeout=5)
+        node.destroy_node()
+        executor.shutdown(timeout_sec=1.0)
+        rclpy.shutdown()
+    expected = 100.0 * args.slice * len(per_tick[args.modes[0]])
+    print(f"| mode | CPU µs per tick, median (min) of {len(per_tick[args.modes[0]])} slices of {args.slice:g} s | "
+          f"ticks / expected |")
+    print("|---|---|---|")
+    for mode in args.modes:
+        values = per_tick[mode]
+        print(f"| {mode} | {statistics.median(values):.1f} ({min(values):.1f}) | {ticks[mode]} / {expected:.0f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
