@@ -184,7 +184,8 @@ PARAMETERS: tuple[tuple[str, Any, str, Any, bool], ...] = (
     ("startup_timeout", 5.0, "Before the first tick of a new tree, wait up to this many seconds for the first message "
      "on every topic a condition reads (DDS discovery takes a moment); 0 disables.", (0.0, 3600.0), False),
     ("executor", "lean", "Executor: 'lean' (bt_ros.ros.spin.LeanExecutor: single-threaded, its wait set kept between "
-     "wake-ups), 'single' (rclpy's SingleThreadedExecutor) or 'events' (rclpy.experimental.EventsExecutor, "
+     "wake-ups, the tick an alarm of its loop instead of an rcl timer unless use_sim_time, services looked at every "
+     "50 ms), 'single' (rclpy's SingleThreadedExecutor) or 'events' (rclpy.experimental.EventsExecutor, "
      "experimental in Jazzy). Read at start.", EXECUTORS, True),
     *((name, default, text, limits, True) for name, default, text, limits in RECORDING_PARAMETERS),
     *((name, default, text, limits, True) for name, default, text, limits in GROOT2_PARAMETERS),
