@@ -98,6 +98,8 @@ ROOT = Path(__file__).resolve().parent.parent
 # $BT_ROS_BENCH_ROOT: the checkout whose bt_ros the in-process parts (--only calls) import,
 # for a before/after in one session (the executables of the other parts: --executor).
 sys.path.insert(0, os.environ.get("BT_ROS_BENCH_ROOT") or str(ROOT))
+from bench_trees import generated_tree  # noqa: E402  bench/bench_trees.py: also ticked in-process
+
 from machine import cpu_model  # noqa: E402  bench/machine.py, beside this script
 
 # Targets of the brief.
@@ -760,33 +762,6 @@ def run_reaction(cfg: ReactionConfig, reps: int, warmup_reps: int, tmp: str, ser
 # 2 and 3. CPU, tick jitter and memory at 100 Hz
 # --------------------------------------------------------------------------------------
 CPU_SHAPES = ("repeat", "reactive")
-
-
-def generated_tree(n_nodes: int, shape: str = "repeat") -> str:
-    """A tree of n_nodes nodes (n_nodes >= 4) whose every node is ticked on every tick.
-
-    repeat:   repeat(count -1) -> sequence -> [tick publisher, then check "x > 0" /
-              always_success / set {y: "x + 1"} in turn]. The repeat's run counter
-              changes on every tick, so the ~/tree snapshot changes on every tick.
-    reactive: reactive_sequence -> [tick publisher, the same mix, wait 10^6 s]. The
-              root stays RUNNING and re-ticks every child; nothing in the ~/tree
-              snapshot changes from tick to tick.
-    """
-    cycle = ('check: "x > 0"', "always_success: {}", 'set: {values: {y: "x + 1"}}')
-    tick_leaf = "action: {name: tick, topic: tick, type: std_msgs/msg/Empty}"
-    if shape == "repeat":
-        head = ["  repeat:", "    name: forever", "    count: -1", "    child:",
-                "      sequence:", "        name: body", "        children:"]
-        indent, fillers, tail = "          - ", n_nodes - 3, []
-    elif shape == "reactive":
-        head = ["  reactive_sequence:", "    name: guarded", "    children:"]
-        indent, fillers, tail = "      - ", n_nodes - 3, ["wait: {name: forever, seconds: 1000000}"]
-    else:
-        raise ValueError(shape)
-    lines = ["blackboard: {x: 1, y: 0}", "root:", *head, indent + tick_leaf]
-    lines += [indent + cycle[i % 3] for i in range(fillers)]
-    lines += [indent + t for t in tail]
-    return "\n".join(lines) + "\n"
 
 
 class TickProbe:

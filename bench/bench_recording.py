@@ -46,6 +46,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_ticks import make_spec, to_yaml  # noqa: E402
+from bench_trees import PURE_TICK_LEAF, generated_tree  # noqa: E402
 
 from bt_ros import ManualClock, load_string  # noqa: E402
 from bt_ros.recording import Recording  # noqa: E402
@@ -53,24 +54,6 @@ from bt_ros.recording.recorder import Recorder  # noqa: E402
 from bt_ros.recording.store import Store  # noqa: E402
 
 from machine import cpu_model  # noqa: E402
-
-
-def generated_tree(n_nodes: int, shape: str) -> str:
-    """bench_executor.py's generated trees (a copy: that module imports ROS)."""
-    cycle = ('check: "x > 0"', "always_success: {}", 'set: {values: {y: "x + 1"}}')
-    tick_leaf = "action: {name: tick, topic: tick, type: std_msgs/msg/Empty}"
-    if shape == "repeat":
-        head = ["  repeat:", "    name: forever", "    count: -1", "    child:",
-                "      sequence:", "        name: body", "        children:"]
-        indent, fillers, tail = "          - ", n_nodes - 3, []
-    else:
-        head = ["  reactive_sequence:", "    name: guarded", "    children:"]
-        indent, fillers, tail = "      - ", n_nodes - 3, ["wait: {name: forever, seconds: 1000000}"]
-    lines = ["blackboard: {x: 1, y: 0}", "root:", *head, indent + tick_leaf]
-    lines += [indent + cycle[i % 3] for i in range(fillers)]
-    lines += [indent + t for t in tail]
-    return "\n".join(lines) + "\n"
-
 
 FOUR = """
 root:
@@ -148,8 +131,7 @@ def pct(values: list[float], q: float) -> float:
 # -- 1. tick cost -----------------------------------------------------------------
 def part_tick(ticks: int, tmp: str) -> list[dict]:
     trees = [(f"{shape} 1000", to_yaml(make_spec(shape, 1000))) for shape in ("flat", "selfail", "balanced")]
-    trees += [(f"{shape} 1000 (bench_executor)", generated_tree(1000, shape).replace(
-        "action: {name: tick, topic: tick, type: std_msgs/msg/Empty}", "always_success: {name: tick}"))
+    trees += [(f"{shape} 1000 (bench_executor)", generated_tree(1000, shape, PURE_TICK_LEAF))
         for shape in ("repeat", "reactive")]
     trees.append(("4-node repeat", FOUR))
     rows = []

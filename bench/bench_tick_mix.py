@@ -34,6 +34,8 @@ import sys
 import time
 from typing import Any
 
+import bench_trees  # bench/bench_trees.py, beside this script
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 SHAPES = ("repeat", "reactive")
@@ -42,22 +44,8 @@ LOADS = ("quiet", "other", "input")
 
 
 def generated_tree(n_nodes: int, shape: str) -> str:
-    """bench_executor.generated_tree with its ROS ``tick`` leaf as ``always_success``."""
-    cycle = ('check: "x > 0"', "always_success: {}", 'set: {values: {y: "x + 1"}}')
-    first = "always_success: {name: tick}"
-    if shape == "repeat":
-        head = ["  repeat:", "    name: forever", "    count: -1", "    child:",
-                "      sequence:", "        name: body", "        children:"]
-        indent, fillers, tail = "          - ", n_nodes - 3, []
-    elif shape == "reactive":
-        head = ["  reactive_sequence:", "    name: guarded", "    children:"]
-        indent, fillers, tail = "      - ", n_nodes - 3, ["wait: {name: forever, seconds: 1000000}"]
-    else:
-        raise ValueError(shape)
-    lines = ["blackboard: {x: 1, y: 0}", "root:", *head, indent + first]
-    lines += [indent + cycle[i % 3] for i in range(fillers)]
-    lines += [indent + t for t in tail]
-    return "\n".join(lines) + "\n"
+    """bench_executor's tree with its ROS ``tick`` leaf as ``always_success``."""
+    return bench_trees.generated_tree(n_nodes, shape, bench_trees.PURE_TICK_LEAF)
 
 
 # -- worker: one checkout, answers one JSON request per line ------------------------

@@ -465,19 +465,7 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
         if dash:
             for col in extra:  # '- - x': each '-' but the last opens an item that holds a list
                 nodes = _item(stack, col, lineno, nodes)
-            # the next item of the list at this column, or a new list
-            top = stack[-1]
-            while top[0] > column:
-                stack.pop()
-                if top[3]:
-                    nodes = _close_slot(top, nodes)
-                top = stack[-1]
-            if top[0] == column and top[2] is False:
-                if top[3]:
-                    nodes = _close_slot(top, nodes)
-            else:
-                top = _open(stack, top, column, False, lineno)
-                nodes -= 1
+            top, nodes = _list_at(stack, column, lineno, nodes)
             top[6] = column + 2  # where an empty item is marked
             top[7] = lineno
             column += dash
@@ -771,8 +759,9 @@ def _row(line: str, cache: dict[str, Any]) -> tuple[Any, ...]:
     return column, len(dash), extra, bool(key), key_value, key_style, offset, empty, 0, None, None
 
 
-def _item(stack: list[list[Any]], column: int, lineno: int, nodes: int) -> int:
-    """A '- ' entry at ``column`` followed by another on its line: a new list item holding a list."""
+def _list_at(stack: list[list[Any]], column: int, lineno: int, nodes: int) -> tuple[list[Any], int]:
+    """The list a '- ' at ``column`` adds an item to: the open one at that column (its
+    pending item closed), else a new one; and the node budget left."""
     top = stack[-1]
     while top[0] > column:
         stack.pop()
@@ -785,6 +774,12 @@ def _item(stack: list[list[Any]], column: int, lineno: int, nodes: int) -> int:
     else:
         top = _open(stack, top, column, False, lineno)
         nodes -= 1
+    return top, nodes
+
+
+def _item(stack: list[list[Any]], column: int, lineno: int, nodes: int) -> int:
+    """A '- ' entry at ``column`` followed by another on its line: a new list item holding a list."""
+    top, nodes = _list_at(stack, column, lineno, nodes)
     top[3] = True
     top[6] = column + 2
     top[7] = lineno
