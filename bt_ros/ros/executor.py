@@ -273,9 +273,6 @@ class BtExecutor(RosNode):
         #: Recording, Groot2 and other watchers of the running tree (see observers.py).
         self.observers = Observers(self._log)
         self._last_headline: tuple[Any, ...] = ()
-        #: The root status and monotonic time of the last headline check (see _publish_diagnostics).
-        self._headline_root: Any = None
-        self._headline_checked = 0.0
         self._diag_wire = DiagnosticsEncoder(KEY_VALUE_CACHE_SLACK)
         #: During a status report: () or (tree, its statuses), walked once; else None.
         self._report_statuses: tuple[Any, ...] | None = None
@@ -830,15 +827,6 @@ class BtExecutor(RosNode):
 
     def _publish_diagnostics(self, force: bool) -> None:
         tree = self.tree
-        if tree is not None:
-            root, now = tree.root.status, time.monotonic()
-            if (not force and root is RUNNING and root is self._headline_root
-                    and now - self._headline_checked < self._tree_period):
-                # Still RUNNING: which leaves run is compared again at the first tick after
-                # tree_topic_period (finding them walks every child of a wide reactive node,
-                # ~70 us over 1000 children, at every tick otherwise).
-                return
-            self._headline_root, self._headline_checked = root, now
         level, message = self._headline(tree)
         key = (level, message, self.state.running)
         if not force and key == self._last_headline:
