@@ -214,7 +214,9 @@ def colour_counts(pg, path: str) -> dict[str, int]:
 def test_live_view_follows_the_demo_tree_on_the_simulated_robot(web, page, tmp_path):
     """Statuses change in the DOM as the tree runs, the running path is highlighted, a
     failure reason appears, the state machine, blackboard and tick statistics are shown."""
-    with SimInThread(motion_time=0.25, gripper_time=0.1, battery_initial=0.9, battery_idle_drain=0.0,
+    # motions of 0.8 s: the three picks take ~8 s, so a browser that is slow to start (a loaded CI
+    # machine) still sees them; with 0.25 s the mission could be over before the page was ready
+    with SimInThread(motion_time=0.8, gripper_time=0.1, battery_initial=0.9, battery_idle_drain=0.0,
                      pregrasp_miss_every=2, fail_grasp_every=3) as _sim:
         ex = ExecutorProcess(str(tmp_path), os.path.join(TREES, "demo.yaml"), "-r", "__node:=web_demo",
                              "-p", "on_finish:=restart", "-p", "tick_rate_hz:=20.0")
