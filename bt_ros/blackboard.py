@@ -32,6 +32,7 @@ __all__ = [
     "SCALARS",
     "Blackboard",
     "BlackboardValueError",
+    "Held",
     "Stamp",
     "Stamps",
     "Watch",
@@ -150,6 +151,35 @@ class _Always:
 ALWAYS = _Always()
 
 
+class Held:
+    """``expression.holds(blackboard.data)``, evaluated again only after a key it reads
+    changed (the memo of ``check``): True/False, or the reason it could not be
+    evaluated. An error from running out of memory or stack is not a function of the
+    values: the next call evaluates again. The conditions of ``guard``,
+    ``precondition`` and ``pre_post`` are these."""
+
+    __slots__ = ("expression", "_data", "_stamp", "_seen", "_held")
+
+    def __init__(self, expression: Any, blackboard: Blackboard) -> None:
+        self.expression = expression
+        self._data = blackboard.data
+        self._stamp = blackboard.stamp_of(expression.names)
+        self._seen = -1
+        self._held: bool | str = False
+
+    def __call__(self) -> bool | str:
+        changed = self._stamp.rev
+        if changed > self._seen:
+            self._seen = changed
+            try:
+                self._held = self.expression.holds(self._data)
+            except EvaluationError as exc:
+                self._held = str(exc)
+                if isinstance(exc.__cause__, (MemoryError, RecursionError)):
+                    self._seen = -1
+        return self._held
+
+
 class Blackboard:
     """Named values shared by the nodes of one tree."""
 
@@ -226,12 +256,8 @@ class Blackboard:
             if error is not None:
                 raise error
         data = self.data
-        try:
-            old = data[key]
-        except KeyError:
-            old = MISSING
-        if old.__class__ is cls and cls in SCALARS and old == value and (cls is not float or same_value(old, value)):
-            return  # same_value, inline for the common classes
+        if same_value(data.get(key, MISSING), value):
+            return
         data[key] = value
         self.rev = revision = self.rev + 1
         stamp = self._stamps.get(key)
@@ -267,9 +293,7 @@ class Blackboard:
         data = self.data
         data.clear()  # keep the dict's identity: nodes hold on to it
         data.update(copy.deepcopy(self._initial))
-        self.rev = self.everything_at = revision = self.rev + 1
-        for stamp in self._stamps.values():
-            stamp.rev = revision
+        self.revision = self.rev + 1  # a change of every key
 
     def __contains__(self, key: object) -> bool:
         return key in self.data

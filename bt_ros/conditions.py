@@ -20,7 +20,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from bt_ros.expressions import EvaluationError, Expression
+from bt_ros.blackboard import Held
+from bt_ros.expressions import Expression
 from bt_ros.fields import BOOLEAN, EXPRESSION, STRING, Field
 from bt_ros.node import Context, Decorator, Node
 from bt_ros.scripts import STEPS, Steps
@@ -58,26 +59,13 @@ class Precondition(Decorator):
 
     def bind(self, ctx: Context) -> None:
         super().bind(ctx)
-        self._data = ctx.blackboard.data
-        # The memo of ``check``: evaluated again only after a key the condition reads changed.
-        self._stamp = ctx.blackboard.stamp_of(self.condition.names)
-        self._seen = -1
-        self._held: bool | str = False
+        self._holds = Held(self.condition, ctx.blackboard)  # evaluated again only after an input changed
 
     def tick(self) -> Status:
         if not self.started:
             self.reason = None
             self.ticked = False
-            changed = self._stamp.rev
-            if changed > self._seen:
-                self._seen = changed
-                try:
-                    self._held = self.condition.holds(self._data)
-                except EvaluationError as exc:
-                    self._held = str(exc)
-                    if isinstance(exc.__cause__, (MemoryError, RecursionError)):  # not a function of the values
-                        self._seen = -1
-            held = self._held
+            held = self._holds()
             if isinstance(held, str):
                 self.reason = held
                 self.status = FAILURE
@@ -165,35 +153,17 @@ class PrePost(Decorator):
     def bind(self, ctx: Context) -> None:
         super().bind(ctx)
         self._bb = bb = ctx.blackboard
-        #: The preconditions given, in BT.CPP's order: (field, expression), and for each
-        #: the memo of ``check``: what it watches, the revision it saw, what it gave.
+        #: The preconditions given, in BT.CPP's order: (field, its memoised condition).
         self._checks = tuple(
-            (field, expression) for field, attribute in _PRE
+            (field, Held(expression, bb)) for field, attribute in _PRE
             if (expression := getattr(self, attribute)) is not None
         )
-        self._stamps = [bb.stamp_of(expression.names) for _, expression in self._checks]
-        self._seen = [-1] * len(self._checks)
-        self._held: list[bool | str] = [False] * len(self._checks)
-        self._while = next((i for i, (field, _) in enumerate(self._checks) if field == "while"), -1)
-
-    def _holds(self, i: int) -> bool | str:
-        """Precondition ``i``: True/False, or the reason it could not be evaluated;
-        evaluated again only after a key it reads changed."""
-        changed = self._stamps[i].rev
-        if changed > self._seen[i]:
-            self._seen[i] = changed
-            try:
-                self._held[i] = self._checks[i][1].holds(self._bb.data)
-            except EvaluationError as exc:
-                self._held[i] = str(exc)
-                if isinstance(exc.__cause__, (MemoryError, RecursionError)):  # not a function of the values
-                    self._seen[i] = -1
-        return self._held[i]
+        self._while = next((holds for field, holds in self._checks if field == "while"), None)
 
     def _pre(self) -> Status | str | None:
         """The status the preconditions decide (None: tick the child), or a reason."""
-        for i, (field, _) in enumerate(self._checks):
-            held = self._holds(i)
+        for field, holds in self._checks:
+            held = holds()
             if isinstance(held, str):
                 return f"{field}: {held}"
             if field == "while":
@@ -207,8 +177,8 @@ class PrePost(Decorator):
         result: Status | str | None
         if self.status is RUNNING:
             result = None
-            if self._while >= 0:
-                held = self._holds(self._while)
+            if self._while is not None:
+                held = self._while()
                 if held is not True:
                     self.child.halt()
                     problem = self._run(self.on_halted)

@@ -15,8 +15,9 @@ gives one RUNNING tick before the next run. The differential tests
 """
 from __future__ import annotations
 
+from bt_ros.blackboard import Held
 from bt_ros.clock import EPSILON
-from bt_ros.expressions import EvaluationError, Expression
+from bt_ros.expressions import Expression
 from bt_ros.fields import BOOLEAN, EXPRESSION, INTEGER, SECONDS, Field
 from bt_ros.node import Context, Decorator, Node
 from bt_ros.spec import NodeKind, specs_of
@@ -294,29 +295,15 @@ class Guard(Decorator):
 
     def bind(self, ctx: Context) -> None:
         super().bind(ctx)
-        self._data = ctx.blackboard.data
-        # The memo of the condition, as in ``check``: evaluated again only after a
-        # key it reads changed (an error from running out of memory or stack: always).
-        self._stamp = ctx.blackboard.stamp_of(self.expr.names)
-        self._seen = -1
-        self._held: tuple[bool, str] = (False, "")
+        self._holds = Held(self.expr, ctx.blackboard)  # evaluated again only after an input changed
         self._false = f"guard {self.expr.source!r} is false"
 
     def tick(self) -> Status:
-        changed = self._stamp.rev
-        if changed > self._seen:
-            self._seen = changed
-            try:
-                self._held = (self.expr.holds(self._data), self._false)
-            except EvaluationError as exc:
-                self._held = (False, str(exc))
-                if isinstance(exc.__cause__, (MemoryError, RecursionError)):
-                    self._seen = -1
-        ok, why = self._held
-        if not ok:
+        held = self._holds()
+        if held is not True:
             self.child.halt()
             self.blocked = True
-            self.reason = why
+            self.reason = held if isinstance(held, str) else self._false
             self.status = FAILURE
             return FAILURE
         self.blocked = False
