@@ -229,7 +229,8 @@ def test_refused_reload_of_the_same_file_names_the_version_still_running(tmp_pat
         peer.spin_until(lambda: diags and diags[-1].message == "RUNNING: good", timeout=20)
         loaded_at = values(diags[-1])["loaded_at"]
         assert re.fullmatch(r"\d\d:\d\d:\d\d", loaded_at), loaded_at
-        assert loaded_at in (clock_text(started), clock_text(started + 1), clock_text(time.time()))
+        seconds = range(int(started), int(time.time()) + 1)  # a slow start may take seconds
+        assert loaded_at in {clock_text(float(t)) for t in seconds}, (loaded_at, started)
         time.sleep(1.1)  # the refusal comes in a later second than the load
         tree.write_text("root: {wiat: {name: bad, seconds: 1000}}\n")
         assert peer.call(Trigger, "/bt_executor/reload").success
