@@ -698,6 +698,14 @@ def publish_table(rows: list[dict[str, Any]], checkouts: list[str]) -> list[str]
     return out
 
 
+#: --peer: bare rclpy doing the reaction tree's job (bench/reaction_peer.py), the floor of the chain.
+PEER = str(Path(__file__).resolve().with_name("reaction_peer.py"))
+
+
+def is_peer(executable: str) -> bool:
+    return Path(executable).name == "reaction_peer.py"
+
+
 def run_reaction(cfg: ReactionConfig, reps: int, warmup_reps: int, tmp: str, server: str = "single",
                  executor_type: str | None = None) -> dict[str, Any]:
     executor_type = executor_type or EXECUTOR_TYPES[0]
@@ -730,9 +738,11 @@ def run_reaction(cfg: ReactionConfig, reps: int, warmup_reps: int, tmp: str, ser
                 latencies.append((t1 - t0) / 1e6)
         elapsed = time.monotonic() - started
         # One last /diagnostics (status_period 1 s) for the executor's own counters.
-        seen = driver.diag
-        wait_for(lambda: driver.diag is not seen, 3.0, "a /diagnostics message", proc)
-        diag = dict(driver.diag or {})
+        diag: dict[str, str] = {}
+        if not is_peer(executor_command()):  # the peer has no tree and no /diagnostics
+            seen = driver.diag
+            wait_for(lambda: driver.diag is not seen, 3.0, "a /diagnostics message", proc)
+            diag = dict(driver.diag or {})
         rss_kib = proc.status_kib("VmRSS")
     finally:
         if proc is not None:
@@ -1268,6 +1278,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                     help="run one part only; 'fleet' (many robots) and 'calls' (Python calls and rcl waits "
                     "per tick, in this process) run only when asked for")
     ap.add_argument("--configs", default="abc", help="reaction configurations to run (default abc)")
+    ap.add_argument("--peer", action="store_true", help="reaction: after each row's executables, the same row "
+                    "with bench/reaction_peer.py (bare rclpy, no tree: cancels in the subscription callback) "
+                    "on the same executor type and driver, the floor of the chain")
     ap.add_argument("--before", metavar="CHECKOUT", help="--only publish: also measure this checkout "
                     "(e.g. a `git worktree add` of an older commit), interleaved with this one")
     ap.add_argument("--robots", type=int, default=10, help="--only fleet: executors at once (10)")
@@ -1355,7 +1368,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.only in (None, "reaction"):
             for cfg in [c for c in REACTION_CONFIGS if c.key in args.configs]:
                 # interleaved: each configuration runs on every type, server and executable in turn
-                for kind, server, exe in [(k, m, e) for k in EXECUTOR_TYPES for m in args.servers for e in executables]:
+                peer: list[str | None] = [PEER] if args.peer else []
+                for kind, server, exe in [(k, m, e) for k in EXECUTOR_TYPES for m in args.servers
+                                          for e in executables + peer]:
                     EXECUTOR_OVERRIDE[:] = [exe] if exe else []
                     try:
                         reactions.append(run_reaction(cfg, args.reps, 3, tmp, server, kind))

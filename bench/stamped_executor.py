@@ -22,6 +22,8 @@ executor's wake-up), callback -> cancel request (the executor's own part: early 
 halt), the cancel request's own call, and cancel request -> the server's cancel_callback
 (DDS hop and the driver's dispatch), which the driver's own stamp (its wait set showed
 the request) splits into the hop with the driver's wake-up and the driver's dispatch.
+bench/reaction_peer.py (``bench_executor.py --peer``: bare rclpy, the floor) writes the same
+stamps, so its rows split the same way.
 """
 from __future__ import annotations
 
@@ -48,7 +50,14 @@ def split(results: str, stamps: str) -> None:
     runs = [json.loads(line) for line in Path(stamps).read_text(encoding="utf-8").splitlines() if line.strip()]
     rows = [r for r in (json.loads(line) for line in Path(results).read_text(encoding="utf-8").splitlines()
                         if line.strip()) if r.get("kind") == "reaction"]
+    if len(runs) != len(rows):
+        print(f"warning: {len(rows)} reaction rows but {len(runs)} stamp records (were all rows run through "
+              "stamped_executor.py or reaction_peer.py, into an empty $BT_ROS_STAMPS?)", file=sys.stderr)
     for stamped, row in zip(runs, rows):  # both in the order the executors ran
+        if ("peer" in stamped) != str(row.get("executable", "")).endswith("reaction_peer.py"):
+            print("error: the stamp records do not pair with the reaction rows (a row without stamps?)",
+                  file=sys.stderr)
+            return
         hops: dict[str, list[float]] = {
             "publish -> executor's callback": [], "callback -> cancel request": [],
             "cancel request -> server's cancel_callback": [],
