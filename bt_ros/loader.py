@@ -103,6 +103,31 @@ def _gc_paused(load: _F) -> _F:
     return paused  # type: ignore[return-value]
 
 
+class _MarkOf:
+    """Where the value under ``key`` of a YAML container is, looked up when first needed.
+
+    Why: the line scanner reads a file's marks only when one is asked for (issue 11,
+    ``yaml_source.LazyMarks``), and a node built without a problem needs none; the
+    loader hands this on instead of a mark wherever one is only for a message.
+    """
+
+    __slots__ = ("container", "key")
+
+    def __init__(self, container: Any, key: Any) -> None:
+        self.container = container
+        self.key = key
+
+    def get(self) -> Mark:
+        container = self.container
+        if container.__class__ is MarkedList:
+            return container.item_mark(self.key)
+        return container.value_mark(self.key)
+
+
+def _resolved(mark: Mark | _MarkOf) -> Mark:
+    return mark.get() if isinstance(mark, _MarkOf) else mark
+
+
 class _OutOfTime(BaseException):
     """The load's deadline passed; unwinds the loader to report what it found so far.
 
@@ -225,7 +250,7 @@ class _Loader:
         self._seen: set[tuple[str, int, int, str]] = set()
         self.node_count = 0
         #: Names each expression reads: (names, the reading kind's locals, file, mark, path).
-        self.reads: list[tuple[frozenset[str], frozenset[str], str, Mark, str]] = []
+        self.reads: list[tuple[frozenset[str], frozenset[str], str, Mark | _MarkOf, str]] = []
         self.writes: set[str] = set()
         self.limits = LoadLimits()
         self.budget = Budget()
@@ -377,7 +402,7 @@ class _Loader:
                     self._add_subtree(out, _Subtree(name, body, subs.value_mark(name), file), file, mark)
         if "root" in data:
             root_body = data
-            root_mark = data.key_mark("root")
+            root_mark = NOWHERE  # data.key_mark("root"), read by _finish if it must say "no root node"
         elif top and not (self.library and out.subtrees):
             self.error(file, data.mark, "missing 'root:' (the node the tree starts from)")
         return out, root_body, root_mark
@@ -437,7 +462,7 @@ class _Loader:
         out.subtrees[st.name] = st
 
     # -- nodes ---------------------------------------------------------------------
-    def build(self, raw: Any, mark: Mark, file: str, parent_path: str, index: int | None,
+    def build(self, raw: Any, mark: Mark | _MarkOf, file: str, parent_path: str, index: int | None,
               subtrees: dict[str, _Subtree], expanding: tuple[str, ...], depth: int,
               default_name: str | None = None, exact_path: str | None = None) -> Node | None:
         """Build one node (and its children); None when it has errors (reported).
@@ -445,18 +470,19 @@ class _Loader:
         ``exact_path`` replaces the usual parent/name path (state bodies: ``m[state]``).
         A node of a registered kind, in its kind's usual layout and with valid values, is
         built by :meth:`_build_fast`; every other node, and any with a problem, by
-        :meth:`_build_general`, which reports every problem.
+        :meth:`_build_general`, which reports every problem. ``mark`` may be a
+        :class:`_MarkOf`, read only when a message or the general path needs it.
         """
         deadline = self.budget.deadline
         if deadline is not None and _monotonic() > deadline:
-            self.check_deadline(file, mark)  # reports the timeout and unwinds
+            self.check_deadline(file, _resolved(mark))  # reports the timeout and unwinds
         if depth > MAX_DEPTH:
-            self.error(file, mark, f"tree nested deeper than {MAX_DEPTH} levels", parent_path or "root")
+            self.error(file, _resolved(mark), f"tree nested deeper than {MAX_DEPTH} levels", parent_path or "root")
             return None
         self.node_count += 1
         if self.node_count > MAX_NODES:
             if self.node_count == MAX_NODES + 1:
-                self.error(file, mark, f"tree has more than {MAX_NODES} nodes", parent_path or "root")
+                self.error(file, _resolved(mark), f"tree has more than {MAX_NODES} nodes", parent_path or "root")
             return None
         if raw.__class__ is MarkedDict and len(raw) == 1:
             (kind, body), = raw.items()
@@ -468,7 +494,7 @@ class _Loader:
                                         depth, default_name, exact_path)
                 if node is not _SLOW:
                     return node
-        return self._build_general(raw, mark, file, parent_path, index, subtrees, expanding, depth,
+        return self._build_general(raw, _resolved(mark), file, parent_path, index, subtrees, expanding, depth,
                                    default_name, exact_path)
 
     def _plan(self, kind: Any) -> _KindPlan | None:
@@ -552,13 +578,9 @@ class _Loader:
         if reads is not None:
             locals_ = plan.spec.locals
             for names, key in reads:
-                if options is not None:
-                    vmark = options.value_marks.get(key)  # what value_mark(key) gives, without its two calls
-                    if vmark is None:
-                        vmark = options.value_mark(key)
-                else:  # the shorthand: the body's own position
-                    vmark = raw.value_marks.get(kind, raw.key_marks.get(kind, raw.mark))
-                self.reads.append((names, locals_, file, vmark, path))
+                # where the value is (the shorthand: the body's own position), read if a warning needs it
+                where = _MarkOf(options, key) if options is not None else _MarkOf(raw, kind)
+                self.reads.append((names, locals_, file, where, path))
         children: list[Node] = []
         if kids is None or kids:
             built = self._fast_children(body, kids, file, path, subtrees, expanding, depth)
@@ -651,13 +673,10 @@ class _Loader:
                        expanding: tuple[str, ...], depth: int) -> list[Node] | None:
         """The children of a node on the fast path (None when one has errors, reported)."""
         if kids is None:  # a decorator's child
-            child = self.build(body["child"], body.value_mark("child"), file, path, None, subtrees,
+            child = self.build(body["child"], _MarkOf(body, "child"), file, path, None, subtrees,
                                expanding, depth + 1)
             return None if child is None else [child]
         auto = _sibling_names(kids, subtrees) if subtrees else _NO_NAMES
-        marks = kids.item_marks
-        if len(marks) != len(kids):
-            marks = [kids.item_mark(i) for i in range(len(kids))]
         children: list[Node] = []
         seen: set[str] = set()
         ok = True
@@ -668,7 +687,6 @@ class _Loader:
         inline = child_depth <= MAX_DEPTH
         deadline = self.budget.deadline
         for i, child_raw in enumerate(kids):
-            cmark = marks[i]
             child = _SLOW
             if inline and child_raw.__class__ is MarkedDict and len(child_raw) == 1:
                 (kind, kind_body), = child_raw.items()
@@ -681,17 +699,17 @@ class _Loader:
                     child = build_fast(plan, child_raw, kind, kind_body, file, path, i, subtrees, expanding,
                                        child_depth, auto.get(i) if auto else None, None)
                     if child is _SLOW:
-                        child = self._build_general(child_raw, cmark, file, path, i, subtrees, expanding,
-                                                    child_depth, auto.get(i) if auto else None, None)
+                        child = self._build_general(child_raw, kids.item_mark(i), file, path, i, subtrees,
+                                                    expanding, child_depth, auto.get(i) if auto else None, None)
             if child is _SLOW:
-                child = build(child_raw, cmark, file, path, i, subtrees, expanding, child_depth,
+                child = build(child_raw, _MarkOf(kids, i), file, path, i, subtrees, expanding, child_depth,
                               auto.get(i) if auto else None)
             if child is None:
                 ok = False
                 continue
             child_name = child.name
             if child_name in seen:
-                self.error(file, cmark, f"two children of {path!r} are named {child_name!r}; sibling names must differ", path)
+                self.error(file, kids.item_mark(i), f"two children of {path!r} are named {child_name!r}; sibling names must differ", path)
                 ok = False
             seen.add(child_name)
             children.append(child)
@@ -962,7 +980,7 @@ class _Loader:
                 continue
             for name in sorted(names - known - locals_):
                 hint = _did_you_mean(name, known | locals_)
-                self.error(file, mark, f"reads {name!r}, which is not on the initial blackboard and no node writes it{hint}", path, "warning")
+                self.error(file, _resolved(mark), f"reads {name!r}, which is not on the initial blackboard and no node writes it{hint}", path, "warning")
 
 
 class NodeBuilder:
@@ -1089,7 +1107,7 @@ def _finish(loader: _Loader, data: Any, file: str, stack: tuple[str, ...]) -> Tr
         st.broken = len(loader.errors) > before
     root = None
     if isinstance(root_holder, MarkedDict):
-        root = loader.build(root_holder["root"], root_holder.value_mark("root"), file, "", None,
+        root = loader.build(root_holder["root"], _MarkOf(root_holder, "root"), file, "", None,
                             collected.subtrees, (), 0)
     loader.read_warnings(collected.blackboard)
     errors = loader.errors
@@ -1098,6 +1116,8 @@ def _finish(loader: _Loader, data: Any, file: str, stack: tuple[str, ...]) -> Tr
         return None  # a library file: its subtrees were all valid
     if errors or root is None:
         if not errors:
+            if isinstance(root_holder, MarkedDict):
+                root_mark = root_holder.key_mark("root")
             errors = [Diagnostic(file, root_mark.line, root_mark.column, "no root node")]
         raise TreeLoadError(errors, warnings)
     return Tree(root, collected.blackboard, source=file, warnings=warnings)

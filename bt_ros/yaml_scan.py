@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import re
 import time
+import weakref
 from typing import Any
 
 from yaml.constructor import SafeConstructor
@@ -39,11 +40,14 @@ from bt_ros.yaml_source import (
     _STR,
     MAX_EXPANDED_NODES,
     MAX_YAML_DEPTH,
+    NOWHERE,
     Budget,
+    LazyMarks,
     LoadTimeout,
     Mark,
     MarkedDict,
     MarkedList,
+    NeedMarks,
     _Loader,
     _Unusual,
     timeout_message,
@@ -405,12 +409,25 @@ def _start_line(text: str) -> int:
 
 
 
-def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]:
+def scan(text: str, budget: Budget, lazy: bool = True) -> tuple[MarkedDict, list[tuple[str, Mark]]]:
     """The data of a tree file in the subset above and its duplicate-key problems.
 
     Raises :class:`_Unusual` for anything outside the subset (nothing is spent from
     ``budget`` then) and :class:`LoadTimeout` when the budget's deadline passes.
+    ``lazy``: the block collections and the flow collections rebuilt from a template get
+    no marks, only a :class:`LazyMarks` that reads them when first asked for (a file
+    with a duplicate key is read again with marks, which report it).
     """
+    if lazy:
+        try:
+            return _scan(text, budget, True)
+        except NeedMarks:
+            pass
+    return _scan(text, budget, False)
+
+
+def _scan(text: str, budget: Budget, lazy: bool) -> tuple[MarkedDict, list[tuple[str, Mark]]]:
+    """:func:`scan`; lazy, it raises :class:`NeedMarks` at a duplicate key."""
     if text.isascii():
         if text.encode("ascii").translate(None, _PRINTABLE):
             raise _Unusual  # tabs, CR, control characters
@@ -428,9 +445,12 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
     deadline = budget.deadline
     # each open block collection: [column, container, is mapping, slot open, key, key mark,
     # column and line of the empty value's mark]; at the bottom the document itself
-    document: list[Any] = [-1, None, None, True, None, None, 0, 0]
+    doc = LazyMarks(text) if lazy else None
+    document: list[Any] = [-1, None, None, True, None, None, 0, 0, doc]
     stack: list[list[Any]] = [document]
     new_mark, new_dict, new_list = _new_mark, _new_dict, _new_list
+    key_mark: Mark | None = None  # (lazy: none)
+    mark: Mark = NOWHERE
     numbered = iter(lines)
     for _ in range(lineno):
         next(numbered)
@@ -473,15 +493,18 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
                 if len(stack) > MAX_YAML_DEPTH:
                     raise _Unusual
                 nodes -= 1
-                mark = new_mark(Mark, (lineno, column + 1, None))
                 container = new_dict(MarkedDict)
-                container.key_marks = {}
-                container.value_marks = {}
-                container.mark = mark
                 items = top[1]
                 items.append(container)
-                items.item_marks.append(mark)
-                top = [column, container, True, False, None, None, 0, 0]
+                if doc is None:
+                    mark = new_mark(Mark, (lineno, column + 1, None))
+                    container.key_marks = {}
+                    container.value_marks = {}
+                    container.mark = mark
+                    items.item_marks.append(mark)
+                else:
+                    container._doc = doc
+                top = [column, container, True, False, None, None, 0, 0, doc]
                 stack.append(top)
             else:
                 top[3] = True
@@ -505,10 +528,14 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
                 nodes -= 1
         if keyed:
             nodes -= 1
-            key_mark = new_mark(Mark, (lineno, column + 1, key_style))
             container = top[1]
+            if doc is None:
+                key_mark = new_mark(Mark, (lineno, column + 1, key_style))
             if key_value in container:
-                duplicates.append((f"duplicate key {key_value!r} (the later value would silently win)", key_mark))
+                if doc is not None:
+                    raise NeedMarks
+                duplicates.append((f"duplicate key {key_value!r} (the later value would silently win)",
+                                   key_mark))  # type: ignore[arg-type]  # set: not lazy
             if not kind:
                 top[3] = True
                 top[4] = key_value
@@ -520,22 +547,29 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
         # the value on this line, for the key or the '- ' before it
         if kind == 1:  # a scalar
             nodes -= 1
-            mark = new_mark(Mark, (lineno, start + 1, style))
+            if doc is None:
+                mark = new_mark(Mark, (lineno, start + 1, style))
         elif kind == 2:  # a flow collection
             flow = line[start:]  # this line's (its row may be another line's of the same skeleton)
             if flow == "{}":
                 nodes -= 1
-                mark = new_mark(Mark, (lineno, start + 1, None))
                 value = new_dict(MarkedDict)
-                value.key_marks = {}
-                value.value_marks = {}
-                value.mark = mark
+                if doc is None:
+                    mark = new_mark(Mark, (lineno, start + 1, None))
+                    value.key_marks = {}
+                    value.value_marks = {}
+                    value.mark = mark
+                else:
+                    value._doc = doc
             elif flow == "[]":
                 nodes -= 1
-                mark = new_mark(Mark, (lineno, start + 1, None))
                 value = new_list(MarkedList)
-                value.item_marks = []
-                value.mark = mark
+                if doc is None:
+                    mark = new_mark(Mark, (lineno, start + 1, None))
+                    value.item_marks = []
+                    value.mark = mark
+                else:
+                    value._doc = doc
             else:
                 # a flow seen before in the same shape is rebuilt from its template: the same
                 # text but for its quoted scalars, which fill the template's slots
@@ -556,13 +590,18 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
                     for scalar in quoted:
                         shifts.append(shifts[-1] + len(scalar) - 2)
                     try:
-                        value, mark = _build(known[2], lineno, start, shifts, quoted)
+                        if doc is None:
+                            value, mark = _build(known[2], lineno, start, shifts, quoted)
+                        else:
+                            value = _build_lazy(known[2], quoted, doc)
                         nodes -= known[0]
                     except _OtherQuote:  # "x" where the template has 'x': read it
                         value = None
                 if value is None:
                     reported = len(duplicates)
                     one_line = _flow_line(flow, start, lineno, len(stack) - 1, cache, duplicates)
+                    if duplicates and doc is not None:
+                        raise NeedMarks
                     if one_line is not None:
                         value, mark, used = one_line
                         nodes -= used
@@ -585,6 +624,8 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
                         value, mark, end = reader.collection(0, len(stack) - 1)
                         if _TAIL.match(reader.line, end) is None:
                             raise _Unusual
+                        if duplicates and doc is not None:
+                            raise NeedMarks
                         nodes -= reader.nodes
                         for _ in range(reader.index + 1 - lineno):  # the lines it continued on
                             next(numbered)
@@ -594,11 +635,13 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
         container = top[1]
         if keyed:
             container[key_value] = value
-            container.key_marks[key_value] = key_mark
-            container.value_marks[key_value] = mark
+            if doc is None:
+                container.key_marks[key_value] = key_mark
+                container.value_marks[key_value] = mark
         else:
             container.append(value)
-            container.item_marks.append(mark)
+            if doc is None:
+                container.item_marks.append(mark)
             top[3] = False
     while len(stack) > 1:
         top = stack.pop()
@@ -607,6 +650,8 @@ def scan(text: str, budget: Budget) -> tuple[MarkedDict, list[tuple[str, Mark]]]
     root = document[1]
     if type(root) is not MarkedDict or nodes < floor:
         raise _Unusual
+    if doc is not None:
+        doc.root = weakref.ref(root)
     budget.nodes = nodes
     return root, duplicates
 
@@ -706,6 +751,30 @@ def _build(shape: Any, lineno: int, start: int, shifts: list[int], quoted: list[
     return out, mark
 
 
+def _build_lazy(shape: Any, quoted: list[str], doc: LazyMarks) -> Any:
+    """:func:`_build` without marks: the collections get ``doc``, which reads them when asked."""
+    out: Any
+    if shape[0]:
+        out = _new_dict(MarkedDict)
+        out._doc = doc
+        for key, _, _, (_, child) in shape[3]:
+            if child[0] is None:
+                slot = child[5]
+                out[key] = child[4] if slot < 0 else _slot(quoted[slot], child[3])
+            else:
+                out[key] = _build_lazy(child, quoted, doc)
+    else:
+        out = _new_list(MarkedList)
+        out._doc = doc
+        for _, child in shape[3]:
+            if child[0] is None:
+                slot = child[5]
+                out.append(child[4] if slot < 0 else _slot(quoted[slot], child[3]))
+            else:
+                out.append(_build_lazy(child, quoted, doc))
+    return out
+
+
 def _row(line: str, cache: dict[str, Any]) -> tuple[Any, ...]:
     """What ``scan`` needs of a line, worked out once per distinct line (tree files repeat lines).
 
@@ -790,8 +859,14 @@ def _open(stack: list[list[Any]], top: list[Any], column: int, is_map: bool, lin
     """A new block collection at ``column``: the value of the top's open slot, or the document."""
     if not top[3] or len(stack) > MAX_YAML_DEPTH:
         raise _Unusual  # more indented than the line before with nothing to nest into; too deep
-    mark = _new_mark(Mark, (lineno, column + 1, None))
-    container = _new_map(mark) if is_map else _new_seq(mark)
+    doc = top[8]
+    if doc is None:
+        mark = _new_mark(Mark, (lineno, column + 1, None))
+        container = _new_map(mark) if is_map else _new_seq(mark)
+    else:
+        mark = NOWHERE
+        container = _new_dict(MarkedDict) if is_map else _new_list(MarkedList)
+        container._doc = doc
     if top[2] is None:  # the document
         if not is_map:
             raise _Unusual  # a list: the general way says what a tree file cannot be
@@ -799,7 +874,7 @@ def _open(stack: list[list[Any]], top: list[Any], column: int, is_map: bool, lin
         top[3] = False
     else:
         _fill(top, container, mark)
-    frame = [column, container, is_map, False, None, None, 0, 0]
+    frame = [column, container, is_map, False, None, None, 0, 0, doc]
     stack.append(frame)
     return frame
 
@@ -807,7 +882,12 @@ def _open(stack: list[list[Any]], top: list[Any], column: int, is_map: bool, lin
 def _fill(frame: list[Any], value: Any, mark: Mark) -> None:
     frame[3] = False
     container = frame[1]
-    if frame[2]:
+    if frame[8] is not None:  # lazy: no marks
+        if frame[2]:
+            container[frame[4]] = value
+        else:
+            container.append(value)
+    elif frame[2]:
         key = frame[4]
         container[key] = value
         container.key_marks[key] = frame[5]
@@ -821,5 +901,5 @@ def _close_slot(frame: list[Any], nodes: int) -> int:
     """Fills an open slot with the empty value (null), marked where libyaml marks it: after the ':' or '-'."""
     if frame[2] is None:
         raise _Unusual  # an empty document
-    _fill(frame, None, _new_mark(Mark, (frame[7], frame[6], None)))
+    _fill(frame, None, NOWHERE if frame[8] is not None else _new_mark(Mark, (frame[7], frame[6], None)))
     return nodes - 1

@@ -78,13 +78,18 @@ class MarkedDict(dict):
     instance dict made creating and freeing one about twice as slow.
     """
 
-    __slots__ = ("mark", "key_marks", "value_marks")
+    __slots__ = ("mark", "key_marks", "value_marks", "_doc", "__weakref__")
+    _doc: LazyMarks
 
     def __init__(self) -> None:
         super().__init__()
         self.mark: Mark = NOWHERE
         self.key_marks: dict[Any, Mark] = {}
         self.value_marks: dict[Any, Mark] = {}
+
+    def __getattr__(self, name: str) -> Any:
+        """The marks of a container the line scanner read without them: see :class:`LazyMarks`."""
+        return _lazy_attribute(self, name, _DICT_MARKS)
 
     def key_mark(self, key: Any) -> Mark:
         return self.key_marks.get(key, self.mark)
@@ -96,19 +101,115 @@ class MarkedDict(dict):
 class MarkedList(list):
     """A sequence from YAML with the position of itself and of each item (slots: see MarkedDict)."""
 
-    __slots__ = ("mark", "item_marks")
+    __slots__ = ("mark", "item_marks", "_doc", "__weakref__")
+    _doc: LazyMarks
 
     def __init__(self) -> None:
         super().__init__()
         self.mark: Mark = NOWHERE
         self.item_marks: list[Mark] = []
 
+    def __getattr__(self, name: str) -> Any:
+        return _lazy_attribute(self, name, _LIST_MARKS)
+
     def item_mark(self, index: int) -> Mark:
         return self.item_marks[index] if 0 <= index < len(self.item_marks) else self.mark
 
 
+_DICT_MARKS = ("mark", "key_marks", "value_marks")
+_LIST_MARKS = ("mark", "item_marks")
+
+
+class LazyMarks:
+    """The marks of one document the line scanner read without them (issue 11).
+
+    Why: a 10,000-node file has about 70,000 marks and 40,000 dicts and lists of them,
+    and making and freeing them cost more than the rest of reading; a load where all
+    is well reads none of them. The scanner gives each container it builds a reference
+    to this object (``_doc``) instead; the first read of a mark of any of them reads the
+    text again with every mark (the same scanner, so the same data) and copies the marks
+    onto the document's containers, walking both in step from the root (held weakly:
+    the containers point here, and this must not point back).
+    """
+
+    __slots__ = ("text", "root", "filled")
+
+    def __init__(self, text: str) -> None:
+        self.text = text
+        self.root: Any = None  # a weakref.ref to the document's root, once read
+        self.filled = False
+
+    def fill(self) -> None:
+        if self.filled:
+            return
+        self.filled = True
+        root = self.root() if self.root is not None else None
+        if root is None:
+            return
+        from bt_ros.yaml_scan import scan  # it builds on this module's classes
+        full, _ = scan(self.text, Budget(), lazy=False)  # read once already: within every bound
+        self.text = ""
+        _copy_marks(root, full)
+
+
+def _copy_marks(lazy: Any, full: Any) -> None:
+    """Gives each container under ``lazy`` that has no marks those of its twin under ``full``."""
+    pending = [(lazy, full)]
+    while pending:
+        lazy, full = pending.pop()
+        if type(lazy) is MarkedDict:
+            if type(full) is not MarkedDict:
+                continue
+            try:
+                _own(lazy, "mark")
+            except AttributeError:
+                lazy.mark, lazy.key_marks, lazy.value_marks = full.mark, full.key_marks, full.value_marks
+            for key, value in lazy.items():
+                if (type(value) is MarkedDict or type(value) is MarkedList) and key in full:
+                    pending.append((value, full[key]))
+        elif type(lazy) is MarkedList:
+            if type(full) is not MarkedList:
+                continue
+            try:
+                _own(lazy, "mark")
+            except AttributeError:
+                lazy.mark, lazy.item_marks = full.mark, full.item_marks
+            for value, twin in zip(lazy, full):
+                if type(value) is MarkedDict or type(value) is MarkedList:
+                    pending.append((value, twin))
+
+
+#: An attribute as its slot holds it (AttributeError when unset), without ``__getattr__``.
+_own = object.__getattribute__
+
+
+def _lazy_attribute(container: Any, name: str, names: tuple[str, ...]) -> Any:
+    """``container.name`` for a mark slot not set yet: fills the document's marks first."""
+    if name not in names:
+        raise AttributeError(name)
+    try:
+        doc = container._doc
+    except AttributeError:
+        raise AttributeError(name) from None
+    doc.fill()
+    try:
+        return _own(container, name)
+    except AttributeError:  # not reachable from the document's root any more: no position known
+        container.mark = NOWHERE
+        if type(container) is MarkedList:
+            container.item_marks = []
+        else:
+            container.key_marks = {}
+            container.value_marks = {}
+        return _own(container, name)
+
+
 class _Unusual(Exception):
     """The fast path met something it leaves to the general one (see ``read_plain``)."""
+
+
+class NeedMarks(Exception):
+    """The line scanner, reading without marks, met what needs them (a duplicate key)."""
 
 
 class YamlProblem(Exception):
