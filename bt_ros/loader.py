@@ -124,6 +124,15 @@ class _MarkOf:
         return container.value_mark(self.key)
 
 
+class _KeyMarkOf(_MarkOf):
+    """Where the key ``key`` of a YAML mapping is, looked up when first needed."""
+
+    __slots__ = ()
+
+    def get(self) -> Mark:
+        return self.container.key_mark(self.key)
+
+
 def _resolved(mark: Mark | _MarkOf) -> Mark:
     return mark.get() if isinstance(mark, _MarkOf) else mark
 
@@ -140,7 +149,7 @@ class _OutOfTime(BaseException):
 class _Subtree:
     name: str
     body: Any
-    mark: Mark
+    mark: Mark | _MarkOf
     file: str
     broken: bool = False
 
@@ -394,12 +403,12 @@ class _Loader:
                 self.error(file, data.value_mark("subtrees"), "'subtrees' must be a mapping of name: node")
             else:
                 for name, body in subs.items():
-                    mark = subs.key_mark(name)
                     problem = _name_problem(name)
                     if problem:
-                        self.error(file, mark, f"subtree name {problem}")
+                        self.error(file, subs.key_mark(name), f"subtree name {problem}")
                         continue
-                    self._add_subtree(out, _Subtree(name, body, subs.value_mark(name), file), file, mark)
+                    self._add_subtree(out, _Subtree(name, body, _MarkOf(subs, name), file), file,
+                                      _KeyMarkOf(subs, name))
         if "root" in data:
             root_body = data
             root_mark = NOWHERE  # data.key_mark("root"), read by _finish if it must say "no root node"
@@ -454,11 +463,13 @@ class _Loader:
                 self.error(file, inc.item_mark(i), f"an include must be a file path, got {item!r}")
         return out
 
-    def _add_subtree(self, out: _Collected, st: _Subtree, file: str, mark: Mark) -> None:
+    def _add_subtree(self, out: _Collected, st: _Subtree, file: str, mark: Mark | _MarkOf) -> None:
         old = out.subtrees.get(st.name)
-        if old is not None and (old.file, old.mark) != (st.file, st.mark):
-            self.error(file, mark, f"subtree {st.name!r} is defined twice ({old.file}:{old.mark.line} and {st.file}:{st.mark.line})")
-            return
+        if old is not None and old is not st:
+            old_mark, st_mark = _resolved(old.mark), _resolved(st.mark)
+            if (old.file, old_mark) != (st.file, st_mark):
+                self.error(file, _resolved(mark), f"subtree {st.name!r} is defined twice ({old.file}:{old_mark.line} and {st.file}:{st_mark.line})")
+                return
         out.subtrees[st.name] = st
 
     # -- nodes ---------------------------------------------------------------------
@@ -494,6 +505,11 @@ class _Loader:
                                         depth, default_name, exact_path)
                 if node is not _SLOW:
                     return node
+            elif kind == "subtree" and body.__class__ is str and self.fast:  # _subtree_use when all is well
+                st = subtrees.get(body)
+                if st is not None and body not in expanding and not st.broken:
+                    return self.build(st.body, st.mark, st.file, parent_path, index, subtrees, (*expanding, body),
+                                      depth + 1, default_name=default_name or body, exact_path=exact_path)
         return self._build_general(raw, _resolved(mark), file, parent_path, index, subtrees, expanding, depth,
                                    default_name, exact_path)
 

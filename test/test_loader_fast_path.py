@@ -130,17 +130,39 @@ def test_the_benchmark_trees_are_built_alike_and_only_by_the_fast_path(mix, monk
     assert general[0] == 0  # every node of these trees is a usual one
 
 
-def test_the_general_path_builds_what_the_fast_path_leaves(monkeypatch):
+def test_the_fast_path_builds_subtree_uses_shorthands_and_names(monkeypatch):
     text = ("subtrees:\n  t: {always_success: {}}\n"
             "root:\n  sequence: [{wait: 1}, {subtree: t}, {subtree: t}, {always_success: {name: ok}}]\n")
     monkeypatch.setattr(loader_module, "FAST_PATH", True)
     general = count_general(monkeypatch)
     tree = load_string(text, "t.yaml")
-    # the two subtree uses go the general way (the subtree's body, built for each, does not),
-    # and so does nothing else: not wait's shorthand, not a name
-    assert general[0] == 2
+    # nothing goes the general way: not the two subtree uses (build() follows a use by name to
+    # the subtree's body), not wait's shorthand, not a name
+    assert general[0] == 0
     assert [n.path for n in tree.nodes] == ["sequence", "sequence/wait_0", "sequence/t", "sequence/t_2",
                                            "sequence/ok"]
+
+
+SUBTREE_USES = [  # build() follows a use written as a name; every other case is the general path's
+    "subtrees:\n  a: {subtree: b}\n  b: {subtree: a}\nroot: {subtree: a}\n",  # a cycle
+    "subtrees:\n  a: {sequence: [{subtree: a}]}\nroot: {subtree: a}\n",  # a cycle inside
+    "subtrees:\n  a: {wait: -1}\nroot: {sequence: [{subtree: a}, {subtree: a}]}\n",  # broken
+    "subtrees:\n  a: {always_success: {}}\nroot: {sequence: [{subtree: ab}]}\n",  # unknown
+    "subtrees:\n  a: {always_success: {}}\nroot: {sequence: [{subtree: a}, {subtree: {tree: a, name: x}}]}\n",
+    "subtrees:\n  a: {always_success: {}}\n  b: {sequence: [{subtree: a}, {subtree: a}]}\n"
+    "root: {sequence: [{subtree: b}, {subtree: b}, {subtree: a}]}\n",  # nested, named apart
+    "subtrees:\n  a: {always_success: {name: me}}\nroot: {sequence: [{subtree: a}, {subtree: a}]}\n",  # twins
+    "subtrees:\n  a: {always_success: {}}\nroot: {subtree: 7}\n",
+    "subtrees:\n  a: {always_success: {}}\n  a: {always_failure: {}}\nroot: {subtree: a}\n",  # twice
+    "root: {subtree: a}\n",  # no subtrees at all
+]
+
+
+@pytest.mark.parametrize("text", SUBTREE_USES)
+def test_subtree_uses_load_alike_both_ways(text, monkeypatch):
+    both_ways(lambda: load_string(text, "t.yaml"), monkeypatch)
+    block = text.replace("{subtree: a}, {subtree: a}", "{subtree: a}")  # and read by the line scanner
+    both_ways(lambda: load_string(block, "t.yaml"), monkeypatch)
 
 
 # -- almost valid: errors, with their positions, as the general path reports them -----
