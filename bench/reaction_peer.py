@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, os.environ.get("BT_ROS_STAMPED_ROOT") or str(Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 class Reactor:
@@ -51,10 +52,17 @@ class Reactor:
         self.subs: list[int] = []
         self.cancels: list[int] = []
         self.sent: list[int] = []
+        self.returns: list[int] = []
         node.create_subscription(Bool, "estop_ok", self._on_estop, 10)
 
     def _on_estop(self, msg: Any) -> None:
         self.subs.append(time.monotonic_ns())
+        try:
+            self._react(msg)
+        finally:
+            self.returns.append(time.monotonic_ns())
+
+    def _react(self, msg: Any) -> None:
         self.ok = msg.data
         if not self.ok:
             if self.handle is not None:
@@ -104,6 +112,9 @@ def main() -> int:
     stop = []
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    from stamped_executor import record_gc  # beside this script
+
+    gcs = record_gc()
     rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("reaction_peer", automatically_declare_parameters_from_overrides=True)
     kind = node.get_parameter("executor").value if node.has_parameter("executor") else "lean"
@@ -118,8 +129,8 @@ def main() -> int:
         executor.spin_once(timeout_sec=0.05)  # let the last cancel request leave
     finally:
         with open(os.environ.get("BT_ROS_STAMPS", "stamps.jsonl"), "a", encoding="utf-8") as f:
-            f.write(json.dumps({"subs": reactor.subs, "cancels": reactor.cancels, "sent": reactor.sent,
-                                "peer": kind}) + "\n")
+            f.write(json.dumps({"subs": reactor.subs, "cancels": reactor.cancels, "sent": reactor.sent, "returns": reactor.returns,
+                                "gcs": gcs, "peer": kind}) + "\n")
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown()

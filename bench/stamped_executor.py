@@ -28,6 +28,7 @@ stamps, so its rows split the same way.
 from __future__ import annotations
 
 import atexit
+import gc
 import json
 import os
 import sys
@@ -63,7 +64,8 @@ def split(results: str, stamps: str) -> None:
             "cancel request -> server's cancel_callback": [],
             "  of which: cancel_goal_async's own call (the request leaves inside it)": [],
             "  of which: cancel request -> driver's wait returns with it (DDS hop, driver's wake-up)": [],
-            "  of which: driver's dispatch -> cancel_callback (rclpy ActionServer)": [], "total": []}
+            "  of which: driver's dispatch -> cancel_callback (rclpy ActionServer)": [],
+            "  meanwhile: request sent -> the executor's callback returns (the rest of its tick)": [], "total": []}
         names = list(hops)
         ready = row.get("driver_ready_ns") or []
         for t0, t1 in row["stamps_ns"]:
@@ -79,17 +81,40 @@ def split(results: str, stamps: str) -> None:
             sent = next((s for s in stamped.get("sent", []) if cancel <= s), None)
             if sent is not None:
                 hops[names[3]].append((sent - cancel) / 1e6)
+                back = next((r for r in stamped.get("returns", []) if sent <= r), None)
+                if back is not None:
+                    hops[names[6]].append((back - sent) / 1e6)
             woke = next((w for w in ready if cancel <= w <= t1), None)
             if woke is not None:
                 hops[names[4]].append((woke - cancel) / 1e6)
                 hops[names[5]].append((t1 - woke) / 1e6)
+        collected = [g for g in stamped.get("gcs", []) if g[1]]
+        during = [(t0, t1) for t0, t1 in row["stamps_ns"] if t1 is not None
+                  and any(g[0] < t1 and g[1] > t0 for g in collected)]
         print(f"{row['label']}, executor:={row.get('executor_type', '?')}, --server {row.get('server', '?')}, "
-              f"{row.get('executable', '?')}: {len(hops['total'])} repetitions (ms)")
+              f"{row.get('executable', '?')}: {len(hops['total'])} repetitions (ms); garbage collections in the "
+              f"executor: {len(collected)}, during a repetition: {len(during)}"
+              + (f" (those took {', '.join(f'{(t1 - t0) / 1e6:.2f}' for t0, t1 in during)} ms)" if during else ""))
         print("| hop | p50 | p90 | p99 | max |\n|---|---|---|---|---|")
         for name, xs in hops.items():
             if xs:
                 print(f"| {name} | {_pct(xs, 50):.2f} | {_pct(xs, 90):.2f} | {_pct(xs, 99):.2f} | {max(xs):.2f} |")
         print()
+
+
+def record_gc() -> list[list[int]]:
+    """[start ns, end ns, generation] of every garbage collection from now on (the
+    reaction's tails: did a collection run inside a slow repetition?)."""
+    gcs: list[list[int]] = []
+
+    def on_gc(phase: str, info: dict[str, int]) -> None:
+        if phase == "start":
+            gcs.append([time.monotonic_ns(), 0, info["generation"]])
+        elif gcs:
+            gcs[-1][1] = time.monotonic_ns()
+
+    gc.callbacks.append(on_gc)
+    return gcs
 
 
 def run() -> int:
@@ -99,6 +124,7 @@ def run() -> int:
     subs: list[int] = []
     cancels: list[int] = []
     sent: list[int] = []
+    returns: list[int] = []  # the estop_ok callback returns (the early tick's rest is done)
     create_subscription = rclpy.node.Node.create_subscription
     cancel_goal_async = ClientGoalHandle.cancel_goal_async
 
@@ -108,7 +134,10 @@ def run() -> int:
 
             def callback(msg: Any) -> Any:
                 subs.append(time.monotonic_ns())
-                return inner(msg)
+                try:
+                    return inner(msg)
+                finally:
+                    returns.append(time.monotonic_ns())
         return create_subscription(self, msg_type, topic, callback, *args, **kwargs)
 
     def stamped_cancel(self: Any) -> Any:
@@ -118,12 +147,13 @@ def run() -> int:
         finally:
             sent.append(time.monotonic_ns())
 
+    gcs = record_gc()
     rclpy.node.Node.create_subscription = stamped_subscription  # type: ignore[method-assign]
     ClientGoalHandle.cancel_goal_async = stamped_cancel  # type: ignore[method-assign]
 
     def dump() -> None:
         with open(os.environ.get("BT_ROS_STAMPS", "stamps.jsonl"), "a", encoding="utf-8") as f:
-            f.write(json.dumps({"subs": subs, "cancels": cancels, "sent": sent}) + "\n")
+            f.write(json.dumps({"subs": subs, "cancels": cancels, "sent": sent, "returns": returns, "gcs": gcs}) + "\n")
 
     atexit.register(dump)
     from bt_ros.ros.executor import main
