@@ -188,7 +188,7 @@ class _KindPlan:
     """
 
     __slots__ = ("spec", "kind", "category", "keys", "required", "default_fields", "defaults", "check",
-                 "writes", "construct", "bare", "needs_ros", "shorthand", "shorthand_given", "indexed")
+                 "writes", "construct", "bare", "needs_ros", "shorthand", "shorthand_given", "indexed", "trivial")
 
     def __init__(self, spec: NodeKind, kind: str) -> None:
         self.spec = spec
@@ -222,6 +222,10 @@ class _KindPlan:
         self.construct = spec.create.cls if type(spec.create) is DirectCreate else None
         #: Only the constructor to call: a bt_ros class that writes nothing, no ROS kind.
         self.bare = self.construct is not None and self.writes is None and not spec.needs_ros
+        #: A bare leaf with nothing to convert or check when its body is empty (always_success: {}):
+        #: its node is only ``construct(name)``, which _fast_children calls itself.
+        self.trivial = (self.bare and spec.category is Category.LEAF and self.check is None
+                        and not self.required and not self.defaults)
         self.shorthand = _shorthand(spec) if spec.category is Category.LEAF else None
         self.shorthand_given = (self.shorthand,)
         #: ``kind_0``, ``kind_1``, ...: default names of a control's children, made once.
@@ -712,8 +716,20 @@ class _Loader:
                 if (plan is not None and self.node_count < MAX_NODES
                         and (deadline is None or _monotonic() <= deadline)):
                     self.node_count += 1
-                    child = build_fast(plan, child_raw, kind, kind_body, file, path, i, subtrees, expanding,
-                                       child_depth, auto.get(i) if auto else None, None)
+                    if plan.trivial and (kind_body is None or (kind_body.__class__ is MarkedDict and not kind_body)):
+                        # what _build_fast does for it, inline: the name, the constructor, the path
+                        name = auto.get(i) if auto else None
+                        if not name:
+                            indexed = plan.indexed
+                            name = indexed[i] if i < len(indexed) else plan.indexed_name(i)
+                        try:
+                            child = plan.construct(name)  # type: ignore[misc]
+                            child.path = f"{path}/{name}" if path else name
+                        except Exception:  # noqa: BLE001 - _build_fast tries again and reports it
+                            child = _SLOW
+                    if child is _SLOW:
+                        child = build_fast(plan, child_raw, kind, kind_body, file, path, i, subtrees, expanding,
+                                           child_depth, auto.get(i) if auto else None, None)
                     if child is _SLOW:
                         child = self._build_general(child_raw, kids.item_mark(i), file, path, i, subtrees,
                                                     expanding, child_depth, auto.get(i) if auto else None, None)

@@ -485,7 +485,18 @@ def _scan(text: str, budget: Budget, lazy: bool) -> tuple[MarkedDict, list[tuple
         if dash:
             for col in extra:  # '- - x': each '-' but the last opens an item that holds a list
                 nodes = _item(stack, col, lineno, nodes)
-            top, nodes = _list_at(stack, column, lineno, nodes)
+            top = stack[-1]  # the list to add an item to: _list_at, inline (one '- ' a line)
+            while top[0] > column:
+                stack.pop()
+                if top[3]:
+                    nodes = _close_slot(top, nodes)
+                top = stack[-1]
+            if top[0] == column and top[2] is False:
+                if top[3]:
+                    nodes = _close_slot(top, nodes)
+            else:
+                top = _open(stack, top, column, False, lineno)
+                nodes -= 1
             top[6] = column + 2  # where an empty item is marked
             top[7] = lineno
             column += dash
@@ -550,7 +561,9 @@ def _scan(text: str, budget: Budget, lazy: bool) -> tuple[MarkedDict, list[tuple
             if doc is None:
                 mark = new_mark(Mark, (lineno, start + 1, style))
         elif kind == 2:  # a flow collection
-            flow = line[start:]  # this line's (its row may be another line's of the same skeleton)
+            # this line's: the row's when the row is this line's own (no quotes: keyed by the line);
+            # a line with quotes may share the row of another line of the same skeleton
+            flow = value if parts is None else line[start:]
             if flow == "{}":
                 nodes -= 1
                 value = new_dict(MarkedDict)
@@ -586,11 +599,11 @@ def _scan(text: str, budget: Budget, lazy: bool) -> tuple[MarkedDict, list[tuple
                 known = flows.get(skeleton)
                 value = None
                 if known and known[1] < MAX_YAML_DEPTH - len(stack):
-                    shifts = [0]
-                    for scalar in quoted:
-                        shifts.append(shifts[-1] + len(scalar) - 2)
                     try:
                         if doc is None:
+                            shifts = [0]
+                            for scalar in quoted:
+                                shifts.append(shifts[-1] + len(scalar) - 2)
                             value, mark = _build(known[2], lineno, start, shifts, quoted)
                         else:
                             value = _build_lazy(known[2], quoted, doc)
