@@ -2,6 +2,7 @@
 and the scripted ``status_queue`` used by examples and tests."""
 from __future__ import annotations
 
+from types import MethodType
 from typing import Any, Mapping, Sequence
 
 from bt_ros.blackboard import (
@@ -11,6 +12,7 @@ from bt_ros.blackboard import (
     SCALARS,
     BlackboardValueError,
     Stamp,
+    Stamps,
     Watch,
     refused,
     same_value,
@@ -27,6 +29,48 @@ from bt_ros.templates import MAX_LOG_LENGTH, Template, shown
 #: Newer than every revision: a ``set`` that watches it runs on every tick (it
 #: remembers the blackboard's revision, never this).
 _EVERY_TIME = Stamp(2**62)
+
+
+class _Count:
+    __slots__ = ("n",)
+
+    def __init__(self) -> None:
+        self.n = 0
+
+
+#: Bumped whenever a ``check`` or ``set`` leaves its memo unset without writing the
+#: blackboard (out of memory or stack: the next tick must evaluate again), so a control
+#: that memoises a run of these leaves as one (composites.py) does not take that run for
+#: settled.
+UNSETTLED = _Count()
+
+
+def memo_watches(node: Node) -> tuple[Any, tuple[Stamp, ...]] | None:
+    """(blackboard, stamps) of a leaf whose tick is a pure function of the stamped keys
+    (``always_success``/``always_failure``, ``check``, ``set`` over keys it does not
+    also read): ticked again while none of the stamps moved, it changes nothing and
+    returns what it returned. None for every other node (other kinds, subclasses,
+    a shadowed tick, memo off)."""
+    cls = node.__class__
+    if node.tick.__class__ is not MethodType:  # shadowed on the instance (reading __dict__
+        return None  # would make a dict of the instance's attributes: slower reads after)
+    if cls is AlwaysSuccess or cls is AlwaysFailure:
+        return None, ()
+    if cls is Check:
+        watches: tuple[Any, ...] = (getattr(node, "_stamp", None),)
+    elif cls is SetValues:
+        watches = (getattr(node, "_stamp", None), getattr(node, "_key_stamp", None))
+    else:
+        return None
+    stamps: list[Stamp] = []
+    for watch in watches:
+        if watch.__class__ is Stamp and watch is not _EVERY_TIME:
+            stamps.append(watch)
+        elif watch.__class__ is Stamps:
+            stamps.extend(watch.stamps)
+        else:  # not bound, ALWAYS (memo off), _EVERY_TIME
+            return None
+    return node._bb, tuple(stamps)  # type: ignore[attr-defined]
 
 
 class AlwaysSuccess(Node):
@@ -118,6 +162,7 @@ class Check(Node):
                 self.status = self._outcome = FAILURE
                 if isinstance(exc, (MemoryError, RecursionError)):  # not a function of the values
                     self._seen = -1
+                    UNSETTLED.n += 1
                 return FAILURE
             if ok:
                 self.reason = self._why = None
@@ -222,7 +267,11 @@ class SetValues(Node):
             else:
                 data[key] = result
                 bb.rev = self._written.rev = revision = bb.rev + 1
-                self._seen = revision if same_value(result, result) else -1  # not a NaN, a list
+                if same_value(result, result):
+                    self._seen = revision
+                else:  # a NaN, a list: every run writes
+                    self._seen = -1
+                    UNSETTLED.n += 1
             # (self._why is self.reason already: a success leaves the reason as it was)
             self.status = self._outcome = SUCCESS
             return SUCCESS
@@ -232,7 +281,11 @@ class SetValues(Node):
 
     def _done(self, status: Status, repeatable: bool) -> Status:
         """Set and return ``status``; remember it when a rerun would repeat it."""
-        self._seen = self._bb.rev if repeatable else -1
+        if repeatable:
+            self._seen = self._bb.rev
+        else:
+            self._seen = -1
+            UNSETTLED.n += 1
         self._why = self.reason
         self.status = self._outcome = status
         return status

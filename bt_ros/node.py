@@ -96,6 +96,9 @@ class Node:
     #: Why the node last failed, when it was the one that decided to fail.
     reason: str | None = None
     parent: Node | None = None
+    #: The children that can be RUNNING, when a control knows that fewer than all can
+    #: (see composites.py: leaves whose tick never returns RUNNING); None: all of them.
+    may_run: Sequence[Node] | None = None
 
     def __init__(self, name: str) -> None:
         self.name = name

@@ -90,13 +90,15 @@ class Tree:
         """The deepest RUNNING nodes (several under a parallel), in tree order.
 
         Descends through RUNNING nodes only (a node that is not RUNNING has no RUNNING
-        descendant), so it costs the depth of the tree, not its size.
+        descendant), so it costs the depth of the tree, not its size; of a control's
+        children it reads only those that can be RUNNING (``Node.may_run``).
         """
         out: list[Node] = []
         stack = [self.root] if self.root.status is RUNNING else []
         while stack:
             node = stack.pop()
-            running = [c for c in node.children if c.status is RUNNING]
+            kids = node.may_run
+            running = [c for c in (node.children if kids is None else kids) if c.status is RUNNING]
             if running:
                 stack.extend(reversed(running))
             else:
