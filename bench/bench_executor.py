@@ -1152,6 +1152,24 @@ def fleet_table(fleets: list[dict]) -> list[str]:
     return out
 
 
+def peer_lines(reactions: list[dict]) -> list[str]:
+    """Each executor row against the --peer row of the same configuration, executor type and
+    server (the same driver and stamps, one run): what bt_ros adds to the chain's floor."""
+    out = []
+    for r in reactions:
+        if is_peer(str(r.get("executable", ""))):
+            continue
+        peer = next((p for p in reactions if is_peer(str(p.get("executable", ""))) and p["config"] == r["config"]
+                     and p["executor_type"] == r["executor_type"] and p["server"] == r["server"]), None)
+        if peer is None:
+            continue
+        parts = [f"{q} {r[f'{q}_ms']:.2f} vs {peer[f'{q}_ms']:.2f} ms ({r[f'{q}_ms'] / peer[f'{q}_ms']:.2f}×)"
+                 for q in ("p50", "p90", "p99")]
+        out.append(f"- {r['label']}, {r['executor_type']}, --server {r['server']}, {r['executable']} against the "
+                   f"bare-rclpy peer: {'; '.join(parts)}")
+    return [""] + out if out else []
+
+
 def report(meta: dict[str, Any], reactions: list[dict], cpus: list[dict], args: argparse.Namespace,
            wall_s: float, errors: list[str], fleets: list[dict] | None = None,
            callrows: list[dict] | None = None) -> tuple[str, dict[str, Any]]:
@@ -1193,6 +1211,7 @@ def report(meta: dict[str, Any], reactions: list[dict], cpus: list[dict], args: 
                        f"{_f(r['max_ms'])} | {_f(r['mean_ms'])} | {r['lost']} | {_f(r['rearm_p50_ms'])} / "
                        f"{_f(r['rearm_p99_ms'])} | {r['executor_ticks']} ({r['executor_early_ticks']}) | "
                        f"{target} | {result} |")
+        out.extend(peer_lines(reactions))
     if cpus:
         out.append("")
         out.append("**2–3. CPU, tick period and memory of the executor at 100 Hz** "
