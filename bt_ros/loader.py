@@ -172,6 +172,9 @@ _SLOW: Any = object()
 _NO_NAMES: dict[int, str] = {}
 _LEAF, _CONTROL = Category.LEAF, Category.CONTROL
 _monotonic = time.monotonic
+#: dict's own methods, called on MarkedDicts without an attribute lookup (MarkedDict has a
+#: __getattr__, for its lazy marks, which makes every attribute of it slower to find).
+_dict_items, _dict_get = dict.items, dict.get
 #: Bodies that are one field's value (``wait: 2``, ``check: 'x > 1'``): what the YAML reader makes.
 _SCALARS = (str, int, float, bool)
 #: Whether :meth:`_Loader.build` may take its fast path (off: the general path only, for tests).
@@ -499,8 +502,8 @@ class _Loader:
             if self.node_count == MAX_NODES + 1:
                 self.error(file, _resolved(mark), f"tree has more than {MAX_NODES} nodes", parent_path or "root")
             return None
-        if raw.__class__ is MarkedDict and len(raw) == 1:
-            (kind, body), = raw.items()
+        if type(raw) is MarkedDict and len(raw) == 1:
+            (kind, body), = _dict_items(raw)
             plan = self._plans.get(kind, _SLOW)
             if plan is _SLOW:
                 plan = self._plan(kind)
@@ -509,7 +512,7 @@ class _Loader:
                                         depth, default_name, exact_path)
                 if node is not _SLOW:
                     return node
-            elif kind == "subtree" and body.__class__ is str and self.fast:  # _subtree_use when all is well
+            elif kind == "subtree" and type(body) is str and self.fast:  # _subtree_use when all is well
                 st = subtrees.get(body)
                 if st is not None and body not in expanding and not st.broken:
                     return self.build(st.body, st.mark, st.file, parent_path, index, subtrees, (*expanding, body),
@@ -542,26 +545,26 @@ class _Loader:
         kids: Any = ()
         shorthand: tuple[tuple[str, Any]] | None = None
         if category is _LEAF:
-            if body.__class__ is MarkedDict:
+            if type(body) is MarkedDict:
                 options = body
-            elif body.__class__ in _SCALARS and plan.shorthand is not None:
+            elif type(body) in _SCALARS and plan.shorthand is not None:
                 shorthand = ((plan.shorthand, body),)  # kind: value, as {field: value}
             elif body is not None:
                 return _SLOW
         elif category is _CONTROL:
-            if body.__class__ is MarkedList:
+            if type(body) is MarkedList:
                 kids = body
-            elif body.__class__ is MarkedDict:
+            elif type(body) is MarkedDict:
                 options = body
-                kids = body.get("children")
-                if kids.__class__ is not MarkedList:
+                kids = _dict_get(body, "children")
+                if type(kids) is not MarkedList:
                     return _SLOW
             else:
                 return _SLOW
             if not kids:
                 return _SLOW
         else:
-            if body.__class__ is not MarkedDict or "child" not in body:
+            if type(body) is not MarkedDict or "child" not in body:
                 return _SLOW
             options = body
             kids = None  # the one child under 'child:'
@@ -574,7 +577,7 @@ class _Loader:
             name = indexed[index] if index < len(indexed) else plan.indexed_name(index)
         reads = None
         if options or shorthand is not None:
-            fast = (self._fast_values(plan, options.items(), options) if options
+            fast = (self._fast_values(plan, _dict_items(options), options) if options
                     else self._fast_values(plan, shorthand, plan.shorthand_given))  # type: ignore[arg-type]
             if fast is _SLOW:
                 return _SLOW
@@ -591,7 +594,7 @@ class _Loader:
                 problems = check(values, 1 if kids is None else len(kids))
             except Exception:  # noqa: BLE001 - the general path checks again and reports
                 return _SLOW
-            if problems.__class__ is not list or problems:
+            if type(problems) is not list or problems:
                 return _SLOW
         # -- from here on the node is built: nothing returns _SLOW any more
         path = exact_path or (f"{parent_path}/{name}" if parent_path else name)
@@ -663,7 +666,7 @@ class _Loader:
             if entry is _STRUCTURE_KEY:
                 continue
             if entry is _NAME_KEY:
-                if raw_value.__class__ is not str or _name_problem(raw_value) is not None:
+                if type(raw_value) is not str or _name_problem(raw_value) is not None:
                     return _SLOW
                 name = raw_value
                 continue
@@ -708,15 +711,15 @@ class _Loader:
         deadline = self.budget.deadline
         for i, child_raw in enumerate(kids):
             child = _SLOW
-            if inline and child_raw.__class__ is MarkedDict and len(child_raw) == 1:
-                (kind, kind_body), = child_raw.items()
+            if inline and type(child_raw) is MarkedDict and len(child_raw) == 1:
+                (kind, kind_body), = _dict_items(child_raw)
                 plan = plans.get(kind)
                 # the clock last, read once a node as build() reads it: a child that goes to
                 # build() is timed there alone (one past the deadline is timed out there)
                 if (plan is not None and self.node_count < MAX_NODES
                         and (deadline is None or _monotonic() <= deadline)):
                     self.node_count += 1
-                    if plan.trivial and (kind_body is None or (kind_body.__class__ is MarkedDict and not kind_body)):
+                    if plan.trivial and (kind_body is None or (type(kind_body) is MarkedDict and not kind_body)):
                         # what _build_fast does for it, inline: the name, the constructor, the path
                         name = auto.get(i) if auto else None
                         if not name:

@@ -113,6 +113,9 @@ _MAX_FLOW = 10_000
 _MAX_KEY = 1_000
 
 _new_mark, _new_dict, _new_list = tuple.__new__, dict.__new__, list.__new__
+#: list.append called on a MarkedList without an attribute lookup (its __getattr__, for the lazy
+#: marks, makes every attribute of it slower to find).
+_list_append = list.append
 _MISSING = object()
 
 
@@ -506,7 +509,7 @@ def _scan(text: str, budget: Budget, lazy: bool) -> tuple[MarkedDict, list[tuple
                 nodes -= 1
                 container = new_dict(MarkedDict)
                 items = top[1]
-                items.append(container)
+                _list_append(items, container)
                 if doc is None:
                     mark = new_mark(Mark, (lineno, column + 1, None))
                     container.key_marks = {}
@@ -652,7 +655,7 @@ def _scan(text: str, budget: Budget, lazy: bool) -> tuple[MarkedDict, list[tuple
                 container.key_marks[key_value] = key_mark
                 container.value_marks[key_value] = mark
         else:
-            container.append(value)
+            _list_append(container, value)
             if doc is None:
                 container.item_marks.append(mark)
             top[3] = False
@@ -755,11 +758,11 @@ def _build(shape: Any, lineno: int, start: int, shifts: list[int], quoted: list[
         for _, child in shape[3]:
             if child[0] is None:
                 slot = child[5]
-                out.append(child[4] if slot < 0 else _slot(quoted[slot], child[3]))
+                _list_append(out, child[4] if slot < 0 else _slot(quoted[slot], child[3]))
                 item_marks.append(_new_mark(Mark, (lineno, start + child[1] + shifts[child[2]], child[3])))
             else:
                 value, child_mark = _build(child, lineno, start, shifts, quoted)
-                out.append(value)
+                _list_append(out, value)
                 item_marks.append(child_mark)
     return out, mark
 
@@ -782,9 +785,9 @@ def _build_lazy(shape: Any, quoted: list[str], doc: LazyMarks) -> Any:
         for _, child in shape[3]:
             if child[0] is None:
                 slot = child[5]
-                out.append(child[4] if slot < 0 else _slot(quoted[slot], child[3]))
+                _list_append(out, child[4] if slot < 0 else _slot(quoted[slot], child[3]))
             else:
-                out.append(_build_lazy(child, quoted, doc))
+                _list_append(out, _build_lazy(child, quoted, doc))
     return out
 
 
@@ -899,14 +902,14 @@ def _fill(frame: list[Any], value: Any, mark: Mark) -> None:
         if frame[2]:
             container[frame[4]] = value
         else:
-            container.append(value)
+            _list_append(container, value)
     elif frame[2]:
         key = frame[4]
         container[key] = value
         container.key_marks[key] = frame[5]
         container.value_marks[key] = mark
     else:
-        container.append(value)
+        _list_append(container, value)
         container.item_marks.append(mark)
 
 
