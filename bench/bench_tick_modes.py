@@ -12,10 +12,18 @@ Modes:
     alarm    they are LeanExecutor alarms (the default), services in every wait
     svc50    alarms, services waited on every 50 ms (what bt_executor runs)
     nosvc    alarms, services never waited on (the bound of the service_period idea)
+    new      what bt_executor runs: LeanExecutor(service_period=SERVICE_PERIOD) of this checkout
+    old      the same with the LeanExecutor of another checkout (``--compare ROOT``: its
+             bt_ros/ros/spin.py, loaded beside this one); the node moves between the two
+             executors at each switch, so both see the same load and the same node
 
 Run (from the repository root; ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST is set here):
     python bench/bench_tick_modes.py --nodes 4 --seconds 24 timer alarm
     python bench/bench_tick_modes.py --nodes 4 alarm svc50
+    python bench/bench_tick_modes.py --nodes 4 --compare /tmp/s5-old new old
+
+``--waits`` also prints, per mode, the rcl waits per tick and the entities in each (from
+the executor's cached lists; old checkouts without ``fast_waits`` count every wait as rcl's).
 """
 from __future__ import annotations
 
@@ -33,7 +41,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 sys.path.insert(0, os.environ.get("BT_ROS_BENCH_ROOT") or str(ROOT))
 
-MODES = ("timer", "alarm", "svc50", "nosvc")
+MODES = ("timer", "alarm", "svc50", "nosvc", "new", "old")
 SUBSCRIBER = """
 import sys, time, rclpy
 from std_msgs.msg import Empty
@@ -48,18 +56,40 @@ while time.monotonic() < end:
 """
 
 
+def load_spin(root: str) -> Any:
+    """Another checkout's bt_ros/ros/spin.py as a module of its own (it imports only rclpy)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bt_ros_spin_compared", Path(root) / "bt_ros" / "ros" / "spin.py")
+    assert spec is not None and spec.loader is not None, root
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 class Modes:
     """Puts the node and executor in one mode (see the module docstring)."""
 
-    def __init__(self, node: Any, executor: Any) -> None:
-        self.node, self.executor = node, executor
+    def __init__(self, node: Any, executor: Any, others: dict[str, Any]) -> None:
+        self.node, self.main = node, executor
+        self.executor = executor
+        #: mode -> the executor it runs on, for modes not on ``executor``
+        self.others = others
         self.saved: tuple[Any, Any] | None = None
 
     def apply(self, mode: str) -> None:
+        wanted = self.others.get(mode, self.main)
+        if wanted is not self.executor:
+            self.executor.remove_node(self.node)
+            wanted.add_node(self.node)
+            self.executor = wanted
         ex = self.executor
         if self.saved is not None:
             ex._adds, ex._kinds = self.saved
             self.saved = None
+        if mode in ("new", "old"):
+            ex._service_period_ns = 50_000_000
+            return
         self.node.on_lean_executor(None if mode == "timer" else ex)
         ex._service_period_ns = 50_000_000 if mode == "svc50" else 0
         if mode == "nosvc":
@@ -75,7 +105,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=24.0, help="measured seconds in all (24)")
     ap.add_argument("--slice", type=float, default=0.5, help="seconds per mode before switching (0.5)")
     ap.add_argument("--domain", type=int, default=60 + os.getpid() % 30, help="ROS_DOMAIN_ID")
+    ap.add_argument("--compare", metavar="ROOT", help="checkout whose LeanExecutor runs the 'old' mode")
+    ap.add_argument("--waits", action="store_true", help="also print the waits per tick and their entities")
     args = ap.parse_args(argv)
+    if "old" in args.modes and not args.compare:
+        ap.error("mode 'old' needs --compare ROOT")
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.pop("ROS_STATIC_PEERS", None)
     os.environ["ROS_DOMAIN_ID"] = str(args.domain)
@@ -95,33 +129,56 @@ def main(argv: list[str] | None = None) -> int:
     node = BtExecutor(namespace=namespace, parameter_overrides=[
         Parameter("tree_file", value=str(tree)), Parameter("tick_rate_hz", value=100.0)])
     executor = LeanExecutor()
+    others: dict[str, Any] = {}
+    if "old" in args.modes:
+        others["old"] = load_spin(args.compare).LeanExecutor()
     executor.add_node(node)
     probe = subprocess.Popen([sys.executable, "-c", SUBSCRIBER, namespace, str(args.seconds * 1.2 + 10)])
-    modes = Modes(node, executor)
+    modes = Modes(node, executor, others)
 
-    def spin(seconds: float) -> None:
+    def spin(seconds: float) -> int:
+        """Spin the mode's executor; the number of waits (spin_once calls)."""
         end = time.monotonic() + seconds
+        ex, n = modes.executor, 0
         while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.2)
+            ex.spin_once(timeout_sec=0.2)
+            n += 1
+        return n
+
+    def counts() -> tuple[int, int, int]:
+        ex = modes.executor
+        return node.state.stats.count, ex.service_waits, getattr(ex, "fast_waits", 0)
 
     per_tick: dict[str, list[float]] = {m: [] for m in args.modes}
     ticks: dict[str, int] = {m: 0 for m in args.modes}
+    waits: dict[str, list[int]] = {m: [0, 0, 0] for m in args.modes}  # all, with services, fast
+    contents: dict[str, str] = {}
     try:
         spin(3.0)  # discovery and warm-up
         for k in range(max(2, round(args.seconds / args.slice))):
             mode = args.modes[k % 2]
             modes.apply(mode)
             spin(0.1)  # the switch itself is not measured
-            count, cpu = node.state.stats.count, time.thread_time_ns()
-            spin(args.slice)
-            done = node.state.stats.count - count
-            per_tick[mode].append((time.thread_time_ns() - cpu) / max(done, 1) / 1e3)
+            ex = modes.executor
+            before, cpu = counts(), time.thread_time_ns()
+            calls = spin(args.slice)
+            cpu = time.thread_time_ns() - cpu
+            after = counts()
+            done = after[0] - before[0]
+            per_tick[mode].append(cpu / max(done, 1) / 1e3)
             ticks[mode] += done
+            waits[mode][0] += calls
+            waits[mode][1] += after[1] - before[1]
+            waits[mode][2] += after[2] - before[2]
+            if mode not in contents:
+                contents[mode] = describe(ex)
     finally:
         probe.kill()
         probe.wait(timeout=5)
         node.destroy_node()
         executor.shutdown(timeout_sec=1.0)
+        for other in others.values():
+            other.shutdown(timeout_sec=1.0)
         rclpy.shutdown()
     expected = 100.0 * args.slice * len(per_tick[args.modes[0]])
     print(f"| mode | CPU µs per tick, median (min) of {len(per_tick[args.modes[0]])} slices of {args.slice:g} s | "
@@ -130,7 +187,23 @@ def main(argv: list[str] | None = None) -> int:
     for mode in args.modes:
         values = per_tick[mode]
         print(f"| {mode} | {statistics.median(values):.1f} ({min(values):.1f}) | {ticks[mode]} / {expected:.0f} |")
+    if args.waits:
+        print("\n| mode | waits per tick | of them with the services | select on the wake-up file | entities held |")
+        print("|---|---|---|---|---|")
+        for mode in args.modes:
+            n = max(ticks[mode], 1)
+            print(f"| {mode} | {waits[mode][0] / n:.2f} | {waits[mode][1] / n:.2f} | {waits[mode][2] / n:.2f} | "
+                  f"{contents.get(mode, '?')} |")
     return 0
+
+
+def describe(ex: Any) -> str:
+    """The entities in the executor's cached wait set, by kind."""
+    parts = [f"{len(handles)} {add.__name__[4:]}" for add, handles in ex._adds]
+    events = len(getattr(ex, "_events", ()))
+    parts += [f"{len(ex._waitables)} waitables"] if ex._waitables else []
+    parts += [f"{events} QoS event handlers (once a second)"] if events else []
+    return ", ".join(parts) or "none"
 
 
 if __name__ == "__main__":

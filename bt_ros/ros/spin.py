@@ -29,10 +29,20 @@ timeout ends at the soonest alarm, so a tick loop at 100 Hz is one wait per tick
 no timer handle to add, check, call and reset (each wake-up after a 10 ms sleep runs
 with cold caches, so every handle and Python call left out shows). A node opts in with
 an ``on_lean_executor(executor_or_None)`` method, called by ``add_node``/``remove_node``.
+
+A wait with nothing in it but the executor's own guard conditions (a tree without
+subscriptions, clients or actions, between two looks at the services) is a ``select``
+on a file the executor's guard makes readable whenever it is triggered
+(:class:`_WakeGuard`): it ends for the same things an rcl wait would, at about half
+the CPU of rcl's timed wait on this VM. Anything that may have work from outside the
+process (subscription, timer, client, service when due, a node's guard condition,
+waitable, QoS event) puts the wait back on rcl.
 """
 from __future__ import annotations
 
 import inspect
+import os
+import select
 import threading
 import time
 from collections.abc import Callable, Coroutine, Generator
@@ -42,6 +52,7 @@ from typing import Any
 from rclpy.event_handler import EventHandler
 from rclpy.exceptions import InvalidHandle
 from rclpy.executors import Executor, ExternalShutdownException, TimeoutObject
+from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.subscription import Subscription
 from rclpy.task import Future, Task
@@ -56,6 +67,12 @@ EVENT_CHECK_PERIOD = 1.0
 EVENT_CHECK_NS = round(EVENT_CHECK_PERIOD * 1e9)
 #: Nanoseconds in a second.
 NS = 1_000_000_000
+#: Longest wait made on the wake-up file instead of rcl (see _WakeGuard): a SIGINT that
+#: rclpy's handler turns into a guard trigger and that the kernel hands to another thread
+#: than the one waiting is seen at most this late (the main thread's wait sees it at once).
+FAST_WAIT_MAX_NS = 200_000_000
+#: select() takes no descriptor from FD_SETSIZE on.
+_FD_SETSIZE = 1024
 #: What runs a ready entity: (runner, entity, node, rclpy's take method for it).
 _Work = tuple[Callable[[Any, Any, Any], None], Any, Any, Callable[[Any], Any]]
 
@@ -102,6 +119,55 @@ class Alarm:
         self.next_ns = nxt
 
 
+class _WakeGuard(GuardCondition):
+    """The executor's guard condition, which also makes a file readable when triggered.
+
+    Why: rclpy triggers the executor's guard (``wake``, ``create_task``, ``add_node``,
+    ``shutdown``, a future's done-callback) only from Python, through this object. A wait
+    whose only entities are this guard and the SIGINT guard can then be a ``select`` on
+    the file: on this VM an rcl wait of 10 ms costs about 65 µs of CPU (rmw_fastrtps's
+    condition variable, then rcl's bookkeeping), a select about 35 µs. The file lives as
+    long as this object (closed when it is collected), so a trigger from another thread
+    never writes to a descriptor closed or reused meanwhile.
+    """
+
+    def __init__(self, context: Any) -> None:
+        super().__init__(callback=None, callback_group=None, context=context)
+        fd: int | None = None
+        try:
+            fd = os.eventfd(0, os.EFD_NONBLOCK | os.EFD_CLOEXEC)
+        except (AttributeError, OSError):  # not Linux, or out of descriptors: rcl waits only
+            fd = None
+        if fd is not None and fd >= _FD_SETSIZE:
+            os.close(fd)
+            fd = None
+        #: The wake-up file (an eventfd), None when there is none.
+        self.fd = fd
+        #: Triggered since the last drain (an rcl wait that saw the trigger drains the
+        #: file too, so that the next select does not end at once for it).
+        self.pending = False
+
+    def trigger(self) -> None:
+        if self.fd is not None:
+            self.pending = True
+            os.eventfd_write(self.fd, 1)  # before rcl's trigger, which raises once destroyed
+        super().trigger()
+
+    def drain(self) -> None:
+        """Make the file unreadable again: call right after a wait, before the executor
+        looks at what a trigger announces (stale lists, tasks, shutdown)."""
+        self.pending = False
+        try:
+            os.eventfd_read(self.fd)  # type: ignore[arg-type]
+        except BlockingIOError:  # nothing written since the last drain
+            pass
+
+    def __del__(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
+
+
 class _WorkCount:
     """rclpy's ``_WorkTracker`` (``shutdown`` waits on it for callbacks in progress) with
     an enter and exit that take no lock: only the spinning thread counts (under the GIL),
@@ -144,6 +210,10 @@ class LeanExecutor(Executor):
         """``service_period``: seconds a service request may wait before the executor
         looks (0: services are in every wait, as with rclpy's executors)."""
         super().__init__(context=context)
+        self._guard.destroy()  # rclpy's, replaced by one with a wake-up file
+        # Kept after shutdown drops self._guard: its file stays open while a wait may use it.
+        self._wake_guard = _WakeGuard(self._context)
+        self._guard = self._wake_guard
         self._work_tracker: Any = _WorkCount()
         self._service_period_ns = max(0, round(service_period * NS))
         self._next_service_ns = 0
@@ -161,10 +231,17 @@ class LeanExecutor(Executor):
         #: Per kind, the work for a ready handle pointer (see _Work).
         self._by_pointer: dict[str, dict[int, _Work]] = {}
         self._kinds: tuple[str, ...] = ()
-        #: Times the wait set was rebuilt, and waits that held the services (with a
-        #: service_period; tests and the benchmark look at them).
+        #: The wake-up file of the guard, when a wait with all entities (``_fast``) or
+        #: without the services (``_fast_quick``) holds nothing but the executor's own
+        #: guards and can be a select on it (see _WakeGuard).
+        self._wake_fds: tuple[int, ...] = ()
+        self._fast = self._fast_quick = False
+        #: Times the wait set was rebuilt, waits that held the services (with a
+        #: service_period) and waits made on the wake-up file (tests and the benchmark
+        #: look at them).
         self.rebuilds = 0
         self.service_waits = 0
+        self.fast_waits = 0
         #: Periodic calls without an rcl timer (copied on change: callbacks may add or cancel).
         self._alarms: tuple[Alarm, ...] = ()
 
@@ -172,9 +249,9 @@ class LeanExecutor(Executor):
     def add_alarm(self, period_s: float, callback: Callable[[], Any], first_in_s: float | None = None) -> Alarm:
         """Call ``callback`` every ``period_s`` seconds of the steady clock, first after
         ``first_in_s`` (default: one period), from this executor's thread."""
-        period = max(1, round(period_s * NS))
-        first = period if first_in_s is None else max(0, round(first_in_s * NS))
-        alarm = Alarm(period_s, callback, time.monotonic_ns() + first)
+        alarm = Alarm(period_s, callback, 0)
+        first = alarm.period_ns if first_in_s is None else max(0, round(first_in_s * NS))
+        alarm.next_ns = time.monotonic_ns() + first
         self._alarms = (*self._alarms, alarm)
         if self._guard is not None:
             self._guard.trigger()  # a wait in progress (another thread) must shorten its timeout
@@ -274,6 +351,14 @@ class LeanExecutor(Executor):
         self._adds_quick = [(getattr(ws, ADD[kind]), handles[kind]) for kind in KINDS if handles[kind] and kind != "service"]
         self._kinds_quick = tuple(kind for kind in self._kinds if kind != "service")
         self._waitables, self._events, self._by_pointer = waitables, events, by_pointer
+        # No guard of a node and no waitable: the wake-up file can stand for the guards
+        # (the executor's, triggered through it, and the SIGINT one, see FAST_WAIT_MAX_NS).
+        fd = self._wake_guard.fd
+        own = fd is not None and not by_pointer["guard_condition"] and not waitables
+        self._wake_fds = (fd,) if own and fd is not None else ()
+        others = [kind for kind in KINDS if handles[kind] and kind != "guard_condition"]
+        self._fast = own and not others
+        self._fast_quick = own and others in ([], ["service"])
         self._next_event_check = 0  # look at the QoS events in the first wait
         self._next_service_ns = 0  # and at the services
 
@@ -300,17 +385,13 @@ class LeanExecutor(Executor):
         # Services (parameters, ~/start ...) are waited on at least every service_period,
         # not in every wait: a wait leaves them out only when it ends before they are due,
         # so a request waits at most service_period longer and no wake-up is added.
-        adds, kinds = self._adds, self._kinds
+        adds, kinds, fast = self._adds, self._kinds, self._fast
         if self._service_period_ns:
             if timeout_ns < 0 or now + timeout_ns >= self._next_service_ns:
                 self._next_service_ns = now + self._service_period_ns
                 self.service_waits += 1
             else:
-                adds, kinds = self._adds_quick, self._kinds_quick
-        ws.clear_entities()
-        for add, handles in adds:
-            for handle in handles:
-                add(handle)
+                adds, kinds, fast = self._adds_quick, self._kinds_quick, self._fast_quick
         waitables = self._waitables
         # QoS event handlers (incompatible QoS or type, one per publisher and event kind)
         # only log a warning: they are waited on once per EVENT_CHECK_PERIOD, not at every
@@ -318,9 +399,23 @@ class LeanExecutor(Executor):
         if self._events and now >= self._next_event_check:
             self._next_event_check = now + EVENT_CHECK_NS
             waitables = waitables + self._events
-        for waitable, _node in waitables:
-            waitable.add_to_wait_set(ws)
-        ws.wait(timeout_ns)
+            fast = False
+        if fast and 0 <= timeout_ns <= FAST_WAIT_MAX_NS:
+            # Nothing but the executor's guards to wait on: a select on the guard's file.
+            self.fast_waits += 1
+            if select.select(self._wake_fds, (), (), timeout_ns / NS)[0]:
+                self._wake_guard.drain()
+            kinds = ()  # no rcl wait: nothing of rcl's is known ready
+        else:
+            ws.clear_entities()
+            for add, handles in adds:
+                for handle in handles:
+                    add(handle)
+            for waitable, _node in waitables:
+                waitable.add_to_wait_set(ws)
+            ws.wait(timeout_ns)
+            if self._wake_guard.pending:
+                self._wake_guard.drain()
         if self._is_shutdown:
             return
         # A context shut down wakes the executor (rclpy registers wake() for it).
