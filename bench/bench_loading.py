@@ -285,7 +285,12 @@ def run_row(engines: dict[str, Any], tree: TreeText, reps: int) -> dict[str, lis
 
 def phases(mixes: list[str], sizes: list[int], reps: int, same_exprs: bool) -> None:
     """Where one bt_ros load's CPU time goes: reading the YAML, building (every check, the
-    nodes, the Tree) and freeing the YAML data, each timed alone (median of ``reps``)."""
+    nodes, the Tree) and freeing the YAML data, each timed alone (median of ``reps``).
+
+    "marks when asked" is not part of a load where all is well: the YAML's line/column
+    marks are read lazily (yaml_source.LazyMarks), the first time an error or warning
+    needs one; it is the cost of that first read (the text read again with every mark).
+    """
     from bt_ros import expressions
     from bt_ros.loader import LoadLimits, _finish, _Loader, resolve_relative
     from bt_ros.registry import default_registry
@@ -293,8 +298,9 @@ def phases(mixes: list[str], sizes: list[int], reps: int, same_exprs: bool) -> N
     registry = default_registry()
     limits = LoadLimits(timeout_s=300.0)
     clock = CLOCKS[CLOCK]
-    print("| mix | nodes | read YAML ms | build ms | free YAML ms | all ms | build µs/node | build calls/node |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| mix | nodes | read YAML ms | build ms | free YAML ms | all ms | build µs/node | build calls/node "
+          "| marks when asked ms |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for size in sizes:
         for mix in mixes:
             tree = make_tree(mix, size, same_exprs)
@@ -319,11 +325,30 @@ def phases(mixes: list[str], sizes: list[int], reps: int, same_exprs: bool) -> N
                     gc.enable()
                 assert built is not None and len(built.nodes) == tree.nodes
                 del built
-                rows.append((read - start, done - read, freed - done))
+                rows.append((read - start, done - read, freed - done, _marks_time(loader, tree.yaml, clock)))
             med = [statistics.median(r[i] for r in rows) for i in range(3)]
+            marks = [r[3] for r in rows if r[3] is not None]
             calls = _build_calls(tree, registry, limits, _Loader, _finish, resolve_relative)
             print(f"| {mix} | {tree.nodes:,} | {med[0] * 1e3:.1f} | {med[1] * 1e3:.1f} | {med[2] * 1e3:.1f} | "
-                  f"{sum(med) * 1e3:.1f} | {med[1] * 1e6 / tree.nodes:.2f} | {calls / tree.nodes:.1f} |", flush=True)
+                  f"{sum(med) * 1e3:.1f} | {med[1] * 1e6 / tree.nodes:.2f} | {calls / tree.nodes:.1f} | "
+                  f"{f'{statistics.median(marks) * 1e3:.1f}' if marks else 'n/a'} |", flush=True)
+
+
+def _marks_time(loader: Any, text: str, clock: Any) -> float | None:
+    """The first read of a mark of freshly read data (None: this checkout reads marks eagerly)."""
+    data = loader.parse_text(text, "<string>")
+    try:
+        object.__getattribute__(data, "key_marks")
+        return None  # read with the data
+    except AttributeError:
+        pass
+    gc.disable()
+    try:
+        start = clock()
+        data.key_marks  # noqa: B018 - the first read is what is timed
+        return clock() - start
+    finally:
+        gc.enable()
 
 
 def _build_calls(tree: TreeText, registry: Any, limits: Any, loader_class: Any, finish: Any, resolve: Any) -> int:

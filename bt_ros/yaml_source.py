@@ -149,34 +149,38 @@ class LazyMarks:
         from bt_ros.yaml_scan import scan  # it builds on this module's classes
         full, _ = scan(self.text, Budget(), lazy=False)  # read once already: within every bound
         self.text = ""
-        _copy_marks(root, full)
+        _copy_marks(root, full, self)
 
 
-def _copy_marks(lazy: Any, full: Any) -> None:
-    """Gives each container under ``lazy`` that has no marks those of its twin under ``full``."""
-    pending = [(lazy, full)]
+def _copy_marks(root: Any, full: Any, doc: LazyMarks) -> None:
+    """Gives each container of ``doc`` under ``root`` the marks of its twin under ``full``.
+
+    A container the scanner built with marks (a flow read the first time in its shape) has
+    no ``_doc`` and keeps its own (the same). Iterative: nesting is bounded, not the stack.
+    """
+    pending = [(root, full)]
+    pop, push = pending.pop, pending.append
+    items, get = dict.items, dict.get
     while pending:
-        lazy, full = pending.pop()
-        if type(lazy) is MarkedDict:
-            if type(full) is not MarkedDict:
-                continue
-            try:
-                _own(lazy, "mark")
-            except AttributeError:
-                lazy.mark, lazy.key_marks, lazy.value_marks = full.mark, full.key_marks, full.value_marks
-            for key, value in lazy.items():
-                if (type(value) is MarkedDict or type(value) is MarkedList) and key in full:
-                    pending.append((value, full[key]))
-        elif type(lazy) is MarkedList:
-            if type(full) is not MarkedList:
-                continue
-            try:
-                _own(lazy, "mark")
-            except AttributeError:
-                lazy.mark, lazy.item_marks = full.mark, full.item_marks
-            for value, twin in zip(lazy, full):
-                if type(value) is MarkedDict or type(value) is MarkedList:
-                    pending.append((value, twin))
+        lazy, twin = pop()
+        kind = type(lazy)
+        if kind is not type(twin):
+            continue
+        if getattr(lazy, "_doc", None) is doc:
+            if kind is MarkedDict:
+                lazy.mark, lazy.key_marks, lazy.value_marks = twin.mark, twin.key_marks, twin.value_marks
+            else:
+                lazy.mark, lazy.item_marks = twin.mark, twin.item_marks
+        if kind is MarkedDict:
+            for key, value in items(lazy):
+                inner = type(value)
+                if inner is MarkedDict or inner is MarkedList:
+                    push((value, get(twin, key)))
+        else:
+            for value, other in zip(lazy, twin):
+                inner = type(value)
+                if inner is MarkedDict or inner is MarkedList:
+                    push((value, other))
 
 
 #: An attribute as its slot holds it (AttributeError when unset), without ``__getattr__``.
