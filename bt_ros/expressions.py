@@ -1007,6 +1007,8 @@ _FAST_COMPARE: dict[str, type[ast.cmpop]] = {
     "in": ast.In,
 }
 _FAST_COMPARE_START = frozenset({*_FAST_COMPARE, "not", "is"})
+#: Tokens that make an expression more than arithmetic (see _FastParser.top).
+_NOT_ARITHMETIC = frozenset({*_FAST_COMPARE_START, "and", "or", "if", "else"})
 # binary operator -> (binding power, node type); ``**`` binds tighter than a sign on its
 # left (``-2 ** 2`` is -4) and is right-associative.
 _UNARY_POWER = 30
@@ -1080,7 +1082,9 @@ class _FastParser:
         return text[starts[first]:starts[last] + len(tokens[last])]
 
     def top(self) -> _Compiled:
-        value = self.expression()
+        # with no token of a condition, a boolean, a comparison or a negation anywhere,
+        # expression() is arithmetic(0) three calls down: go there straight
+        value = self.arithmetic(0) if _NOT_ARITHMETIC.isdisjoint(self.tokens) else self.expression()
         toks = self.toks
         if toks[-1] == ",":  # ``a, b``: a tuple
             items = [value]
@@ -1170,7 +1174,9 @@ class _FastParser:
             toks.pop()
             sign = _FAST_UNARY[token]
             if toks[-1][:1].isdigit() and toks[-2] in _AFTER_NUMBER:  # ``-5``, not ``-5 ** 2``
-                left = _Const(sign(_number(toks.pop())))  # what folding gives, sooner
+                number = toks.pop()  # what folding gives, sooner (an int as _number reads it, inline)
+                left = _Const(sign(int(number) if number.isdigit() and (number[0] != "0" or len(number) == 1)
+                                   else _number(number)))
             else:
                 operand = self.arithmetic(_UNARY_POWER)
                 if type(operand) is _Const and type(operand.value) in (int, float):
@@ -1181,7 +1187,8 @@ class _FastParser:
             # the commonest operands, a name or a number: what primary() would do, without its frame
             head = token[:1]
             if head.isdigit():
-                left = _Const(_number(toks.pop()))
+                toks.pop()  # an int without a leading zero as _number reads it, inline
+                left = _Const(int(token) if token.isdigit() and (head != "0" or len(token) == 1) else _number(token))
             elif head.isalpha() and _PLAIN_NAMES[token]:
                 toks.pop()
                 token = sys.intern(token)  # as ast's names are: a dict finds the key by identity
