@@ -103,25 +103,22 @@ def _gc_paused(load: _F) -> _F:
     return paused  # type: ignore[return-value]
 
 
-class _MarkOf:
+class _MarkOf(tuple):
     """Where the value under ``key`` of a YAML container is, looked up when first needed.
 
     Why: the line scanner reads a file's marks only when one is asked for (issue 11,
     ``yaml_source.LazyMarks``), and a node built without a problem needs none; the
     loader hands this on instead of a mark wherever one is only for a message.
+    (container, key), a tuple: made in C (``_mark_of``), thousands per load.
     """
 
-    __slots__ = ("container", "key")
-
-    def __init__(self, container: Any, key: Any) -> None:
-        self.container = container
-        self.key = key
+    __slots__ = ()
 
     def get(self) -> Mark:
-        container = self.container
-        if container.__class__ is MarkedList:
-            return container.item_mark(self.key)
-        return container.value_mark(self.key)
+        container, key = self
+        if type(container) is MarkedList:
+            return container.item_mark(key)
+        return container.value_mark(key)
 
 
 class _KeyMarkOf(_MarkOf):
@@ -130,7 +127,11 @@ class _KeyMarkOf(_MarkOf):
     __slots__ = ()
 
     def get(self) -> Mark:
-        return self.container.key_mark(self.key)
+        container, key = self
+        return container.key_mark(key)
+
+
+_mark_of = tuple.__new__
 
 
 def _resolved(mark: Mark | _MarkOf) -> Mark:
@@ -414,8 +415,8 @@ class _Loader:
                     if problem:
                         self.error(file, subs.key_mark(name), f"subtree name {problem}")
                         continue
-                    self._add_subtree(out, _Subtree(name, body, _MarkOf(subs, name), file), file,
-                                      _KeyMarkOf(subs, name))
+                    self._add_subtree(out, _Subtree(name, body, _mark_of(_MarkOf, (subs, name)), file), file,
+                                      _mark_of(_KeyMarkOf, (subs, name)))
         if "root" in data:
             root_body = data
             root_mark = NOWHERE  # data.key_mark("root"), read by _finish if it must say "no root node"
@@ -602,7 +603,7 @@ class _Loader:
             locals_ = plan.spec.locals
             for names, key in reads:
                 # where the value is (the shorthand: the body's own position), read if a warning needs it
-                where = _MarkOf(options, key) if options is not None else _MarkOf(raw, kind)
+                where = _mark_of(_MarkOf, (options, key) if options is not None else (raw, kind))
                 self.reads.append((names, locals_, file, where, path))
         children: list[Node] = []
         if kids is None or kids:
@@ -696,7 +697,7 @@ class _Loader:
                        expanding: tuple[str, ...], depth: int) -> list[Node] | None:
         """The children of a node on the fast path (None when one has errors, reported)."""
         if kids is None:  # a decorator's child
-            child = self.build(body["child"], _MarkOf(body, "child"), file, path, None, subtrees,
+            child = self.build(body["child"], _mark_of(_MarkOf, (body, "child")), file, path, None, subtrees,
                                expanding, depth + 1)
             return None if child is None else [child]
         auto = _sibling_names(kids, subtrees) if subtrees else _NO_NAMES
@@ -737,7 +738,7 @@ class _Loader:
                         child = self._build_general(child_raw, kids.item_mark(i), file, path, i, subtrees,
                                                     expanding, child_depth, auto.get(i) if auto else None, None)
             if child is _SLOW:
-                child = build(child_raw, _MarkOf(kids, i), file, path, i, subtrees, expanding, child_depth,
+                child = build(child_raw, _mark_of(_MarkOf, (kids, i)), file, path, i, subtrees, expanding, child_depth,
                               auto.get(i) if auto else None)
             if child is None:
                 ok = False
@@ -1142,7 +1143,7 @@ def _finish(loader: _Loader, data: Any, file: str, stack: tuple[str, ...]) -> Tr
         st.broken = len(loader.errors) > before
     root = None
     if isinstance(root_holder, MarkedDict):
-        root = loader.build(root_holder["root"], _MarkOf(root_holder, "root"), file, "", None,
+        root = loader.build(root_holder["root"], _mark_of(_MarkOf, (root_holder, "root")), file, "", None,
                             collected.subtrees, (), 0)
     loader.read_warnings(collected.blackboard)
     errors = loader.errors
