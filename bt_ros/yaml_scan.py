@@ -589,8 +589,9 @@ def _scan(text: str, budget: Budget, lazy: bool) -> tuple[MarkedDict, list[tuple
             else:
                 # a flow seen before in the same shape is rebuilt from its template: the same
                 # text but for its quoted scalars, which fill the template's slots
-                if parts is not None and len(parts[0]) >= start:  # the line's split, from the flow on
-                    skeleton = "\0".join([parts[0][start:], *parts[2::2]])
+                if parts is not None and len(parts[0]) >= start:  # the line's split: its quotes all in the flow
+                    # the key is the line's skeleton (made above), not the flow's: it names the flow's
+                    # skeleton as well (the same row), and never starts with '{' or '[' as those do
                     quoted = parts[1::2]
                 elif "'" in flow or '"' in flow:
                     flow_parts = _QUOTED_SPLIT(flow)
