@@ -143,12 +143,15 @@ class LazyMarks:
         if self.filled:
             return
         self.filled = True
+        text, self.text = self.text, ""
         root = self.root() if self.root is not None else None
         if root is None:
             return
         from bt_ros.yaml_scan import scan  # it builds on this module's classes
-        full, _ = scan(self.text, Budget(), lazy=False)  # read once already: within every bound
-        self.text = ""
+        try:
+            full, _ = scan(text, Budget(), lazy=False)  # read once already: within every bound
+        except Exception:  # noqa: BLE001 - cannot happen (the same text, the same scanner); never crash a message
+            return  # the containers answer NOWHERE (see _lazy_attribute)
         _copy_marks(root, full, self)
 
 
