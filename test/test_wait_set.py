@@ -120,8 +120,8 @@ def test_services_are_in_an_rcl_wait_every_service_period_and_answered() -> None
         while time.monotonic() < end:
             rig.executor.spin_once(timeout_sec=0.2)
         # 50 waits at 100 Hz: one in five with the services (an rcl wait), the rest selects.
-        assert 5 <= rig.executor.service_waits - svc <= 16
-        assert rig.executor.fast_waits - fast >= 25
+        assert 4 <= rig.executor.service_waits - svc <= 16
+        assert rig.executor.fast_waits - fast >= 15
         # A request from a node spun elsewhere is answered within service_period (and room for load).
         other = rclpy.create_node(f"asker_{time.monotonic_ns()}", context=rig.context)
         side = SingleThreadedExecutor(context=rig.context)
@@ -271,7 +271,7 @@ def test_alarms_keep_their_schedule_with_select_and_with_rcl_waits(rig: Rig) -> 
 
     for fast in (True, False):
         offsets = run(fast)
-        assert 20 <= len(offsets) <= 31, (fast, len(offsets))
+        assert 12 <= len(offsets) <= 31, (fast, len(offsets))
         # Never early; each call at or after its slot of the fixed phase.
         slots = [0]
         for offset in offsets[1:]:

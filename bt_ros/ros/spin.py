@@ -73,6 +73,8 @@ NS = 1_000_000_000
 FAST_WAIT_MAX_NS = 200_000_000
 #: select() takes no descriptor from FD_SETSIZE on.
 _FD_SETSIZE = 1024
+_monotonic_ns = time.monotonic_ns
+_select = select.select
 #: What runs a ready entity: (runner, entity, node, rclpy's take method for it).
 _Work = tuple[Callable[[Any, Any, Any], None], Any, Any, Callable[[Any], Any]]
 
@@ -251,7 +253,7 @@ class LeanExecutor(Executor):
         ``first_in_s`` (default: one period), from this executor's thread."""
         alarm = Alarm(period_s, callback, 0)
         first = alarm.period_ns if first_in_s is None else max(0, round(first_in_s * NS))
-        alarm.next_ns = time.monotonic_ns() + first
+        alarm.next_ns = _monotonic_ns() + first
         self._alarms = (*self._alarms, alarm)
         if self._guard is not None:
             self._guard.trigger()  # a wait in progress (another thread) must shorten its timeout
@@ -365,19 +367,24 @@ class LeanExecutor(Executor):
     # -- spinning ---------------------------------------------------------------------------
     def spin_once(self, timeout_sec: float | None = None) -> None:
         """Wait up to ``timeout_sec`` (None: forever) and run every callback that is ready."""
+        # Every wake-up after a sleep runs with cold caches: each attribute, call and
+        # temporary left out of the select's path shows in a 100 Hz loop's CPU.
         if self._is_shutdown:
             return
         if self._tasks:
             self._run_tasks()
         if self._stale or self._wait_set is None:
             self._rebuild()
-        ws = self._wait_set
-        now = time.monotonic_ns()
-        # rclpy's timeout_sec_to_nsec, inline (this runs at every wake-up)
+        now = _monotonic_ns()
+        # rclpy's timeout_sec_to_nsec, inline
         timeout_ns = -1 if timeout_sec is None or timeout_sec < 0 else int(float(timeout_sec) * NS)
         alarms = self._alarms
         if alarms:  # wait no longer than until the soonest alarm
-            left = min([a.next_ns for a in alarms]) - now
+            left = alarms[0].next_ns
+            for alarm in alarms:
+                if alarm.next_ns < left:
+                    left = alarm.next_ns
+            left -= now
             if left < 0:
                 left = 0
             if timeout_ns < 0 or left < timeout_ns:
@@ -385,37 +392,62 @@ class LeanExecutor(Executor):
         # Services (parameters, ~/start ...) are waited on at least every service_period,
         # not in every wait: a wait leaves them out only when it ends before they are due,
         # so a request waits at most service_period longer and no wake-up is added.
-        adds, kinds, fast = self._adds, self._kinds, self._fast
+        fast = self._fast
+        quick = False
         if self._service_period_ns:
             if timeout_ns < 0 or now + timeout_ns >= self._next_service_ns:
                 self._next_service_ns = now + self._service_period_ns
                 self.service_waits += 1
             else:
-                adds, kinds, fast = self._adds_quick, self._kinds_quick, self._fast_quick
-        waitables = self._waitables
+                quick, fast = True, self._fast_quick
         # QoS event handlers (incompatible QoS or type, one per publisher and event kind)
         # only log a warning: they are waited on once per EVENT_CHECK_PERIOD, not at every
         # wake-up (a DDS status stays set until taken, so none is missed, only later).
+        events = False
         if self._events and now >= self._next_event_check:
             self._next_event_check = now + EVENT_CHECK_NS
-            waitables = waitables + self._events
-            fast = False
+            events, fast = True, False
         if fast and 0 <= timeout_ns <= FAST_WAIT_MAX_NS:
-            # Nothing but the executor's guards to wait on: a select on the guard's file.
+            # Nothing but the executor's guards to wait on: a select on the guard's file;
+            # nothing of rcl's can be ready, so only alarms and tasks may have work.
             self.fast_waits += 1
-            if select.select(self._wake_fds, (), (), timeout_ns / NS)[0]:
+            if _select(self._wake_fds, (), (), timeout_ns / NS)[0]:
                 self._wake_guard.drain()
-            kinds = ()  # no rcl wait: nothing of rcl's is known ready
+            if self._is_shutdown:
+                return
+            if self._stale and not self._context.ok():
+                raise ExternalShutdownException()
+            if alarms:  # the due ones, counted as work in progress (shutdown waits on it)
+                now = _monotonic_ns()
+                tracker = self._work_tracker
+                tracker._num_work_executing += 1
+                try:
+                    for alarm in alarms:
+                        if alarm.next_ns <= now and not alarm.cancelled:
+                            alarm.advance(now)
+                            alarm.callback()
+                finally:
+                    tracker.__exit__()
         else:
-            ws.clear_entities()
-            for add, handles in adds:
-                for handle in handles:
-                    add(handle)
-            for waitable, _node in waitables:
-                waitable.add_to_wait_set(ws)
-            ws.wait(timeout_ns)
-            if self._wake_guard.pending:
-                self._wake_guard.drain()
+            self._rcl_wait(timeout_ns, quick, events, alarms)
+        if self._tasks:
+            self._run_tasks()
+
+    def _rcl_wait(self, timeout_ns: int, quick: bool, events: bool, alarms: tuple[Alarm, ...]) -> None:
+        """Wait on rcl's wait set (``quick``: without the services; ``events``: with the
+        QoS event handlers), then run what is ready and the alarms that are due."""
+        ws = self._wait_set
+        adds, kinds = (self._adds_quick, self._kinds_quick) if quick else (self._adds, self._kinds)
+        waitables = self._waitables + self._events if events else self._waitables
+        ws.clear_entities()
+        for add, handles in adds:
+            for handle in handles:
+                add(handle)
+        for waitable, _node in waitables:
+            waitable.add_to_wait_set(ws)
+        ws.wait(timeout_ns)
+        if self._wake_guard.pending:
+            self._wake_guard.drain()
         if self._is_shutdown:
             return
         # A context shut down wakes the executor (rclpy registers wake() for it).
@@ -438,7 +470,7 @@ class LeanExecutor(Executor):
                     break
                 self._run(waitable, node, self._take_waitable)
             if alarms:  # where rclpy runs timers: after the waitables, before the rest
-                now = time.monotonic_ns()
+                now = _monotonic_ns()
                 for alarm in alarms:
                     if alarm.next_ns <= now and not alarm.cancelled:
                         alarm.advance(now)
@@ -448,8 +480,6 @@ class LeanExecutor(Executor):
                     self._retrigger(work[i:])
                     break
                 runner(entity, node, take)
-        if self._tasks:
-            self._run_tasks()
 
     def _retrigger(self, skipped: list[_Work]) -> None:
         """A guard condition's trigger is used up by the wait that saw it: one left for
