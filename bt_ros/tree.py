@@ -6,11 +6,12 @@ Drivers then call :meth:`Tree.bind` with their clock and logger, and tick it.
 from __future__ import annotations
 
 from contextlib import contextmanager
+from itertools import repeat
 from typing import Any, Callable, Iterator
 
 from bt_ros.blackboard import Blackboard
 from bt_ros.diagnostics import Diagnostic
-from bt_ros.node import Context, Node
+from bt_ros.node import Context, Control, Node
 from bt_ros.status import FAILURE, IDLE, RUNNING, Status
 
 
@@ -73,7 +74,29 @@ class Tree:
         shown as IDLE, whatever it returned in an earlier one.
         """
         out: dict[str, Status] = {}
-        self._walk(lambda node, status: out.__setitem__(node.path, status))
+        stack: list[tuple[Node, bool]] = [(self.root, True)]
+        pop, extend = stack.pop, stack.extend
+        every, ordered = Node.child_active, Control.child_active
+        while stack:  # _walk's order; the children of the common kinds pushed in C (1000: ~3x faster)
+            node, active = pop()
+            status = node.status if active else IDLE
+            out[node.path] = status
+            children = node.children
+            if not children:
+                continue
+            if status is IDLE:
+                extend(zip(reversed(children), repeat(False)))
+                continue
+            child_active = type(node).child_active
+            if child_active is every:
+                extend(zip(reversed(children), repeat(True)))
+            elif child_active is ordered:  # active: the children up to node.index
+                last = node.index + 1  # type: ignore[attr-defined]
+                extend(zip(reversed(children[last:]), repeat(False)))
+                extend(zip(reversed(children[:last]), repeat(True)))
+            else:
+                for i in range(len(children) - 1, -1, -1):
+                    stack.append((children[i], node.child_active(i)))
         return out
 
     def _walk(self, visit: Callable[[Node, Status], None]) -> None:

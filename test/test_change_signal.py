@@ -7,6 +7,7 @@ runs of ``check``/``set``/``always_*`` between leaves that are not memoisable) t
 with runs of any length ticked as one, with no run (``MIN_RUN`` out of reach) and with the
 memo off, under random writes from outside, resets, halts and traced ticks, and compares
 every node's status and reason, the blackboard and its stamps, and the running leaves
+and the statuses (``Tree.statuses``, which pushes the common kinds' children in C)
 against a walk of every child, after every tick.
 """
 from __future__ import annotations
@@ -73,11 +74,14 @@ def _other(rng: random.Random, depth: int) -> dict[str, Any]:
         return {"status_queue": {"queue": queue}}
     if pick < 0.85:
         return {"script": {"steps": [{rng.choice(KEYS): rng.choice(EXPRESSIONS)}]}}
-    return {"inverter": {"child": _pure(rng)}}
+    kind = rng.choice(("inverter", "force_success", "retry", "repeat"))
+    options = {"attempts": 2} if kind == "retry" else {"count": 2} if kind == "repeat" else {}
+    return {kind: {"child": _node(rng, depth + 1) if depth < 2 and rng.random() < 0.5 else _pure(rng), **options}}
 
 
 def _node(rng: random.Random, depth: int) -> dict[str, Any]:
-    kind = rng.choice(("sequence", "fallback", "reactive_sequence", "reactive_fallback", "sequence_with_memory"))
+    kind = rng.choice(("sequence", "fallback", "reactive_sequence", "reactive_fallback", "sequence_with_memory",
+                       "parallel"))
     children = [_pure(rng) if rng.random() < 0.7 else _other(rng, depth) for _ in range(rng.randint(1, 14))]
     return {kind: {"children": children}}
 
@@ -120,6 +124,13 @@ def _walked_running_leaves(tree: Tree) -> list[Node]:
             stack.extend(reversed(running))
         else:
             out.append(node)
+    return out
+
+
+def _walked_statuses(tree: Tree) -> list[tuple[str, Any]]:
+    """Tree.statuses as it was: a visit per node, child_active asked of every child."""
+    out: list[tuple[str, Any]] = []
+    tree._walk(lambda node, status: out.append((node.path, status)))
     return out
 
 
@@ -178,6 +189,7 @@ def _differential(seeds: range, ticks: int, monkeypatch: pytest.MonkeyPatch) -> 
             assert state == _state(plain) == _state(off), where
             for t in trees:
                 assert t.running_leaves() == _walked_running_leaves(t), where
+                assert list(t.statuses().items()) == _walked_statuses(t), where
             seen["running_reads_saved"] += sum(
                 len(n.children) - len(n.may_run) for n in fast.nodes if n.may_run is not None and n.status is RUNNING)
             seen["compared"] += 1
