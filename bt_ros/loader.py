@@ -710,8 +710,8 @@ class _Loader:
         child_depth = depth + 1
         inline = child_depth <= MAX_DEPTH
         deadline = self.budget.deadline
+        append, seen_add = children.append, seen.add
         for i, child_raw in enumerate(kids):
-            child = _SLOW
             if inline and type(child_raw) is MarkedDict and len(child_raw) == 1:
                 (kind, kind_body), = _dict_items(child_raw)
                 plan = plans.get(kind)
@@ -720,9 +720,10 @@ class _Loader:
                 if (plan is not None and self.node_count < MAX_NODES
                         and (deadline is None or _monotonic() <= deadline)):
                     self.node_count += 1
+                    default = auto.get(i) if auto else None
                     if plan.trivial and (kind_body is None or (type(kind_body) is MarkedDict and not kind_body)):
                         # what _build_fast does for it, inline: the name, the constructor, the path
-                        name = auto.get(i) if auto else None
+                        name = default
                         if not name:
                             indexed = plan.indexed
                             name = indexed[i] if i < len(indexed) else plan.indexed_name(i)
@@ -730,16 +731,20 @@ class _Loader:
                             child = plan.construct(name)  # type: ignore[misc]
                             child.path = f"{path}/{name}" if path else name
                         except Exception:  # noqa: BLE001 - _build_fast tries again and reports it
-                            child = _SLOW
-                    if child is _SLOW:
+                            child = build_fast(plan, child_raw, kind, kind_body, file, path, i, subtrees,
+                                               expanding, child_depth, default, None)
+                    else:
                         child = build_fast(plan, child_raw, kind, kind_body, file, path, i, subtrees, expanding,
-                                           child_depth, auto.get(i) if auto else None, None)
+                                           child_depth, default, None)
                     if child is _SLOW:
                         child = self._build_general(child_raw, kids.item_mark(i), file, path, i, subtrees,
-                                                    expanding, child_depth, auto.get(i) if auto else None, None)
-            if child is _SLOW:
-                child = build(child_raw, _mark_of(_MarkOf, (kids, i)), file, path, i, subtrees, expanding, child_depth,
-                              auto.get(i) if auto else None)
+                                                    expanding, child_depth, default, None)
+                else:
+                    child = build(child_raw, _mark_of(_MarkOf, (kids, i)), file, path, i, subtrees, expanding,
+                                  child_depth, auto.get(i) if auto else None)
+            else:
+                child = build(child_raw, _mark_of(_MarkOf, (kids, i)), file, path, i, subtrees, expanding,
+                              child_depth, auto.get(i) if auto else None)
             if child is None:
                 ok = False
                 continue
@@ -747,8 +752,8 @@ class _Loader:
             if child_name in seen:
                 self.error(file, kids.item_mark(i), f"two children of {path!r} are named {child_name!r}; sibling names must differ", path)
                 ok = False
-            seen.add(child_name)
-            children.append(child)
+            seen_add(child_name)
+            append(child)
         return children if ok else None
 
     def _build_general(self, raw: Any, mark: Mark, file: str, parent_path: str, index: int | None,
