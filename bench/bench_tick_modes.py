@@ -13,6 +13,8 @@ Modes:
     svc50    alarms, services waited on every 50 ms (what bt_executor runs)
     nosvc    alarms, services never waited on (the bound of the service_period idea)
     new      what bt_executor runs: LeanExecutor(service_period=SERVICE_PERIOD) of this checkout
+    ok       new, spun by a loop that asks rclpy.ok() before every wait, as
+             bt_ros.ros.process.spin_until_stopped (bt_executor's loop) does
     old      the same with the LeanExecutor of another checkout (``--compare ROOT``: its
              bt_ros/ros/spin.py, loaded beside this one); the node moves between the two
              executors at each switch, so both see the same load and the same node
@@ -41,7 +43,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "bench"))
 sys.path.insert(0, os.environ.get("BT_ROS_BENCH_ROOT") or str(ROOT))
 
-MODES = ("timer", "alarm", "svc50", "nosvc", "new", "old")
+MODES = ("timer", "alarm", "svc50", "nosvc", "new", "old", "ok")
 SUBSCRIBER = """
 import sys, time, rclpy
 from std_msgs.msg import Empty
@@ -87,7 +89,7 @@ class Modes:
         if self.saved is not None:
             ex._adds, ex._kinds = self.saved
             self.saved = None
-        if mode in ("new", "old"):
+        if mode in ("new", "old", "ok"):
             ex._service_period_ns = 50_000_000
             return
         self.node.on_lean_executor(None if mode == "timer" else ex)
@@ -136,10 +138,15 @@ def main(argv: list[str] | None = None) -> int:
     probe = subprocess.Popen([sys.executable, "-c", SUBSCRIBER, namespace, str(args.seconds * 1.2 + 10)])
     modes = Modes(node, executor, others)
 
-    def spin(seconds: float) -> int:
+    def spin(seconds: float, mode: str = "") -> int:
         """Spin the mode's executor; the number of waits (spin_once calls)."""
         end = time.monotonic() + seconds
         ex, n = modes.executor, 0
+        if mode == "ok":
+            while rclpy.ok() and time.monotonic() < end:
+                ex.spin_once(timeout_sec=0.2)
+                n += 1
+            return n
         while time.monotonic() < end:
             ex.spin_once(timeout_sec=0.2)
             n += 1
@@ -161,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
             spin(0.1)  # the switch itself is not measured
             ex = modes.executor
             before, cpu = counts(), time.thread_time_ns()
-            calls = spin(args.slice)
+            calls = spin(args.slice, mode)
             cpu = time.thread_time_ns() - cpu
             after = counts()
             done = after[0] - before[0]
