@@ -486,8 +486,9 @@ def _scan(text: str, budget: Budget, lazy: bool) -> tuple[MarkedDict, list[tuple
             if deadline is not None and time.monotonic() > deadline:
                 raise LoadTimeout(timeout_message(budget.timeout_s), new_mark(Mark, (lineno, 1, None)))
         if dash:
-            for col in extra:  # '- - x': each '-' but the last opens an item that holds a list
-                nodes = _item(stack, col, lineno, nodes)
+            if extra:
+                for col in extra:  # '- - x': each '-' but the last opens an item that holds a list
+                    nodes = _item(stack, col, lineno, nodes)
             top = stack[-1]  # the list to add an item to: _list_at, inline (one '- ' a line)
             while top[0] > column:
                 stack.pop()
