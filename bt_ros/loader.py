@@ -254,8 +254,33 @@ def _plannable(spec: NodeKind) -> bool:
 def _converter(f: Field) -> Callable[[Any], Any]:
     """The field's conversion: its type's alone when the Field adds no bound or choice."""
     if type(f) is Field and f.minimum is None and not f.special and not f.choices:
-        return f.type.convert
+        return _statuses if f.type is STATUS_LIST else f.type.convert
     return f.convert
+
+
+def _status_of() -> dict[str, Any]:
+    """The statuses STATUS_LIST's own conversion gives for the usual spellings, asked once."""
+    out = {}
+    for text in ("RUNNING", "SUCCESS", "FAILURE", "running", "success", "failure"):
+        try:
+            out[text] = STATUS_LIST.convert([text])[0]
+        except FieldError:  # pragma: no cover - a spelling fields.py refuses stays its to refuse
+            pass
+    return out
+
+
+_STATUS_OF = _status_of()
+
+
+def _statuses(value: Any) -> Any:
+    """STATUS_LIST's conversion (``queue: [SUCCESS]``) without a Python call per status:
+    a list of the usual spellings is looked up in C; anything else converts as always."""
+    if type(value) is MarkedList or type(value) is list:
+        try:
+            return list(map(_STATUS_OF.__getitem__, value))
+        except (KeyError, TypeError):  # another spelling, an unhashable item: the converter says
+            pass
+    return STATUS_LIST.convert(value)
 
 
 class _Loader:

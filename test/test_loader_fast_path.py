@@ -158,6 +158,21 @@ SUBTREE_USES = [  # build() follows a use written as a name; every other case is
 ]
 
 
+STATUS_LISTS = ["[SUCCESS]", "[success, failure, running]", "[Success]", "[SUCCES]", "[1]", "[[SUCCESS]]",
+                "[{a: 1}]", "[~]", "[SUCCESS, RUNNING, FAILURE, SUCCESS]", "[]", "SUCCESS", "{a: 1}", "[' SUCCESS']",
+                "['SUCCESS', \"failure\"]", "[true]"]
+
+
+@pytest.mark.parametrize("queue", STATUS_LISTS)
+def test_status_lists_convert_alike_both_ways(queue, monkeypatch):
+    """The fast path looks the usual spellings up itself (loader._statuses); anything else as fields.py does."""
+    text = f"root:\n  sequence:\n    - status_queue: {{queue: {queue}, eventually: SUCCESS}}\n"
+    outcome, _ = both_ways(lambda: load_string(text, "t.yaml"), monkeypatch)
+    assert outcome == ("tree" if queue in ("[SUCCESS]", "[success, failure, running]", "[Success]",
+                                           "[SUCCESS, RUNNING, FAILURE, SUCCESS]", "[]",
+                                           "['SUCCESS', \"failure\"]") else "errors"), queue
+
+
 @pytest.mark.parametrize("text", SUBTREE_USES)
 def test_subtree_uses_load_alike_both_ways(text, monkeypatch):
     both_ways(lambda: load_string(text, "t.yaml"), monkeypatch)
