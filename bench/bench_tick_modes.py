@@ -77,7 +77,6 @@ class Modes:
         self.executor = executor
         #: mode -> the executor it runs on, for modes not on ``executor``
         self.others = others
-        self.saved: tuple[Any, Any] | None = None
 
     def apply(self, mode: str) -> None:
         wanted = self.others.get(mode, self.main)
@@ -86,18 +85,13 @@ class Modes:
             wanted.add_node(self.node)
             self.executor = wanted
         ex = self.executor
-        if self.saved is not None:
-            ex._adds, ex._kinds = self.saved
-            self.saved = None
         if mode in ("new", "old", "ok"):
             ex._service_period_ns = 50_000_000
             return
         self.node.on_lean_executor(None if mode == "timer" else ex)
-        ex._service_period_ns = 50_000_000 if mode == "svc50" else 0
-        if mode == "nosvc":
-            self.saved = (ex._adds, ex._kinds)
-            ex._adds = [(add, handles) for add, handles in ex._adds if add.__name__ != "add_service"]
-            ex._kinds = tuple(kind for kind in ex._kinds if kind != "service")
+        # nosvc: the services' next look is centuries away (the waits leave them out)
+        ex._service_period_ns = {"svc50": 50_000_000, "nosvc": 1 << 62}.get(mode, 0)
+        ex._next_service_ns = 0
 
 
 def main(argv: list[str] | None = None) -> int:
