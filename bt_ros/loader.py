@@ -19,7 +19,7 @@ import gc
 import os
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Container, Iterable, TypeVar
+from typing import Any, Callable, TypeVar
 
 from bt_ros.blackboard import refused as refused_value
 from bt_ros.diagnostics import Diagnostic, TreeLoadError
@@ -601,15 +601,45 @@ class _Loader:
         else:
             indexed = plan.indexed
             name = indexed[index] if index < len(indexed) else plan.indexed_name(index)
-        reads = None
+        reads: list[tuple[frozenset[str], str]] | None = None
         if options or shorthand is not None:
-            fast = (self._fast_values(plan, _dict_items(options), options) if options
-                    else self._fast_values(plan, shorthand, plan.shorthand_given))  # type: ignore[arg-type]
-            if fast is _SLOW:
-                return _SLOW
-            values, reads, given_name = fast
-            if given_name is not None:
-                name = given_name
+            # the values the general path's _fields makes (converted, in the body's order, then
+            # the defaults of the fields not given), or _SLOW at the first key that is not valid
+            items: Any = _dict_items(options) if options else shorthand
+            given: Any = options if options else plan.shorthand_given
+            values = {}
+            keys = plan.keys
+            for key, raw_value in items:
+                entry = keys.get(key)
+                if entry is None:
+                    return _SLOW  # an unknown key, or children under a leaf
+                if entry is _STRUCTURE_KEY:
+                    continue
+                if entry is _NAME_KEY:
+                    if type(raw_value) is not str or _name_problem(raw_value) is not None:
+                        return _SLOW
+                    name = raw_value
+                    continue
+                argument, convert, needs_plain, may_read = entry
+                if needs_plain and isinstance(raw_value, (dict, list)):
+                    raw_value = plain(raw_value)
+                try:
+                    value = convert(raw_value)
+                except Exception:  # noqa: BLE001 - the general path converts it again and reports
+                    return _SLOW
+                values[argument] = value
+                if may_read:
+                    names = _names_of(value)
+                    if names:
+                        if reads is None:
+                            reads = []
+                        reads.append((names, key))
+            for required in plan.required:
+                if required not in given:
+                    return _SLOW
+            for field_name, argument, default in plan.default_fields:
+                if field_name not in given:
+                    values.setdefault(argument, default)
         elif plan.required:
             return _SLOW
         else:  # no options at all
@@ -672,51 +702,6 @@ class _Loader:
         if writes is not None:
             self.writes |= writes
         return node
-
-    @staticmethod
-    def _fast_values(plan: _KindPlan, items: Iterable[tuple[Any, Any]], given: Container[Any]) -> Any:
-        """(values, reads, name given or None) of a body whose keys are all valid, else _SLOW.
-
-        ``items`` are the body's (key, value) pairs, ``given`` its keys. ``values`` is what
-        the general path's :meth:`_fields` makes: converted values in the body's order,
-        then the defaults of the fields not given.
-        """
-        values: dict[str, Any] = {}
-        reads: list[tuple[frozenset[str], str]] | None = None
-        name = None
-        keys = plan.keys
-        for key, raw_value in items:
-            entry = keys.get(key)
-            if entry is None:
-                return _SLOW  # an unknown key, or children under a leaf
-            if entry is _STRUCTURE_KEY:
-                continue
-            if entry is _NAME_KEY:
-                if type(raw_value) is not str or _name_problem(raw_value) is not None:
-                    return _SLOW
-                name = raw_value
-                continue
-            argument, convert, needs_plain, may_read = entry
-            if needs_plain and isinstance(raw_value, (dict, list)):
-                raw_value = plain(raw_value)
-            try:
-                value = convert(raw_value)
-            except Exception:  # noqa: BLE001 - the general path converts it again and reports
-                return _SLOW
-            values[argument] = value
-            if may_read:
-                names = _names_of(value)
-                if names:
-                    if reads is None:
-                        reads = []
-                    reads.append((names, key))
-        for required in plan.required:
-            if required not in given:
-                return _SLOW
-        for field_name, argument, default in plan.default_fields:
-            if field_name not in given:
-                values.setdefault(argument, default)
-        return values, reads, name
 
     def _fast_children(self, body: Any, kids: Any, file: str, path: str, subtrees: dict[str, _Subtree],
                        expanding: tuple[str, ...], depth: int) -> list[Node] | None:
