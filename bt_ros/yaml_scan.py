@@ -611,7 +611,7 @@ def _scan(text: str, budget: Budget, lazy: bool) -> tuple[MarkedDict, list[tuple
                                 shifts.append(shifts[-1] + len(scalar) - 2)
                             value, mark = _build(known[2], lineno, start, shifts, quoted)
                         else:
-                            value = _build_lazy(known[2], quoted, doc)
+                            value = _build_lazy(known[3], quoted, doc)
                         nodes -= known[0]
                     except _OtherQuote:  # "x" where the template has 'x': read it
                         value = None
@@ -633,7 +633,8 @@ def _scan(text: str, budget: Budget, lazy: bool) -> tuple[MarkedDict, list[tuple
                                     spans.append((at, len(part)))
                                 at += len(part)
                             try:
-                                flows[skeleton] = (used, *_template(value, mark, start, spans))
+                                height, shape = _template(value, mark, start, spans)
+                                flows[skeleton] = (used, height, shape, _recipe(shape))
                             except ValueError:  # the expression's quotes are not the parser's
                                 flows[skeleton] = False
                     else:
@@ -769,27 +770,54 @@ def _build(shape: Any, lineno: int, start: int, shifts: list[int], quoted: list[
     return out, mark
 
 
-def _build_lazy(shape: Any, quoted: list[str], doc: LazyMarks) -> Any:
-    """:func:`_build` without marks: the collections get ``doc``, which reads them when asked."""
-    out: Any
-    if shape[0]:
-        out = _new_dict(MarkedDict)
-        out._doc = doc
-        for key, _, _, (_, child) in shape[3]:
-            if child[0] is None:
-                slot = child[5]
-                out[key] = child[4] if slot < 0 else _slot(quoted[slot], child[3])
-            else:
-                out[key] = _build_lazy(child, quoted, doc)
-    else:
-        out = _new_list(MarkedList)
-        out._doc = doc
-        for _, child in shape[3]:
-            if child[0] is None:
-                slot = child[5]
-                _list_append(out, child[4] if slot < 0 else _slot(quoted[slot], child[3]))
-            else:
-                _list_append(out, _build_lazy(child, quoted, doc))
+def _recipe(shape: Any) -> tuple[bool, list[tuple[Any, int, Any]]]:
+    """What :func:`_build_lazy` builds from: a template's shape without the marks' columns.
+
+    (is mapping, entries); an entry is (key or None, how, what): how 0, the value ``what``
+    (immutable, shared); 1, the quoted slot ``what`` = (slot, style); 2, a collection of
+    only those two, built inline (``what`` is its recipe); 3, any other collection (its
+    recipe, built by a call).
+    """
+    entries: list[tuple[Any, int, Any]] = []
+    children = ([(key, child) for key, _, _, (_, child) in shape[3]] if shape[0]
+                else [(None, child) for _, child in shape[3]])
+    for key, child in children:
+        if child[0] is None:
+            entries.append((key, 0, child[4]) if child[5] < 0 else (key, 1, (child[5], child[3])))
+        else:
+            inner = _recipe(child)
+            entries.append((key, 2 if all(how < 2 for _, how, _ in inner[1]) else 3, inner))
+    return shape[0], entries
+
+
+def _build_lazy(recipe: tuple[bool, list[tuple[Any, int, Any]]], quoted: list[str], doc: LazyMarks) -> Any:
+    """:func:`_build` without marks, from the shape's :func:`_recipe`: the collections get
+    ``doc``, which reads the marks when asked."""
+    is_map, entries = recipe
+    out: Any = _new_dict(MarkedDict) if is_map else _new_list(MarkedList)
+    out._doc = doc
+    value: Any
+    for key, how, what in entries:
+        if how == 0:
+            value = what
+        elif how == 1:
+            value = _slot(quoted[what[0]], what[1])
+        elif how == 2:  # a collection of scalars (``queue: [SUCCESS]``), without a call
+            inner_map, inner = what
+            value = _new_dict(MarkedDict) if inner_map else _new_list(MarkedList)
+            value._doc = doc
+            for inner_key, inner_how, inner_what in inner:
+                item = inner_what if inner_how == 0 else _slot(quoted[inner_what[0]], inner_what[1])
+                if inner_map:
+                    value[inner_key] = item
+                else:
+                    _list_append(value, item)
+        else:
+            value = _build_lazy(what, quoted, doc)
+        if is_map:
+            out[key] = value
+        else:
+            _list_append(out, value)
     return out
 
 
@@ -890,6 +918,12 @@ def _open(stack: list[list[Any]], top: list[Any], column: int, is_map: bool, lin
             raise _Unusual  # a list: the general way says what a tree file cannot be
         top[1] = container
         top[3] = False
+    elif doc is not None:  # _fill, inline, lazy: no marks
+        top[3] = False
+        if top[2]:
+            top[1][top[4]] = container
+        else:
+            _list_append(top[1], container)
     else:
         _fill(top, container, mark)
     frame = [column, container, is_map, False, None, None, 0, 0, doc]
