@@ -325,9 +325,12 @@ def phases(mixes: list[str], sizes: list[int], reps: int, same_exprs: bool) -> N
                     gc.enable()
                 assert built is not None and len(built.nodes) == tree.nodes
                 del built
-                rows.append((read - start, done - read, freed - done, _marks_time(loader, tree.yaml, clock)))
+                rows.append((read - start, done - read, freed - done))
             med = [statistics.median(r[i] for r in rows) for i in range(3)]
-            marks = [r[3] for r in rows if r[3] is not None]
+            # apart from the rounds above: the second read allocates as much again, which
+            # would change what the next round's build finds in memory
+            marks = [t for t in (_marks_time(_Loader(registry, resolve_relative), tree.yaml, clock)
+                                 for _ in range(reps)) if t is not None]
             calls = _build_calls(tree, registry, limits, _Loader, _finish, resolve_relative)
             print(f"| {mix} | {tree.nodes:,} | {med[0] * 1e3:.1f} | {med[1] * 1e3:.1f} | {med[2] * 1e3:.1f} | "
                   f"{sum(med) * 1e3:.1f} | {med[1] * 1e6 / tree.nodes:.2f} | {calls / tree.nodes:.1f} | "
