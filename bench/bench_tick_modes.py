@@ -24,6 +24,8 @@ Run (from the repository root; ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST is set he
     python bench/bench_tick_modes.py --nodes 4 alarm svc50
     python bench/bench_tick_modes.py --nodes 4 --compare /tmp/s5-old new old
 
+``--bare`` replaces the BtExecutor by a node without services or publishers whose only
+work is an empty 100 Hz alarm: the executor's own cost per wake-up (modes new, old, ok).
 ``--waits`` also prints, per mode, the rcl waits per tick and the entities in each (from
 the executor's cached lists; old checkouts without ``fast_waits`` count every wait as rcl's).
 """
@@ -69,6 +71,30 @@ def load_spin(root: str) -> Any:
     return module
 
 
+class Bare:
+    """A node with nothing in it but an empty 100 Hz alarm on the LeanExecutor spinning it
+    (``--bare``); ``state.stats.count`` counts the calls, as a BtExecutor's ticks."""
+
+    def __init__(self, rclpy: Any, parameter: Any) -> None:
+        import types
+
+        self.node = rclpy.create_node(f"tick_modes_bare_{os.getpid()}", start_parameter_services=False,
+                                      parameter_overrides=[parameter("start_type_description_service", value=False)])
+        self.state = types.SimpleNamespace(stats=types.SimpleNamespace(count=0))
+        self.node.on_lean_executor = self.on_lean_executor
+        self.alarm: tuple[Any, Any] | None = None
+
+    def tick(self) -> None:
+        self.state.stats.count += 1
+
+    def on_lean_executor(self, executor: Any) -> None:
+        if self.alarm is not None:
+            self.alarm[0].cancel_alarm(self.alarm[1])
+            self.alarm = None
+        if executor is not None:
+            self.alarm = (executor, executor.add_alarm(0.01, self.tick))
+
+
 class Modes:
     """Puts the node and executor in one mode (see the module docstring)."""
 
@@ -103,9 +129,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--domain", type=int, default=60 + os.getpid() % 30, help="ROS_DOMAIN_ID")
     ap.add_argument("--compare", metavar="ROOT", help="checkout whose LeanExecutor runs the 'old' mode")
     ap.add_argument("--waits", action="store_true", help="also print the waits per tick and their entities")
+    ap.add_argument("--bare", action="store_true", help="an empty alarm instead of a BtExecutor (new, old, ok)")
     args = ap.parse_args(argv)
     if "old" in args.modes and not args.compare:
         ap.error("mode 'old' needs --compare ROOT")
+    if args.bare and not set(args.modes) <= {"new", "old", "ok"}:
+        ap.error("--bare runs the modes new, old and ok only")
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.pop("ROS_STATIC_PEERS", None)
     os.environ["ROS_DOMAIN_ID"] = str(args.domain)
@@ -122,8 +151,10 @@ def main(argv: list[str] | None = None) -> int:
     tree.write_text(generated_tree(args.nodes, "repeat"), encoding="utf-8")
     namespace = f"/bt_tick_modes_{os.getpid()}"
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    node = BtExecutor(namespace=namespace, parameter_overrides=[
+    bare = Bare(rclpy, Parameter) if args.bare else None
+    node: Any = bare.node if bare is not None else BtExecutor(namespace=namespace, parameter_overrides=[
         Parameter("tree_file", value=str(tree)), Parameter("tick_rate_hz", value=100.0)])
+    counted: Any = bare if bare is not None else node
     executor = LeanExecutor()
     others: dict[str, Any] = {}
     if "old" in args.modes:
@@ -148,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def counts() -> tuple[int, int, int]:
         ex = modes.executor
-        return node.state.stats.count, ex.service_waits, getattr(ex, "fast_waits", 0)
+        return counted.state.stats.count, ex.service_waits, getattr(ex, "fast_waits", 0)
 
     per_tick: dict[str, list[float]] = {m: [] for m in args.modes}
     ticks: dict[str, int] = {m: 0 for m in args.modes}
