@@ -304,6 +304,8 @@ class _Loader:
         self._fields_of: dict[int, dict[str, Any]] = {}
         #: Each kind's fast-path plan by the key written (None: the general path builds it).
         self._plans: dict[str, _KindPlan | None] = {}
+        #: "kind:" of every kind with a parse hook (see _reads_marks), once asked.
+        self._structured: tuple[str, ...] | None = None
         self.fast = FAST_PATH
 
     # -- reporting ---------------------------------------------------------------
@@ -371,7 +373,7 @@ class _Loader:
 
             return loader_document(self, text, file)
         try:
-            data, duplicates = parse(text, TOP_LEVEL, self.budget)
+            data, duplicates = parse(text, TOP_LEVEL, self.budget, marks=self._reads_marks(text))
         except NotATreeFile:
             self.error(file, _FILE_START, f"{file} is not a bt_ros tree file: a tree file is a mapping with 'root:' "
                                           "(and optionally blackboard, subtrees, include)")
@@ -385,6 +387,20 @@ class _Loader:
         for message, mark in duplicates:
             self.error(file, mark, message)
         return data
+
+    def _reads_marks(self, text: str) -> bool:
+        """Whether building the file will read its positions anyway: it names a kind with its
+        own parse hook (state_machine), whose nodes the general path builds from marks. Then
+        reading them lazily would read the text twice. (A kind it misses, quoted say, only
+        costs that second read.)"""
+        structured = self._structured
+        if structured is None:
+            registry = self.registry
+            names = getattr(registry, "names", None)  # a registry-like object without it: none known
+            structured = self._structured = tuple(
+                f"{name}:" for name in (names() if callable(names) else ())
+                if getattr(registry.get(name), "parse", None) is not None)
+        return any(key in text for key in structured)
 
     def collect(self, data: Any, file: str, stack: tuple[str, ...], top: bool) -> tuple[_Collected, Any, Mark]:
         """Read the top-level sections of one file (and, recursively, its includes)."""

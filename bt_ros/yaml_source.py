@@ -616,12 +616,14 @@ def _is_tree_top(node: Node | None, tree_keys: tuple[str, ...]) -> bool:
 
 
 def parse(text: str, tree_keys: tuple[str, ...] | None = None,
-          budget: Budget | None = None) -> tuple[Any, list[tuple[str, Mark]]]:
+          budget: Budget | None = None, marks: bool = False) -> tuple[Any, list[tuple[str, Mark]]]:
     """Parse one YAML document; returns the data and the duplicate-key problems.
 
     With ``tree_keys``, a document whose top level is not a mapping with one of them
     raises :class:`NotATreeFile` (an empty document is returned as None). ``budget``
-    (nodes left, deadline) may be shared by the files of one load. Raises
+    (nodes left, deadline) may be shared by the files of one load. ``marks``: the caller
+    will read positions anyway (a structured kind's parse hook does), so the line scanner
+    reads them with the data rather than lazily (see :class:`LazyMarks`). Raises
     :class:`YamlProblem` for anything that is not plain, acceptable YAML, positioned,
     without quoting the text it could not read.
     """
@@ -636,7 +638,7 @@ def parse(text: str, tree_keys: tuple[str, ...] | None = None,
     budget = budget or Budget()
     from bt_ros.yaml_scan import scan  # it builds on this module's classes
     try:  # the block-style subset tree files use, line by line; on anything else, PyYAML
-        data, duplicates = scan(text, budget)
+        data, duplicates = scan(text, budget, False) if marks else scan(text, budget)
     except _Unusual:
         pass
     else:

@@ -126,6 +126,21 @@ def test_a_clean_load_reads_no_mark_and_an_error_reads_them_once(monkeypatch: py
     assert [d.line for d in caught.value.errors] == [line - 1]  # at the parallel's key, on the line before
 
 
+def test_a_file_with_a_state_machine_is_read_with_its_marks_at_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Its parse hook reads positions of valid nodes too: read lazily, the text would be read twice."""
+    fills: list[LazyMarks] = []
+    original = LazyMarks.fill
+    monkeypatch.setattr(LazyMarks, "fill", lambda self: (fills.append(self), original(self))[1])
+    text = ("root:\n  sequence:\n    - state_machine:\n        initial: a\n        states:\n"
+            "          a: {always_success: {}}\n          b:\n            wait: 0\n"
+            "        final: {done: SUCCESS}\n        transitions:\n          - {from: a, to: b, on: SUCCESS}\n"
+            "          - from: b\n            to: done\n            on: SUCCESS\n    - always_success: {}\n")
+    eager = _outcome(text, "fsm.yaml")
+    assert eager[0] == "tree" and fills == []  # no lazy document: nothing to fill
+    quoted = text.replace("state_machine:", "'state_machine':")  # not recognised: read lazily, filled
+    assert _outcome(quoted, "fsm.yaml") == eager and len(fills) == 1
+
+
 def test_marks_asked_for_after_a_change_or_without_the_root() -> None:
     data, _ = parse("root:\n  sequence:\n    - always_success: {}\n    - wait: {seconds: 1}\n")
     seq = data["root"]["sequence"]
