@@ -9,13 +9,12 @@ XML importer sets it; :mod:`bt_ros.decorators` says the same for repeat and retr
 """
 from __future__ import annotations
 
-from types import MethodType
 from typing import Any
 from typing import Sequence as Seq
 
 from bt_ros.blackboard import FIXED, Stamps
 from bt_ros.fields import BOOLEAN, INTEGER, Field
-from bt_ros.leaves import UNSETTLED, memo_watches
+from bt_ros.leaves import UNSETTLED, memo_watches, own_tick
 from bt_ros.node import Context, Control, Node
 from bt_ros.spec import NodeKind, Problem, specs_of
 from bt_ros.status import FAILURE, RUNNING, SKIPPED, SUCCESS, Status, skipped
@@ -87,7 +86,7 @@ def _plan(control: Control) -> tuple[Any, ...]:
     control's ``may_run`` (a run's leaves are never RUNNING)."""
     children = control.children
     board = control.ctx.blackboard
-    if not board.memo or control.tick.__class__ is not MethodType:
+    if not board.memo or not own_tick(control):
         return ()
     entries: list[Any] = []
     run: list[int] = []
@@ -137,11 +136,11 @@ class _Planned(Control):
         a tracer or recorder sees every child's tick)."""
         entries = self._entries
         if entries is None:
-            if self.tick.__class__ is not MethodType or getattr(self, "ctx", None) is None:
+            if not own_tick(self) or getattr(self, "ctx", None) is None:
                 return ()
             entries = self._entries = _plan(self)
             self._entry_at = {e: k for k, e in enumerate(entries) if e.__class__ is int}
-        elif entries and self.tick.__class__ is not MethodType:
+        elif entries and not own_tick(self):
             return ()
         return entries
 

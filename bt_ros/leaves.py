@@ -45,6 +45,14 @@ class _Count:
 UNSETTLED = _Count()
 
 
+def own_tick(node: Node) -> bool:
+    """Whether ``node.tick`` is its class's, not shadowed on the instance (a tracer's, a
+    recorder's). Asked of the bound method: reading ``node.__dict__`` would turn the
+    instance's attributes into a dict of their own, slower to read from then on."""
+    tick = node.tick
+    return tick.__class__ is MethodType and tick.__func__ is getattr(node.__class__, "tick", None)
+
+
 def memo_watches(node: Node) -> tuple[Any, tuple[Stamp, ...]] | None:
     """(blackboard, stamps) of a leaf whose tick is a pure function of the stamped keys
     (``always_success``/``always_failure``, ``check``, ``set`` over keys it does not
@@ -52,8 +60,8 @@ def memo_watches(node: Node) -> tuple[Any, tuple[Stamp, ...]] | None:
     returns what it returned. None for every other node (other kinds, subclasses,
     a shadowed tick, memo off)."""
     cls = node.__class__
-    if node.tick.__class__ is not MethodType:  # shadowed on the instance (reading __dict__
-        return None  # would make a dict of the instance's attributes: slower reads after)
+    if not own_tick(node):
+        return None
     if cls is AlwaysSuccess or cls is AlwaysFailure:
         return None, ()
     if cls is Check:

@@ -249,3 +249,34 @@ def test_the_benchmark_trees_skip_their_runs_and_stay_exact():
                 assert evaluated == len(checks)
         run = _runs(fast)
         assert len(run) == 1 and len(run[0].children) == 998  # the tick leaf and the 997 fillers
+
+
+class _Spy:
+    """Counts the ticks of the node whose tick it shadows with one of its own bound
+    methods (a MethodType, like a class's tick)."""
+
+    def __init__(self, node: Node) -> None:
+        self.inner = type(node).tick.__get__(node)
+        self.ticks = 0
+
+    def tick(self) -> Any:
+        self.ticks += 1
+        return self.inner()
+
+
+def test_a_shadowed_tick_is_never_part_of_a_run_and_a_traced_control_ticks_every_child():
+    children = [{"check": {"expr": "a > 0"}} for _ in range(20)]
+    tree = _bound(json.dumps({"blackboard": {"a": 1}, "root": {"sequence": {"children": children}}}))
+    spied = tree.nodes[5]
+    spy = _Spy(spied)
+    spied.tick = spy.tick  # type: ignore[method-assign]  # before the first tick: planned without it
+    for _ in range(3):
+        tree.tick()
+    assert spy.ticks == 3
+    runs = _runs(tree)
+    assert [len(r.children) for r in runs] == [15]  # the 4 before it: fewer than MIN_RUN
+    assert spied not in runs[0].children and runs[0].settled >= 0  # settled: the 15 are skipped
+    ticked: list[str] = []
+    with tree.traced(on_tick=lambda n: ticked.append(n.path)):  # shadows every node, the control too
+        tree.tick()
+    assert ticked == [n.path for n in tree.nodes]  # (traced's shadow replaced the spy's)
