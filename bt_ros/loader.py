@@ -554,11 +554,17 @@ class _Loader:
                                         depth, default_name, exact_path)
                 if node is not _SLOW:
                     return node
-            elif kind == "subtree" and type(body) is str and self.fast:  # _subtree_use when all is well
-                st = subtrees.get(body)
-                if st is not None and body not in expanding and not st.broken:
-                    return self.build(st.body, st.mark, st.file, parent_path, index, subtrees, (*expanding, body),
-                                      depth + 1, default_name=default_name or body, exact_path=exact_path)
+            elif kind == "subtree" and self.fast:  # what _subtree_use does when all is well
+                target, display = body, None
+                if type(body) is MarkedDict and "tree" in body and all(k == "tree" or k == "name" for k in body):
+                    target, display = body["tree"], body.get("name")
+                    if display is not None and (type(display) is not str or _name_problem(display)):
+                        target = None  # an invalid name: the general path says so
+                st = subtrees.get(target) if type(target) is str else None
+                if st is not None and target not in expanding and not st.broken:
+                    return self.build(st.body, st.mark, st.file, parent_path, index, subtrees, (*expanding, target),
+                                      depth + 1, default_name=display or default_name or target,
+                                      exact_path=exact_path)
         return self._build_general(raw, _resolved(mark), file, parent_path, index, subtrees, expanding, depth,
                                    default_name, exact_path)
 

@@ -111,6 +111,10 @@ def test_a_clean_load_reads_no_mark_and_an_error_reads_them_once(monkeypatch: py
     monkeypatch.setattr(LazyMarks, "fill", counted)
     for mix in MIXES:
         assert len(load_string(make_tree(mix, 400).yaml).nodes) > 300
+    uses = ("subtrees:\n  a:\n    sequence:\n      - always_success: {}\n      - wait: {seconds: 0}\n"
+            "root:\n  sequence:\n    - subtree: a\n    - subtree: {tree: a, name: b}\n    - subtree:\n"
+            "        tree: a\n    - check: 'true'\n")
+    assert [n.path for n in load_string(uses).nodes][:3] == ["sequence", "sequence/a", "sequence/a/always_success_0"]
     assert fills == []  # the fast path never asked for a mark
     text = make_tree("plain", 400).yaml.replace("success_threshold: 4", "success_threshold: 9", 1)
     with pytest.raises(TreeLoadError) as caught:

@@ -155,6 +155,14 @@ SUBTREE_USES = [  # build() follows a use written as a name; every other case is
     "subtrees:\n  a: {always_success: {}}\nroot: {subtree: 7}\n",
     "subtrees:\n  a: {always_success: {}}\n  a: {always_failure: {}}\nroot: {subtree: a}\n",  # twice
     "root: {subtree: a}\n",  # no subtrees at all
+    "subtrees:\n  a: {always_success: {}}\nroot: {sequence: [{subtree: {tree: a, name: 'x/y'}}]}\n",
+    "subtrees:\n  a: {always_success: {}}\nroot: {sequence: [{subtree: {tree: a, name: 5}}]}\n",
+    "subtrees:\n  a: {always_success: {}}\nroot: {sequence: [{subtree: {tree: a, nmae: x}}]}\n",
+    "subtrees:\n  a: {always_success: {}}\nroot: {sequence: [{subtree: {name: x}}]}\n",
+    "subtrees:\n  a: {always_success: {}}\nroot: {sequence: [{subtree: {tree: [a]}}]}\n",
+    "subtrees:\n  a: {always_success: {}}\nroot: {sequence: [{subtree: {tree: a, name: x}}, {subtree: {tree: a, name: x}}]}\n",
+    "subtrees:\n  a: {always_success: {}}\nroot:\n  sequence:\n    - subtree:\n        tree: a\n        name: first\n"
+    "    - subtree: {tree: a}\n    - subtree: a\n",
 ]
 
 
