@@ -76,6 +76,9 @@ LOAD_POLL_PERIOD = 0.02
 #: ~/start, ~/stop, ~/reload) waits before the executor looks: services are then left
 #: out of most waits at high tick rates (10 of the ~14 handles a wait holds).
 SERVICE_PERIOD = 0.05
+#: Seconds by which the status report of an early tick follows it (with ``executor:=lean``):
+#: long enough for the cancel or goal request the tick sent to reach its server first.
+REPORT_DELAY = 0.002
 #: Errors of a refused tree written to the log (the rest are counted).
 MAX_LOGGED_ERRORS = 50
 #: With use_sim_time, ROS time standing still for this many tick periods (and at least
@@ -304,6 +307,7 @@ class BtExecutor(RosNode):
         #: The tick and status timers (Periodic: alarms while a LeanExecutor spins the node).
         self._tick_timer: Periodic | None = None
         self._lean: LeanExecutor | None = None
+        self._report_alarm: Any = None  # the pending report of an early tick (lean only)
         self._sim = bool(self.get_parameter("use_sim_time").value)
 
     def _create_status(self) -> None:
@@ -331,6 +335,7 @@ class BtExecutor(RosNode):
 
     def destroy_node(self) -> None:
         """Also the alarms (an rcl timer goes with its node; an alarm would go on calling)."""
+        self._drop_report_alarm()
         for periodic in (self._tick_timer, getattr(self, "_status_timer", None)):
             if periodic is not None:
                 periodic.destroy()
@@ -339,6 +344,7 @@ class BtExecutor(RosNode):
     def on_lean_executor(self, executor: LeanExecutor | None) -> None:
         """A LeanExecutor now spins this node (None: no longer): the tick and status
         timers become its alarms (see periodic.py)."""
+        self._drop_report_alarm()  # made by the executor that goes
         self._lean = executor
         for periodic in (self._tick_timer, self._status_timer):
             if periodic is not None:
@@ -678,11 +684,27 @@ class BtExecutor(RosNode):
                     self._finished(tree, status)
             if self.observers:
                 self.observers.notify("ticked", tree, status)
-            self.publish_status()
+            if early and self._lean is not None:
+                # An early tick is a reaction (a cancel, a goal): its report goes out
+                # REPORT_DELAY later, so that its write and the CPU it takes do not
+                # compete with the delivery of what the tick sent (bench/README.md).
+                if self._report_alarm is None:
+                    self._report_alarm = self._lean.add_alarm(1.0, self._deferred_report, REPORT_DELAY)
+            else:
+                self.publish_status()
             # The whole callback counts (tick and status reports): that is what the period must hold.
             self.state.stats.record(time.perf_counter() - started, self.scheduler.period, early)
         finally:
             self._ticking = False
+
+    def _deferred_report(self) -> None:
+        self._drop_report_alarm()
+        self.publish_status()
+
+    def _drop_report_alarm(self) -> None:
+        alarm, self._report_alarm = self._report_alarm, None
+        if alarm is not None and self._lean is not None:
+            self._lean.cancel_alarm(alarm)
 
     def _still_waiting_to_start(self) -> bool:
         """Hold the first tick of a new tree until its condition topics have spoken
