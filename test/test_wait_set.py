@@ -301,3 +301,23 @@ def test_the_wake_up_file_is_closed_with_the_executor() -> None:
         assert open_fds() <= before
     finally:
         rclpy.shutdown(context=context)
+
+
+def test_without_an_eventfd_every_wait_is_rcls(monkeypatch: pytest.MonkeyPatch) -> None:
+    import bt_ros.ros.spin as spin
+
+    def no_eventfd(*args: Any) -> int:
+        raise OSError("no eventfd here")
+
+    monkeypatch.setattr(spin.os, "eventfd", no_eventfd)
+    rig = Rig()
+    try:
+        assert rig.executor._wake_guard.fd is None
+        calls: list[int] = []
+        rig.executor.add_alarm(0.01, lambda: calls.append(1))
+        later(0.03, rig.executor.wake)
+        assert rig.timed_spin(0.19) < 0.15  # the rcl guard alone ends the wait
+        rig.spin_until(lambda: len(calls) >= 5, timeout=2.0)
+        assert rig.executor.fast_waits == 0
+    finally:
+        rig.close()
