@@ -300,3 +300,25 @@ def test_destroying_the_node_ends_its_alarms() -> None:
         n.executor.shutdown(timeout_sec=1.0)
         rclpy.shutdown(context=n.context)
         os.unlink(n.path)
+
+
+def test_alarm_added_by_a_callback_needs_no_early_wake_up(rig: Rig) -> None:
+    """An alarm added on the executor's own thread (by a callback) is seen by the next
+    wait: no guard trigger for it, so that wait is not cut short (one wake-up, at the
+    new alarm; a trigger would make it two)."""
+    calls: list[str] = []
+    first: dict[str, Any] = {}
+
+    def once() -> None:
+        calls.append("first")
+        rig.executor.cancel_alarm(first["alarm"])
+        rig.executor.add_alarm(10.0, lambda: calls.append("added"), first_in_s=0.04)
+
+    first["alarm"] = rig.executor.add_alarm(0.01, once, first_in_s=0.0)
+    rig.spin_until(lambda: "first" in calls)
+    started, spins = time.monotonic(), 0
+    while "added" not in calls and time.monotonic() - started < 2.0:
+        rig.executor.spin_once(timeout_sec=0.19)
+        spins += 1
+    assert calls == ["first", "added"]
+    assert spins == 1 and time.monotonic() - started >= 0.03, spins

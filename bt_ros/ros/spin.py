@@ -246,6 +246,8 @@ class LeanExecutor(Executor):
         self.fast_waits = 0
         #: Periodic calls without an rcl timer (copied on change: callbacks may add or cancel).
         self._alarms: tuple[Alarm, ...] = ()
+        #: From before the wait's timeout reads the alarms until the wait is over.
+        self._waiting = False
 
     # -- alarms -----------------------------------------------------------------------------
     def add_alarm(self, period_s: float, callback: Callable[[], Any], first_in_s: float | None = None) -> Alarm:
@@ -255,8 +257,10 @@ class LeanExecutor(Executor):
         first = alarm.period_ns if first_in_s is None else max(0, round(first_in_s * NS))
         alarm.next_ns = _monotonic_ns() + first
         self._alarms = (*self._alarms, alarm)
-        if self._guard is not None:
-            self._guard.trigger()  # a wait in progress (another thread) must shorten its timeout
+        # Only a wait in progress (in another thread) must shorten its timeout; one added by
+        # a callback of this executor is seen by the next wait (no early wake-up for it).
+        if self._waiting and self._guard is not None:
+            self._guard.trigger()
         return alarm
 
     def cancel_alarm(self, alarm: Alarm) -> None:
@@ -378,6 +382,7 @@ class LeanExecutor(Executor):
         now = _monotonic_ns()
         # rclpy's timeout_sec_to_nsec, inline
         timeout_ns = -1 if timeout_sec is None or timeout_sec < 0 else int(float(timeout_sec) * NS)
+        self._waiting = True  # before reading the alarms (add_alarm reads it after adding)
         alarms = self._alarms
         if alarms:  # wait no longer than until the soonest alarm
             left = alarms[0].next_ns
@@ -413,6 +418,7 @@ class LeanExecutor(Executor):
             self.fast_waits += 1
             if _select(self._wake_fds, (), (), timeout_ns / NS)[0]:
                 self._wake_guard.drain()
+            self._waiting = False
             if self._is_shutdown:
                 return
             if self._stale and not self._context.ok():
@@ -446,6 +452,7 @@ class LeanExecutor(Executor):
         for waitable, _node in waitables:
             waitable.add_to_wait_set(ws)
         ws.wait(timeout_ns)
+        self._waiting = False
         if self._wake_guard.pending:
             self._wake_guard.drain()
         if self._is_shutdown:
