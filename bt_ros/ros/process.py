@@ -41,6 +41,18 @@ def wants_help(argv: list[str]) -> bool:
     return any(a in ("-h", "--help") for a in user)
 
 
+class _ShutDown:
+    """Set when its rclpy context shuts down (see spin_until_stopped)."""
+
+    __slots__ = ("seen", "__weakref__")
+
+    def __init__(self) -> None:
+        self.seen = False
+
+    def note(self) -> None:
+        self.seen = True
+
+
 def spin_until_stopped(executor: Any, stop: StopOnSignal, period: float = 0.2,
                        on_error: Callable[[Exception], None] | None = None) -> None:
     """Spin (waking at least every ``period`` s to notice a signal) until asked to stop.
@@ -49,7 +61,14 @@ def spin_until_stopped(executor: Any, stop: StopOnSignal, period: float = 0.2,
     on (one bad callback must not take a node with running goals down); without, it
     propagates.
     """
-    while rclpy.ok() and not stop.requested:
+    context = rclpy.get_default_context()
+    if not context.ok():
+        return
+    # A flag the context's shutdown sets, not rclpy.ok() before every wait: ok() takes a lock
+    # and calls into C, about 12 us of CPU a wake-up right after a sleep (bench_tick_modes "ok").
+    down = _ShutDown()
+    context.on_shutdown(down.note)  # kept weakly by rclpy: gone with ``down``
+    while not down.seen and not stop.requested:
         try:
             executor.spin_once(timeout_sec=period)
         except Exception as exc:
