@@ -9,13 +9,10 @@ XML importer sets it; :mod:`bt_ros.decorators` says the same for repeat and retr
 """
 from __future__ import annotations
 
-from typing import Any
 from typing import Sequence as Seq
 
-from bt_ros.blackboard import FIXED, Stamps
 from bt_ros.fields import BOOLEAN, INTEGER, Field
-from bt_ros.leaves import UNSETTLED, memo_watches, own_tick
-from bt_ros.node import Context, Control, Node
+from bt_ros.node import Control, Node
 from bt_ros.spec import NodeKind, Problem, specs_of
 from bt_ros.status import FAILURE, RUNNING, SKIPPED, SUCCESS, Status, skipped
 
@@ -32,120 +29,7 @@ def _position(children: Seq[Node], child: Node, start: int = 0) -> int:
     return i
 
 
-#: The fewest consecutive memoisable children a control ticks as one run (checking a
-#: run's memo costs about what ticking two such leaves does).
-MIN_RUN = 8
-
-
-class _Run:
-    """Consecutive children whose ticks are pure functions of the blackboard keys they
-    stamp (:func:`~bt_ros.leaves.memo_watches`: ``check``, ``set``, ``always_*``).
-
-    When one pass over them wrote nothing and left every leaf's memo set, a pass
-    while none of their keys changed since (``watch.rev <= settled``) would hit every
-    memo again: it changes no status, reason or value and ends the same way, so the
-    run's last outcome is returned without ticking them (1000 such leaves: one check
-    instead of 1000 calls). Never RUNNING, never SKIPPED.
-    """
-
-    __slots__ = ("start", "children", "watch", "board", "settled", "stop", "status")
-
-    def __init__(self, start: int, children: tuple[Node, ...], watch: object, board: object) -> None:
-        self.start = start
-        self.children = children
-        self.watch: Any = watch
-        self.board: Any = board
-        #: The blackboard revision the last pass began at, when it settled; else -1.
-        self.settled = -1
-        #: The child index the last pass stopped at (-1: it went through) and its status.
-        self.stop = -1
-        self.status: Status = SUCCESS
-
-    def tick(self, go_on: Status) -> int:
-        """Tick the run in order until a child returns something other than ``go_on``:
-        that child's index (and ``self.status``), or -1."""
-        settled = self.settled
-        if settled >= 0 and self.watch.rev <= settled:
-            return self.stop
-        board = self.board
-        rev, unsettled = board.rev, UNSETTLED.n
-        stop, status = -1, go_on
-        for child in self.children:
-            status = child.tick()
-            if status is not go_on:
-                stop = _position(self.children, child) + self.start
-                break
-        self.stop, self.status = stop, status
-        self.settled = rev if board.rev == rev and UNSETTLED.n == unsettled else -1
-        return stop
-
-
-def _plan(control: Control) -> tuple[Any, ...]:
-    """The children as entries, each a child's index or a :class:`_Run` of at least
-    :data:`MIN_RUN` memoisable children; () when there is no such run. Sets the
-    control's ``may_run`` (a run's leaves are never RUNNING)."""
-    children = control.children
-    board = control.ctx.blackboard
-    if not board.memo or not own_tick(control):
-        return ()
-    entries: list[Any] = []
-    run: list[int] = []
-    stamps: dict[int, Any] = {}
-
-    def close() -> None:
-        if len(run) >= MIN_RUN:
-            found = list(dict.fromkeys(stamps.values()))
-            watch = FIXED if not found else found[0] if len(found) == 1 else Stamps(tuple(found))
-            entries.append(_Run(run[0], tuple(children[i] for i in run), watch, board))
-        else:
-            entries.extend(run)
-        run.clear()
-        stamps.clear()
-
-    for i, child in enumerate(children):
-        pure = memo_watches(child)
-        if pure is not None and (pure[0] is None or pure[0] is board):
-            run.append(i)
-            for stamp in pure[1]:
-                stamps.setdefault(id(stamp), stamp)
-        else:
-            close()
-            entries.append(i)
-    close()
-    if not any(entry.__class__ is _Run for entry in entries):
-        return ()
-    control.may_run = tuple(children[e] for e in entries if e.__class__ is int)
-    return tuple(entries)
-
-
-class _Planned(Control):
-    """A control whose runs of memoisable children are ticked as one (see _Run)."""
-
-    #: The entries (see _plan), built at the first tick after bind; () for none.
-    _entries: tuple[Any, ...] | None = None
-    #: For each child index that is an entry of its own, its place in ``_entries``.
-    _entry_at: dict[int, int]
-
-    def bind(self, ctx: Context) -> None:
-        super().bind(ctx)
-        self._entries = None  # the children bind after this: planned at the first tick
-        self.may_run = None
-
-    def _planned(self) -> tuple[Any, ...]:
-        """The entries, or () when the plain loop must run (none, or a shadowed tick:
-        a tracer or recorder sees every child's tick)."""
-        entries = self._entries
-        if entries is None:
-            if not own_tick(self) or getattr(self, "ctx", None) is None:
-                return ()
-            entries = self._entries = _plan(self)
-            self._entry_at = {e: k for k, e in enumerate(entries) if e.__class__ is int}
-        elif entries and not own_tick(self):
-            return ()
-        return entries
-
-
-class _Ordered(_Planned):
+class _Ordered(Control):
     """Ticks children in order and resumes at a RUNNING child (memory while running).
 
     ``GO_ON`` is the status that moves on to the next child (SUCCESS for a sequence,
@@ -154,6 +38,7 @@ class _Ordered(_Planned):
     """
 
     GO_ON: Status = SUCCESS
+    RUNNING_FROM_CHILDREN = True  # it returns a child's status, GO_ON or SKIPPED
     #: Resume after a failure or a halt at the child where it stopped (sequence_with_memory).
     KEEP_PLACE = False
     #: Children SKIPPED in this activation before the RUNNING child (all skipped: SKIPPED).
@@ -168,11 +53,6 @@ class _Ordered(_Planned):
         else:
             i = self.index if self.status is RUNNING else 0
             n_skip = self.n_skipped if i else 0  # resuming: the skips before the running child
-            entries = self._entries
-            if entries is None or entries:  # () (no run): the loop below, at no more cost
-                entries = self._planned()
-                if entries:
-                    return self._tick_planned(entries, i, n_skip)
         # A for loop over the tuple (a copy of its tail when resuming) costs less per
         # child than indexing, at 5 children as at 1000; the index is looked up on exit.
         for child in children[i:] if i else children:
@@ -194,55 +74,15 @@ class _Ordered(_Planned):
         self.status = go_on
         return go_on
 
-    def _tick_planned(self, entries: tuple[Any, ...], i: int, n_skip: int) -> Status:
-        """The loop above over entries: a run as one (resuming only at a child of its own)."""
-        go_on = self.GO_ON
-        children = self.children
-        if i:
-            at = self._entry_at.get(i)
-            if at is None:  # not at an entry of its own (cannot happen): child by child from now on
-                self._entries = ()
-                return self.tick()
-            entries = entries[at:]
-        for entry in entries:
-            if entry.__class__ is int:
-                status = children[entry].tick()
-                if status is go_on:
-                    continue
-                if status is SKIPPED:
-                    n_skip += 1
-                    continue
-                self.index = entry
-            else:
-                stop = entry.tick(go_on)
-                if stop < 0:
-                    continue
-                status = entry.status
-                self.index = stop
-            self.n_skipped = n_skip
-            self.status = status
-            return status
-        n = len(children)
-        if n_skip == n:
-            self.index = -1
-            return skipped(self)
-        self.index = n - 1
-        self.status = go_on
-        return go_on
 
-
-class _Reactive(_Planned):
+class _Reactive(Control):
     """Ticks children from the first on every tick; a later RUNNING child is halted
     as soon as an earlier one returns something other than ``GO_ON``."""
 
     GO_ON: Status = SUCCESS
+    RUNNING_FROM_CHILDREN = True  # it returns a child's status, GO_ON or SKIPPED
 
     def tick(self) -> Status:
-        entries = self._entries
-        if entries is None or entries:  # () (no run): the loop below, at no more cost
-            entries = self._planned()
-            if entries:
-                return self._tick_planned(entries)
         go_on = self.GO_ON
         children = self.children
         n = len(children)
@@ -260,39 +100,6 @@ class _Reactive(_Planned):
                 self.index = i
                 self.status = status
                 return status
-        if n_skipped == n:
-            self.index = -1
-            return skipped(self)
-        self.index = n - 1
-        self.status = go_on
-        return go_on
-
-    def _tick_planned(self, entries: tuple[Any, ...]) -> Status:
-        """The loop above over entries: a run as one."""
-        go_on = self.GO_ON
-        children = self.children
-        n = len(children)
-        n_skipped = 0
-        for entry in entries:
-            if entry.__class__ is int:
-                status = children[entry].tick()
-                if status is go_on:
-                    continue
-                if status is SKIPPED:
-                    n_skipped += 1
-                    continue
-                i = entry
-            else:
-                i = entry.tick(go_on)
-                if i < 0:
-                    continue
-                status = entry.status
-            for later in self.may_run or ():  # a run's leaves are never RUNNING
-                if later.status is RUNNING and _position(children, later) > i:
-                    later.halt()
-            self.index = i
-            self.status = status
-            return status
         if n_skipped == n:
             self.index = -1
             return skipped(self)

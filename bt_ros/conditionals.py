@@ -81,6 +81,7 @@ class Switch(Control):
     """
 
     KIND = "switch"
+    RUNNING_FROM_CHILDREN = True
     FIELDS = (
         Field("variable", EXPRESSION, "The value to match (an expression, usually a key).", required=True),
         Field("cases", CASES, "Case values, one per child before the default.", required=True),

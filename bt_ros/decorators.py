@@ -35,6 +35,7 @@ class Inverter(Decorator):
     """SUCCESS becomes FAILURE and FAILURE becomes SUCCESS; RUNNING passes through."""
 
     KIND = "inverter"
+    RUNNING_FROM_CHILDREN = True
 
     def tick(self) -> Status:
         status = self.child.tick()
@@ -53,6 +54,7 @@ class ForceSuccess(Decorator):
     """SUCCESS whenever the child finishes; RUNNING passes through."""
 
     KIND = "force_success"
+    RUNNING_FROM_CHILDREN = True
 
     def tick(self) -> Status:
         status = self.child.tick()
@@ -68,6 +70,7 @@ class ForceFailure(Decorator):
     """FAILURE whenever the child finishes; RUNNING passes through."""
 
     KIND = "force_failure"
+    RUNNING_FROM_CHILDREN = True
 
     def tick(self) -> Status:
         status = self.child.tick()
@@ -257,6 +260,7 @@ class RunOnce(Decorator):
     """Runs the child to completion once; later activations return that result."""
 
     KIND = "run_once"
+    RUNNING_FROM_CHILDREN = True
 
     def __init__(self, name: str, child: Node) -> None:
         super().__init__(name, child)
@@ -286,6 +290,7 @@ class Guard(Decorator):
     """
 
     KIND = "guard"
+    RUNNING_FROM_CHILDREN = True
     FIELDS = (Field("expr", EXPRESSION, "Condition over the blackboard, checked every tick.", required=True),)
 
     def __init__(self, name: str, child: Node, expr: Expression) -> None:

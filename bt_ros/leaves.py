@@ -2,7 +2,6 @@
 and the scripted ``status_queue`` used by examples and tests."""
 from __future__ import annotations
 
-from types import MethodType
 from typing import Any, Mapping, Sequence
 
 from bt_ros.blackboard import (
@@ -12,7 +11,6 @@ from bt_ros.blackboard import (
     SCALARS,
     BlackboardValueError,
     Stamp,
-    Stamps,
     Watch,
     refused,
     same_value,
@@ -31,60 +29,11 @@ from bt_ros.templates import MAX_LOG_LENGTH, Template, shown
 _EVERY_TIME = Stamp(2**62)
 
 
-class _Count:
-    __slots__ = ("n",)
-
-    def __init__(self) -> None:
-        self.n = 0
-
-
-#: Bumped whenever a ``check`` or ``set`` leaves its memo unset without writing the
-#: blackboard (out of memory or stack: the next tick must evaluate again), so a control
-#: that memoises a run of these leaves as one (composites.py) does not take that run for
-#: settled.
-UNSETTLED = _Count()
-
-
-def own_tick(node: Node) -> bool:
-    """Whether ``node.tick`` is its class's, not shadowed on the instance (a tracer's, a
-    recorder's). Asked of the bound method: reading ``node.__dict__`` would turn the
-    instance's attributes into a dict of their own, slower to read from then on."""
-    tick = node.tick
-    return tick.__class__ is MethodType and tick.__func__ is getattr(node.__class__, "tick", None)
-
-
-def memo_watches(node: Node) -> tuple[Any, tuple[Stamp, ...]] | None:
-    """(blackboard, stamps) of a leaf whose tick is a pure function of the stamped keys
-    (``always_success``/``always_failure``, ``check``, ``set`` over keys it does not
-    also read): ticked again while none of the stamps moved, it changes nothing and
-    returns what it returned. None for every other node (other kinds, subclasses,
-    a shadowed tick, memo off)."""
-    cls = node.__class__
-    if not own_tick(node):
-        return None
-    if cls is AlwaysSuccess or cls is AlwaysFailure:
-        return None, ()
-    if cls is Check:
-        watches: tuple[Any, ...] = (getattr(node, "_stamp", None),)
-    elif cls is SetValues:
-        watches = (getattr(node, "_stamp", None), getattr(node, "_key_stamp", None))
-    else:
-        return None
-    stamps: list[Stamp] = []
-    for watch in watches:
-        if watch.__class__ is Stamp and watch is not _EVERY_TIME:
-            stamps.append(watch)
-        elif watch.__class__ is Stamps:
-            stamps.extend(watch.stamps)
-        else:  # not bound, ALWAYS (memo off), _EVERY_TIME
-            return None
-    return node._bb, tuple(stamps)  # type: ignore[attr-defined]
-
-
 class AlwaysSuccess(Node):
     """Returns SUCCESS."""
 
     KIND = "always_success"
+    NEVER_RUNNING = True
 
     def tick(self) -> Status:
         self.status = SUCCESS
@@ -95,6 +44,7 @@ class AlwaysFailure(Node):
     """Returns FAILURE."""
 
     KIND = "always_failure"
+    NEVER_RUNNING = True
 
     def __init__(self, name: str) -> None:
         super().__init__(name)
@@ -138,6 +88,7 @@ class Check(Node):
     """
 
     KIND = "check"
+    NEVER_RUNNING = True
     FIELDS = (Field("expr", EXPRESSION, "Condition over the blackboard.", required=True),)
 
     def __init__(self, name: str, expr: Expression) -> None:
@@ -170,7 +121,6 @@ class Check(Node):
                 self.status = self._outcome = FAILURE
                 if isinstance(exc, (MemoryError, RecursionError)):  # not a function of the values
                     self._seen = -1
-                    UNSETTLED.n += 1
                 return FAILURE
             if ok:
                 self.reason = self._why = None
@@ -195,6 +145,7 @@ class SetValues(Node):
     """
 
     KIND = "set"
+    NEVER_RUNNING = True
     FIELDS = (
         Field("values", ASSIGNMENTS, "key: expression (strings) or literal (other values).", required=True),
     )
@@ -275,11 +226,7 @@ class SetValues(Node):
             else:
                 data[key] = result
                 bb.rev = self._written.rev = revision = bb.rev + 1
-                if same_value(result, result):
-                    self._seen = revision
-                else:  # a NaN, a list: every run writes
-                    self._seen = -1
-                    UNSETTLED.n += 1
+                self._seen = revision if same_value(result, result) else -1  # not a NaN, a list
             # (self._why is self.reason already: a success leaves the reason as it was)
             self.status = self._outcome = SUCCESS
             return SUCCESS
@@ -289,11 +236,7 @@ class SetValues(Node):
 
     def _done(self, status: Status, repeatable: bool) -> Status:
         """Set and return ``status``; remember it when a rerun would repeat it."""
-        if repeatable:
-            self._seen = self._bb.rev
-        else:
-            self._seen = -1
-            UNSETTLED.n += 1
+        self._seen = self._bb.rev if repeatable else -1
         self._why = self.reason
         self.status = self._outcome = status
         return status
@@ -332,6 +275,7 @@ class Log(Node):
     """Writes ``message`` (``${expr}`` substituted) to the logger; SUCCESS."""
 
     KIND = "log"
+    NEVER_RUNNING = True
     LEVELS = ("debug", "info", "warning", "error")
     FIELDS = (
         Field("message", TEMPLATE, "Text; ${expr} is replaced by its value.", required=True),

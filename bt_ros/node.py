@@ -17,6 +17,7 @@ Design rules, which every node kind in bt_ros follows:
 from __future__ import annotations
 
 import logging
+from types import MethodType
 from typing import TYPE_CHECKING, Any, Callable, ClassVar, Iterator, Sequence
 
 from bt_ros.blackboard import Blackboard
@@ -96,8 +97,16 @@ class Node:
     #: Why the node last failed, when it was the one that decided to fail.
     reason: str | None = None
     parent: Node | None = None
-    #: The children that can be RUNNING, when a control knows that fewer than all can
-    #: (see composites.py: leaves whose tick never returns RUNNING); None: all of them.
+    #: True on a kind whose tick never leaves it RUNNING (it returns SUCCESS, FAILURE or
+    #: SKIPPED only, whatever its fields and the blackboard say). Believed only for the
+    #: class that sets it and subclasses that keep its tick (see :func:`can_run`).
+    NEVER_RUNNING: ClassVar[bool] = False
+    #: True on a control or decorator that is RUNNING only when a child just returned
+    #: RUNNING (it passes a child's status up, never makes a RUNNING of its own): it can
+    #: run only if one of its children can. Believed as ``NEVER_RUNNING`` is.
+    RUNNING_FROM_CHILDREN: ClassVar[bool] = False
+    #: The children that can ever be RUNNING, when fewer than all can (:func:`can_run`,
+    #: set at bind); None: all of them. ``Tree.running_leaves`` reads only these.
     may_run: Sequence[Node] | None = None
 
     def __init__(self, name: str) -> None:
@@ -133,6 +142,10 @@ class Node:
     def bind(self, ctx: Context) -> None:
         """Attach the node to the context it will run in (called once, before ticks)."""
         self.ctx = ctx
+        children = self.children
+        if children:  # the structure is fixed once built: decided from the kinds below
+            kids = tuple(child for child in children if can_run(child))
+            self.may_run = kids if len(kids) < len(children) else None
 
     def tick(self) -> Status:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -187,6 +200,53 @@ class Node:
 
     def __repr__(self) -> str:
         return f"<{type(self).__name__} {self.path} {self.status.name}>"
+
+
+_MAY_RUN, _NEVER, _FROM_CHILDREN = 0, 1, 2
+#: The tick and the hooks a tick calls: a subclass that changes one of them is not
+#: believed its base's ``NEVER_RUNNING``/``RUNNING_FROM_CHILDREN``.
+_TICK_HOOKS = ("tick", "on_start", "on_running")
+
+
+def _run_mode(cls: type[Node]) -> int:
+    """What ``cls`` says about RUNNING, from the nearest class in its MRO that sets one
+    of the two markers, and only if ``cls`` keeps that class's tick and hooks (a plugin's
+    guarded subclass, a subclass with its own tick: may run). Kept on the class."""
+    mode = cls.__dict__.get("_bt_run_mode")
+    if mode is None:
+        mode = _MAY_RUN
+        for klass in cls.__mro__:
+            own = vars(klass)
+            if "NEVER_RUNNING" in own or "RUNNING_FROM_CHILDREN" in own:
+                if all(getattr(cls, hook, None) is getattr(klass, hook, None) for hook in _TICK_HOOKS):
+                    if getattr(klass, "NEVER_RUNNING", False):
+                        mode = _NEVER
+                    elif getattr(klass, "RUNNING_FROM_CHILDREN", False):
+                        mode = _FROM_CHILDREN
+                break
+        cls._bt_run_mode = mode  # type: ignore[attr-defined]
+    return mode
+
+
+def can_run(node: Node) -> bool:
+    """Whether a tick can ever leave ``node`` RUNNING, from the kinds of its subtree:
+    False only when it is ``NEVER_RUNNING``, or ``RUNNING_FROM_CHILDREN`` with no child
+    that can run; True when unsure (a plugin's kind, a tick shadowed on the instance at
+    bind). A shadow installed later must return what the class's tick does (tracers and
+    recorders pass it through)."""
+    stack = [node]
+    while stack:
+        n = stack.pop()
+        cls = n.__class__
+        mode = _run_mode(cls)
+        if mode == _MAY_RUN:
+            return True
+        tick = n.tick
+        if tick.__class__ is not MethodType or tick.__func__ is not cls.tick:
+            return True  # shadowed on the instance: unsure
+        if mode == _FROM_CHILDREN:
+            stack.extend(n.children)
+    return False
 
 
 class Leaf(Node):

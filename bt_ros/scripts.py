@@ -120,6 +120,7 @@ class Script(Node):
     """
 
     KIND = "script"
+    NEVER_RUNNING = True
     FIELDS = (Field("steps", STEPS, "[{key: value}, ...] written in order (strings are expressions).", required=True),)
 
     @classmethod

@@ -120,6 +120,8 @@ class RosLeaf(Leaf):
 class TopicPublish(RosLeaf):
     """Publishes one message, then SUCCESS."""
 
+    NEVER_RUNNING = True
+
     def __init__(self, name: str, topic: str, msg_type: type, msg: CompiledValue | None, qos: tuple) -> None:
         super().__init__(name)
         self.topic, self.qos = topic, qos
@@ -581,6 +583,7 @@ class TopicCondition(Node):
 
     NEEDS_ROS = True
     KIND = "condition"
+    NEVER_RUNNING = True
     LOCALS = frozenset({"msg"})
 
     def __init__(self, name: str, topic: str, msg_type: type, expr: Expression, qos: tuple,
