@@ -12,12 +12,6 @@ condition's ``store`` or a plugin would):
 - ``input``: ``x``, which every ``check`` and ``set`` reads, gets a new value before
   every tick (1, 2, 1, 2, ...), so nothing the tree computed last tick still holds.
 
-Since the runs of composites.py (a control ticks each run of >= 8 ``check``/``set``/
-``always_*`` children as one, skipped while none of their keys changed), ``quiet`` and
-``other`` tick the 997 fillers as one skipped run; ``input`` is the case where nothing
-can be skipped. ``--min-run N`` sets ``composites.MIN_RUN`` in this checkout's worker
-(``--min-run 1000000 --compare .``: no run against runs, in the same checkout).
-
 CPU time (``time.thread_time``) of a loop of ticks, in µs per tick; every checkout
 runs in its own worker process and, with ``--compare DIR`` (an older checkout, e.g.
 ``git worktree add /tmp/old <commit>``), the two are measured in turn, round by round,
@@ -28,7 +22,6 @@ the ratio this checkout / the other.
     python bench/bench_tick_mix.py --compare /tmp/old    # this / old, interleaved
     python bench/bench_tick_mix.py --rounds 7 --rep-s 0.2 --cases repeat-1000-quiet,reactive-1000-input
     python bench/bench_tick_mix.py --calls --compare /tmp/old   # function calls per tick instead
-    python bench/bench_tick_mix.py --min-run 1000000 --compare .  # runs off here, on in the other
 """
 from __future__ import annotations
 
@@ -64,11 +57,6 @@ def worker(checkout: str) -> None:
 
     if os.path.dirname(os.path.abspath(bt_ros.__file__)) != os.path.join(os.path.abspath(checkout), "bt_ros"):
         raise SystemExit(f"imported bt_ros from {bt_ros.__file__}, not from {checkout}")
-    min_run = os.environ.get("BT_ROS_MIN_RUN")
-    if min_run:
-        from bt_ros import composites
-        if hasattr(composites, "MIN_RUN"):
-            composites.MIN_RUN = int(min_run)  # type: ignore[attr-defined]
     trees: dict[str, Any] = {}
     for line in sys.stdin:
         request = json.loads(line)
@@ -116,15 +104,11 @@ def _count_calls(tick: Any, board: Any, key: str | None) -> dict[str, int]:
 
 
 class Worker:
-    def __init__(self, checkout: str, min_run: int | None = None) -> None:
+    def __init__(self, checkout: str) -> None:
         self.checkout = checkout
-        env = dict(os.environ)
-        env.pop("BT_ROS_MIN_RUN", None)
-        if min_run is not None:
-            env["BT_ROS_MIN_RUN"] = str(min_run)
         self.proc = subprocess.Popen(
             [sys.executable, os.path.abspath(__file__), "--worker", checkout],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env,
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
         )
 
     def ask(self, request: dict[str, Any]) -> dict[str, Any]:
@@ -154,7 +138,6 @@ def main() -> None:
     parser.add_argument("--cases", help="comma-separated shape-size-load (default: all 12)")
     parser.add_argument("--calls", action="store_true",
                         help="print the Python and C function calls of one tick instead of timing")
-    parser.add_argument("--min-run", type=int, help="composites.MIN_RUN in this checkout's worker (default: its own)")
     parser.add_argument("--worker", metavar="DIR", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
@@ -163,7 +146,7 @@ def main() -> None:
     cases = args.cases.split(",") if args.cases else [
         f"{shape}-{size}-{load}" for size in SIZES for shape in SHAPES for load in LOADS
     ]
-    workers = [Worker(ROOT, args.min_run)] + ([Worker(os.path.abspath(args.compare))] if args.compare else [])
+    workers = [Worker(ROOT)] + ([Worker(os.path.abspath(args.compare))] if args.compare else [])
     if args.calls:
         try:
             print("| tree | load | " + " | ".join(
