@@ -22,6 +22,11 @@ the ratio this checkout / the other.
     python bench/bench_tick_mix.py --compare /tmp/old    # this / old, interleaved
     python bench/bench_tick_mix.py --rounds 7 --rep-s 0.2 --cases repeat-1000-quiet,reactive-1000-input
     python bench/bench_tick_mix.py --calls --compare /tmp/old   # function calls per tick instead
+    python bench/bench_tick_mix.py --view running_leaves --compare /tmp/old   # a view instead
+
+``--view running_leaves`` (the /diagnostics headline check the executor makes after every
+tick) or ``--view statuses`` (a status report's walk) times that call on the tree as the
+ticks left it (the load's writes and a tick between calls, untimed) instead of the tick.
 """
 from __future__ import annotations
 
@@ -71,6 +76,18 @@ def worker(checkout: str) -> None:
         board = tree.blackboard
         tick = tree.tick
         key = "x" if load == "input" else "z"
+        view = request.get("view")
+        if view:  # the view's CPU time, the tree as each tick leaves it
+            fn, spent = getattr(tree, view), 0.0
+            for i in range(ticks):
+                if load != "quiet":
+                    board.set(key, 1 + (i & 1))
+                tick()
+                started = time.thread_time()
+                fn()
+                spent += time.thread_time() - started
+            print(json.dumps({"us": spent / ticks * 1e6, "status": tree.root.status.name}), flush=True)
+            continue
         if request.get("calls"):  # function calls in one tick: a count the load does not change
             calls = _count_calls(tick, board, key if load != "quiet" else None)
             print(json.dumps({"python": calls["call"] - 1, "c": calls["c_call"] - 1}), flush=True)
@@ -121,8 +138,8 @@ class Worker:
         answer: dict[str, Any] = json.loads(line)
         return answer
 
-    def run(self, case: str, ticks: int) -> float:
-        return float(self.ask({"case": case, "ticks": ticks})["us"])
+    def run(self, case: str, ticks: int, view: str | None = None) -> float:
+        return float(self.ask({"case": case, "ticks": ticks, "view": view})["us"])
 
     def close(self) -> None:
         if self.proc.stdin is not None:
@@ -138,6 +155,8 @@ def main() -> None:
     parser.add_argument("--cases", help="comma-separated shape-size-load (default: all 12)")
     parser.add_argument("--calls", action="store_true",
                         help="print the Python and C function calls of one tick instead of timing")
+    parser.add_argument("--view", choices=("running_leaves", "statuses"),
+                        help="time this Tree view after each tick instead of the tick")
     parser.add_argument("--worker", metavar="DIR", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
@@ -168,7 +187,7 @@ def main() -> None:
         # calibrate on this checkout: ticks per measurement for about rep_s
         ticks = {}
         for case in cases:
-            us = workers[0].run(case, 20)
+            us = workers[0].run(case, 20, args.view)
             ticks[case] = max(20, int(args.rep_s / (us * 1e-6)))
         results: dict[str, list[list[float]]] = {case: [[] for _ in workers] for case in cases}
         for r in range(args.rounds):
@@ -177,13 +196,13 @@ def main() -> None:
                 if r % 2:
                     order.reverse()  # alternate which checkout goes first
                 for w in order:
-                    results[case][w].append(workers[w].run(case, ticks[case]))
+                    results[case][w].append(workers[w].run(case, ticks[case], args.view))
             print(f"round {r + 1}/{args.rounds} done", file=sys.stderr)
     finally:
         for w in workers:
             w.close()
     print(f"Python {sys.version.split()[0]} | {args.rounds} rounds x ~{args.rep_s} s CPU, interleaved | "
-          f"thread_time µs per tick: median (min)")
+          f"thread_time µs per {args.view + '()' if args.view else 'tick'}: median (min)")
     if args.compare:
         print(f"this: {ROOT}; compare: {os.path.abspath(args.compare)}\n")
         print("| tree | load | this µs/tick | compare µs/tick | this / compare |")
