@@ -143,9 +143,19 @@ class Node:
         """Attach the node to the context it will run in (called once, before ticks)."""
         self.ctx = ctx
         children = self.children
-        if children:  # the structure is fixed once built: decided from the kinds below
-            kids = tuple(child for child in children if can_run(child))
-            self.may_run = kids if len(kids) < len(children) else None
+        if len(children) > 1:  # fixed once built, so decided now (one child: nothing to save)
+            kids: list[Node] = []
+            known = _MODES.get
+            for child in children:  # a never-running leaf of a known class without a call
+                mode = known(child.__class__)
+                if mode is not None and mode[0] == _NEVER:
+                    tick = child.tick
+                    if tick.__class__ is MethodType and tick.__func__ is mode[1]:
+                        continue
+                    kids.append(child)
+                elif can_run(child):
+                    kids.append(child)
+            self.may_run = tuple(kids) if len(kids) < len(children) else None
 
     def tick(self) -> Status:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -208,45 +218,54 @@ _MAY_RUN, _NEVER, _FROM_CHILDREN = 0, 1, 2
 _TICK_HOOKS = ("tick", "on_start", "on_running")
 
 
-def _run_mode(cls: type[Node]) -> int:
+#: Each class's (mode, tick function), asked once (classes are few: a plugin's guarded
+#: subclass is made once per plugin class).
+_MODES: dict[type, tuple[int, Any]] = {}
+
+
+def _run_mode(cls: type[Node]) -> tuple[int, Any]:
     """What ``cls`` says about RUNNING, from the nearest class in its MRO that sets one
     of the two markers, and only if ``cls`` keeps that class's tick and hooks (a plugin's
-    guarded subclass, a subclass with its own tick: may run). Kept on the class."""
-    mode = cls.__dict__.get("_bt_run_mode")
-    if mode is None:
-        mode = _MAY_RUN
-        for klass in cls.__mro__:
-            own = vars(klass)
-            if "NEVER_RUNNING" in own or "RUNNING_FROM_CHILDREN" in own:
-                if all(getattr(cls, hook, None) is getattr(klass, hook, None) for hook in _TICK_HOOKS):
-                    if getattr(klass, "NEVER_RUNNING", False):
-                        mode = _NEVER
-                    elif getattr(klass, "RUNNING_FROM_CHILDREN", False):
-                        mode = _FROM_CHILDREN
-                break
-        cls._bt_run_mode = mode  # type: ignore[attr-defined]
-    return mode
+    guarded subclass, a subclass with its own tick: may run); with ``cls.tick``."""
+    mode = _MAY_RUN
+    for klass in cls.__mro__:
+        if "NEVER_RUNNING" in vars(klass) or "RUNNING_FROM_CHILDREN" in vars(klass):
+            if all(getattr(cls, hook, None) is getattr(klass, hook, None) for hook in _TICK_HOOKS):
+                if getattr(klass, "NEVER_RUNNING", False):
+                    mode = _NEVER
+                elif getattr(klass, "RUNNING_FROM_CHILDREN", False):
+                    mode = _FROM_CHILDREN
+            break
+    known = _MODES[cls] = (mode, cls.tick)
+    return known
 
 
 def can_run(node: Node) -> bool:
     """Whether a tick can ever leave ``node`` RUNNING, from the kinds of its subtree:
     False only when it is ``NEVER_RUNNING``, or ``RUNNING_FROM_CHILDREN`` with no child
     that can run; True when unsure (a plugin's kind, a tick shadowed on the instance at
-    bind). A shadow installed later must return what the class's tick does (tracers and
-    recorders pass it through)."""
-    stack = [node]
-    while stack:
-        n = stack.pop()
-        cls = n.__class__
-        mode = _run_mode(cls)
+    bind, a class whose tick was replaced since). A shadow installed later must return
+    what the class's tick does (tracers and recorders pass it through)."""
+    stack: list[Node] | None = None
+    while True:
+        cls = node.__class__
+        known = _MODES.get(cls)
+        if known is None:
+            known = _run_mode(cls)
+        mode, tick_fn = known
         if mode == _MAY_RUN:
             return True
-        tick = n.tick
-        if tick.__class__ is not MethodType or tick.__func__ is not cls.tick:
-            return True  # shadowed on the instance: unsure
+        tick = node.tick
+        if tick.__class__ is not MethodType or tick.__func__ is not tick_fn:
+            return True  # shadowed on the instance, or the class's tick replaced: unsure
         if mode == _FROM_CHILDREN:
-            stack.extend(n.children)
-    return False
+            if stack is None:
+                stack = list(node.children)
+            else:
+                stack.extend(node.children)
+        if not stack:
+            return False
+        node = stack.pop()
 
 
 class Leaf(Node):

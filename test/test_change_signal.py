@@ -319,7 +319,7 @@ def test_may_run_is_exact_on_btcpp_differential_trees():
 
 def test_the_benchmark_trees_read_only_the_children_that_can_run():
     """bench_executor's 1000-node trees (always_success in place of the ROS tick leaf):
-    the reactive root reads only its wait, the repeat none of the body's 999 leaves."""
+    the reactive root reads only its wait, the repeat's body none of its 999 leaves."""
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "bench"))
     import bench_trees
 
@@ -336,7 +336,8 @@ def test_the_benchmark_trees_read_only_the_children_that_can_run():
             assert [c.KIND for c in root.may_run] == ["wait"]
             assert tree.running_leaves() == [root.children[-1]]
         else:
-            assert root.may_run == () and not can_run(root.children[0])
+            body = root.children[0]  # the repeat's one child is read (nothing to save)
+            assert root.may_run is None and not can_run(body) and body.may_run == ()
             assert tree.running_leaves() == [root]
 
 
