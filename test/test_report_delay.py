@@ -146,3 +146,21 @@ def test_a_pending_report_is_dropped_with_its_executor():
     finally:
         s.executor.add_node(s.bt)
         s.close()
+
+
+def test_a_pending_report_goes_out_before_the_next_tick():
+    """Every tick's headline is reported: one still pending when the next tick starts goes
+    out first (two early ticks within REPORT_DELAY must not merge into one report)."""
+    s = Setup("lean")
+    try:
+        s.ok = True
+        s.spin_until(lambda: s.server.goals and any("work" in r for _, r in s.reports))
+        before = len(s.published)
+        s.bt.state.running = False  # a new headline, reported later as an early tick's is
+        s.bt.publish_status(later=True)
+        assert s.bt._report_alarm is not None and len(s.published) == before
+        s.bt._tick(early=True)
+        assert len(s.published) == before + 1 and s.bt._report_alarm is None
+    finally:
+        s.bt.state.running = True
+        s.close()

@@ -665,6 +665,8 @@ class BtExecutor(RosNode):
             return
         self._ticking = True
         try:
+            if self._report_alarm is not None:  # the last early tick's report, before this tick
+                self._deferred_report()
             self.scheduler.ticked(early)
             if self.slot.pending is not None:
                 self._install(*self.slot.pending)
@@ -684,14 +686,12 @@ class BtExecutor(RosNode):
                     self._finished(tree, status)
             if self.observers:
                 self.observers.notify("ticked", tree, status)
-            if early and self._lean is not None:
-                # An early tick is a reaction (a cancel, a goal): its report goes out
-                # REPORT_DELAY later, so that its write and the CPU it takes do not
-                # compete with the delivery of what the tick sent (bench/README.md).
-                if self._report_alarm is None:
-                    self._report_alarm = self._lean.add_alarm(1.0, self._deferred_report, REPORT_DELAY)
-            else:
-                self.publish_status()
+            # An early tick is a reaction (a cancel, a goal): its /diagnostics report goes
+            # out REPORT_DELAY later (at the latest before the next tick), so that its write
+            # and the CPU it takes do not compete with the delivery of what the tick sent
+            # (bench/README.md). ~/tree goes out now: every tick's snapshot, with the
+            # blackboard as the tick left it.
+            self.publish_status(later=early)
             # The whole callback counts (tick and status reports): that is what the period must hold.
             self.state.stats.record(time.perf_counter() - started, self.scheduler.period, early)
         finally:
@@ -834,12 +834,18 @@ class BtExecutor(RosNode):
             if first:
                 self._log.warning(f"{self.state.clock_wait}: the tree ticks on ROS time, so it waits")
 
-    def publish_status(self, force: bool = False, tree_force: bool | None = None) -> None:
-        """Publish /diagnostics (on change, or ``force``) and ~/tree (on change, or
-        ``tree_force``, default ``force``); never raises (a plugin's details() or
-        unencodable text must not stop the tree)."""
+    def publish_status(self, force: bool = False, tree_force: bool | None = None, later: bool = False) -> None:
+        """Publish /diagnostics (on change, or ``force``; with ``later`` and a LeanExecutor
+        REPORT_DELAY from now) and ~/tree (on change, or ``tree_force``, default ``force``);
+        never raises (a plugin's details() or unencodable text must not stop the tree)."""
         try:
-            self._publish_diagnostics(force)
+            if later and self._lean is not None:
+                if self._report_alarm is None:
+                    self._report_alarm = self._lean.add_alarm(1.0, self._deferred_report, REPORT_DELAY)
+            else:
+                if self._report_alarm is not None:  # this report covers the pending one
+                    self._drop_report_alarm()
+                self._publish_diagnostics(force)
             self._publish_tree(force if tree_force is None else tree_force)
             self._report_failed = False
         except Exception as exc:  # noqa: BLE001
