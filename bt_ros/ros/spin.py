@@ -207,6 +207,8 @@ class LeanExecutor(Executor):
 
     #: rclpy's pending tasks, (task, entity, node); declared for mypy, which may see no rclpy.
     _tasks: list[tuple[Any, Any, Any]]
+    #: rclpy's guard condition of the executor (here a _WakeGuard; None after shutdown).
+    _guard: Any
 
     def __init__(self, *, context: Any = None, service_period: float = 0.0) -> None:
         """``service_period``: seconds a service request may wait before the executor
