@@ -84,6 +84,42 @@ def destroy_waitables(node) -> None:
             destroy()
 
 
+class LeanRig:
+    """One node in its own context, spun by a LeanExecutor (the executor's own tests:
+    test_spin, test_tick_alarms, test_wait_set)."""
+
+    def __init__(self, name: str = "lean", service_period: float = 0.0, **node_kwargs: Any) -> None:
+        from bt_ros.ros.spin import LeanExecutor
+
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(f"{name}_{time.monotonic_ns()}", context=self.context, **node_kwargs)
+        self.executor = LeanExecutor(context=self.context, service_period=service_period)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, predicate: Callable[[], Any], timeout: float = 5.0) -> Any:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            value = predicate()
+            if value:
+                return value
+            self.executor.spin_once(timeout_sec=0.05)
+        value = predicate()
+        assert value, f"condition not met within {timeout} s"
+        return value
+
+    def spin_for(self, seconds: float, step: float = 0.02) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=step)
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        if self.context.ok():
+            rclpy.shutdown(context=self.context)
+
+
 class RosHarness:
     """A BtExecutor running ``tree`` plus a ``peer`` node, spun by the test itself."""
 

@@ -5,7 +5,7 @@ only when an entity is added or removed."""
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import pytest
@@ -13,46 +13,17 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 
 from rclpy.action import ActionClient, ActionServer  # noqa: E402
-from rclpy.context import Context  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from rclpy.task import Future  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from test_msgs.action import Fibonacci  # noqa: E402
 
-from bt_ros.ros.spin import LeanExecutor  # noqa: E402
+from ros_helpers import LeanRig  # noqa: E402
 
 
-class Rig:
+class Rig(LeanRig):
     """One node in its own context, spun by a LeanExecutor."""
-
-    def __init__(self) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node(f"lean_{time.monotonic_ns()}", context=self.context)
-        self.executor = LeanExecutor(context=self.context)
-        self.executor.add_node(self.node)
-
-    def spin_until(self, predicate: Callable[[], Any], timeout: float = 5.0) -> Any:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            value = predicate()
-            if value:
-                return value
-            self.executor.spin_once(timeout_sec=0.05)
-        value = predicate()
-        assert value, f"condition not met within {timeout} s"
-        return value
-
-    def spin_for(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.02)
-
-    def close(self) -> None:
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
 
 
 @pytest.fixture

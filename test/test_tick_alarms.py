@@ -12,7 +12,7 @@ import os
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import pytest
@@ -28,6 +28,8 @@ from std_srvs.srv import Trigger  # noqa: E402
 
 from bt_ros.ros.executor import BtExecutor  # noqa: E402
 from bt_ros.ros.spin import LeanExecutor  # noqa: E402
+
+from ros_helpers import LeanRig  # noqa: E402
 
 FOREVER = "root: {repeat: {name: forever, count: -1, child: {always_success: {name: ok}}}}\n"
 
@@ -47,29 +49,12 @@ def test_alarm_advance_keeps_the_phase_and_skips_missed_periods() -> None:
 
 
 # -- alarms of a LeanExecutor -------------------------------------------------------------
-class Rig:
+class Rig(LeanRig):
     def __init__(self, service_period: float = 0.0) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node(f"alarm_{time.monotonic_ns()}", context=self.context)
-        self.executor = LeanExecutor(context=self.context, service_period=service_period)
-        self.executor.add_node(self.node)
+        super().__init__("alarm", service_period)
 
-    def spin_for(self, seconds: float) -> None:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.2)
-
-    def spin_until(self, predicate: Callable[[], Any], timeout: float = 5.0) -> Any:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end and not predicate():
-            self.executor.spin_once(timeout_sec=0.05)
-        assert predicate(), f"condition not met within {timeout} s"
-
-    def close(self) -> None:
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        rclpy.shutdown(context=self.context)
+    def spin_for(self, seconds: float, step: float = 0.2) -> None:
+        super().spin_for(seconds, step)
 
 
 @pytest.fixture

@@ -31,19 +31,16 @@ from test_msgs.action import Fibonacci  # noqa: E402
 
 from bt_ros.ros.spin import FAST_WAIT_MAX_NS, LeanExecutor  # noqa: E402
 
+from ros_helpers import LeanRig  # noqa: E402
 
-class Rig:
+
+class Rig(LeanRig):
     """A node in its own context on a LeanExecutor; ``services``: with rclpy's parameter
     and type-description services (then waited on every ``service_period``)."""
 
     def __init__(self, services: bool = False, service_period: float = 0.05) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node(
-            f"wait_set_{time.monotonic_ns()}", context=self.context, start_parameter_services=services,
-            parameter_overrides=[Parameter("start_type_description_service", value=services)])
-        self.executor = LeanExecutor(context=self.context, service_period=service_period)
-        self.executor.add_node(self.node)
+        super().__init__("wait_set", service_period, start_parameter_services=services,
+                         parameter_overrides=[Parameter("start_type_description_service", value=services)])
         self.executor.spin_once(timeout_sec=0.0)  # the first wait builds the lists
 
     def timed_spin(self, timeout: float) -> float:
@@ -51,18 +48,6 @@ class Rig:
         started = time.monotonic()
         self.executor.spin_once(timeout_sec=timeout)
         return time.monotonic() - started
-
-    def spin_until(self, predicate: Callable[[], Any], timeout: float = 5.0) -> None:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end and not predicate():
-            self.executor.spin_once(timeout_sec=0.05)
-        assert predicate(), f"condition not met within {timeout} s"
-
-    def close(self) -> None:
-        self.executor.shutdown(timeout_sec=1.0)
-        self.node.destroy_node()
-        if self.context.ok():
-            rclpy.shutdown(context=self.context)
 
 
 @pytest.fixture
