@@ -123,7 +123,9 @@ class LeanRig:
 class RosHarness:
     """A BtExecutor running ``tree`` plus a ``peer`` node, spun by the test itself."""
 
-    def __init__(self, tree: str, name: str = "bt_executor", namespace: str = "", **params: Any) -> None:
+    def __init__(self, tree: str, name: str = "bt_executor", namespace: str = "", spin_with: str = "single",
+                 **params: Any) -> None:
+        """``spin_with``: ``single`` (rclpy's SingleThreadedExecutor) or ``lean`` (LeanExecutor)."""
         self.context = Context()
         rclpy.init(context=self.context)
         fd, self.tree_path = tempfile.mkstemp(suffix=".yaml", prefix="bt_ros_test_")
@@ -131,7 +133,12 @@ class RosHarness:
             f.write(textwrap.dedent(tree))
         overrides = [Parameter("tree_file", value=self.tree_path)]
         overrides += [Parameter(k, value=v) for k, v in params.items()]
-        self.executor = SingleThreadedExecutor(context=self.context)
+        if spin_with == "lean":
+            from bt_ros.ros.spin import LeanExecutor
+
+            self.executor: Any = LeanExecutor(context=self.context)
+        else:
+            self.executor = SingleThreadedExecutor(context=self.context)
         self.peer = rclpy.create_node("peer", namespace=namespace or None, context=self.context)
         self.executor.add_node(self.peer)
         self.bt = BtExecutor(name, namespace=namespace, parameter_overrides=overrides, context=self.context)

@@ -8,21 +8,14 @@ state after the tick; periodic ticks and other executors report inline as before
 """
 from __future__ import annotations
 
-import os
-import tempfile
-import textwrap
 import time
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.context import Context
-from rclpy.parameter import Parameter
 from std_msgs.msg import Bool
 
-from bt_ros.ros.executor import REPORT_DELAY, BtExecutor
-from bt_ros.ros.spin import LeanExecutor
+from bt_ros.ros.executor import REPORT_DELAY
 
-from ros_helpers import PatientServer, destroy_waitables
+from ros_helpers import PatientServer, RosHarness
 
 TREE = """
 root:
@@ -37,23 +30,16 @@ root:
 """
 
 
-class Setup:
+class Setup(RosHarness):
+    """The tree on ``kind`` (lean or single), a Fibonacci server, an estop_ok publisher and
+    the executor's /diagnostics publishes time-stamped."""
+
     def __init__(self, kind: str) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context)
-        fd, self.path = tempfile.mkstemp(suffix=".yaml")
-        with os.fdopen(fd, "w") as f:
-            f.write(textwrap.dedent(TREE))
-        self.executor = LeanExecutor(context=self.context) if kind == "lean" else \
-            rclpy.executors.SingleThreadedExecutor(context=self.context)
-        self.peer = rclpy.create_node("peer", context=self.context)
+        super().__init__(TREE, spin_with=kind, tick_rate_hz=1.0, executor=kind)
         self.server = PatientServer(self.peer)
         self.pub = self.peer.create_publisher(Bool, "estop_ok", 10)
         self.reports: list[tuple[int, str]] = []  # (monotonic ns, the running leaves)
         self.peer.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
-        self.bt = BtExecutor(parameter_overrides=[Parameter("tree_file", value=self.path),
-                                                  Parameter("tick_rate_hz", value=1.0),
-                                                  Parameter("executor", value=kind)], context=self.context)
         self.published: list[tuple[int, int]] = []  # (spin, monotonic ns) of each report
         self.spins = 0
         publish = self.bt._diag_pub.publish
@@ -63,8 +49,6 @@ class Setup:
             publish(msg)
 
         self.bt._diag_pub.publish = stamped
-        self.executor.add_node(self.peer)
-        self.executor.add_node(self.bt)
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
@@ -79,17 +63,6 @@ class Setup:
             self.spins += 1
             self.executor.spin_once(timeout_sec=0.01)
         assert predicate(), "condition not met in time"
-
-    def close(self) -> None:
-        try:
-            self.bt.shutdown_tree(self.executor, grace=0.2)
-        finally:
-            self.executor.shutdown(timeout_sec=1.0)
-            destroy_waitables(self.peer)
-            self.bt.destroy_node()
-            self.peer.destroy_node()
-            rclpy.shutdown(context=self.context)
-            os.unlink(self.path)
 
 
 def _flip(kind: str) -> tuple[Setup, list[tuple[int, int]], list[int]]:
