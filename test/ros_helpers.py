@@ -84,6 +84,20 @@ def destroy_waitables(node) -> None:
             destroy()
 
 
+def spin_until(executor: Any, predicate: Callable[[], Any], timeout: float, step: float) -> Any:
+    """Spin ``executor`` (waits of at most ``step`` s) until ``predicate()`` is truthy and
+    return that value; fail after ``timeout`` s."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = predicate()
+        if value:
+            return value
+        executor.spin_once(timeout_sec=step)
+    value = predicate()
+    assert value, f"condition not met within {timeout} s"
+    return value
+
+
 class LeanRig:
     """One node in its own context, spun by a LeanExecutor (the executor's own tests:
     test_spin, test_tick_alarms, test_wait_set)."""
@@ -98,15 +112,7 @@ class LeanRig:
         self.executor.add_node(self.node)
 
     def spin_until(self, predicate: Callable[[], Any], timeout: float = 5.0) -> Any:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            value = predicate()
-            if value:
-                return value
-            self.executor.spin_once(timeout_sec=0.05)
-        value = predicate()
-        assert value, f"condition not met within {timeout} s"
-        return value
+        return spin_until(self.executor, predicate, timeout, 0.05)
 
     def spin_for(self, seconds: float, step: float = 0.02) -> None:
         end = time.monotonic() + seconds
@@ -154,15 +160,7 @@ class RosHarness:
             self.executor.spin_once(timeout_sec=min(0.01, max(0.0, end - time.monotonic())))
 
     def spin_until(self, predicate: Callable[[], Any], timeout: float = 5.0) -> Any:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            value = predicate()
-            if value:
-                return value
-            self.executor.spin_once(timeout_sec=0.005)
-        value = predicate()
-        assert value, f"condition not met within {timeout} s"
-        return value
+        return spin_until(self.executor, predicate, timeout, 0.005)
 
     def trigger(self, service: str) -> Any:
         """Call one of the executor's Trigger services (``start``, ``stop``, ``reload``)
@@ -251,15 +249,7 @@ class Peer:
             self.executor.spin_once(timeout_sec=0.01)
 
     def spin_until(self, predicate: Callable[[], Any], timeout: float = 10.0) -> Any:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            value = predicate()
-            if value:
-                return value
-            self.executor.spin_once(timeout_sec=0.01)
-        value = predicate()
-        assert value, f"condition not met within {timeout} s"
-        return value
+        return spin_until(self.executor, predicate, timeout, 0.01)
 
     def call(self, srv_type: Any, name: str, request: Any = None, timeout: float = 10.0) -> Any:
         """Call a service (waiting for it first) with a deadline; returns the response."""
