@@ -426,16 +426,8 @@ class LeanExecutor(Executor):
             if self._stale and not self._context.ok():
                 raise ExternalShutdownException()
             if alarms:  # the due ones, counted as work in progress (shutdown waits on it)
-                now = _monotonic_ns()
-                tracker = self._work_tracker
-                tracker._num_work_executing += 1
-                try:
-                    for alarm in alarms:
-                        if alarm.next_ns <= now and not alarm.cancelled:
-                            alarm.advance(now)
-                            alarm.callback()
-                finally:
-                    tracker.__exit__()
+                with self._work_tracker:
+                    self._run_due(alarms)
         else:
             self._rcl_wait(timeout_ns, quick, events, alarms)
         if self._tasks:
@@ -479,16 +471,21 @@ class LeanExecutor(Executor):
                     break
                 self._run(waitable, node, self._take_waitable)
             if alarms:  # where rclpy runs timers: after the waitables, before the rest
-                now = _monotonic_ns()
-                for alarm in alarms:
-                    if alarm.next_ns <= now and not alarm.cancelled:
-                        alarm.advance(now)
-                        alarm.callback()
+                self._run_due(alarms)
             for i, (runner, entity, node, take) in enumerate(work):
                 if self._stale:
                     self._retrigger(work[i:])
                     break
                 runner(entity, node, take)
+
+    @staticmethod
+    def _run_due(alarms: tuple[Alarm, ...]) -> None:
+        """Call the alarms that are due now, each moved to its next time first."""
+        now = _monotonic_ns()
+        for alarm in alarms:
+            if alarm.next_ns <= now and not alarm.cancelled:
+                alarm.advance(now)
+                alarm.callback()
 
     def _retrigger(self, skipped: list[_Work]) -> None:
         """A guard condition's trigger is used up by the wait that saw it: one left for
