@@ -666,7 +666,7 @@ class BtExecutor(RosNode):
         self._ticking = True
         try:
             if self._report_alarm is not None:  # the last early tick's report, before this tick
-                self._deferred_report()
+                self.publish_status()
             self.scheduler.ticked(early)
             if self.slot.pending is not None:
                 self._install(*self.slot.pending)
@@ -696,10 +696,6 @@ class BtExecutor(RosNode):
             self.state.stats.record(time.perf_counter() - started, self.scheduler.period, early)
         finally:
             self._ticking = False
-
-    def _deferred_report(self) -> None:
-        self._drop_report_alarm()
-        self.publish_status()
 
     def _drop_report_alarm(self) -> None:
         alarm, self._report_alarm = self._report_alarm, None
@@ -841,9 +837,10 @@ class BtExecutor(RosNode):
         try:
             if later and self._lean is not None:
                 if self._report_alarm is None:
-                    self._report_alarm = self._lean.add_alarm(1.0, self._deferred_report, REPORT_DELAY)
+                    self._report_alarm = self._lean.add_alarm(1.0, self.publish_status, REPORT_DELAY)
             else:
-                if self._report_alarm is not None:  # this report covers the pending one
+                # This report covers a pending one (the alarm calls this method: once).
+                if self._report_alarm is not None:
                     self._drop_report_alarm()
                 self._publish_diagnostics(force)
             self._publish_tree(force if tree_force is None else tree_force)
