@@ -554,17 +554,9 @@ class _Loader:
                                         depth, default_name, exact_path)
                 if node is not _SLOW:
                     return node
-            elif kind == "subtree" and self.fast:  # what _subtree_use does when all is well
-                target, display = body, None
-                if type(body) is MarkedDict and "tree" in body and all(k == "tree" or k == "name" for k in body):
-                    target, display = body["tree"], body.get("name")
-                    if display is not None and (type(display) is not str or _name_problem(display)):
-                        target = None  # an invalid name: the general path says so
-                st = subtrees.get(target) if type(target) is str else None
-                if st is not None and target not in expanding and not st.broken:
-                    return self.build(st.body, st.mark, st.file, parent_path, index, subtrees, (*expanding, target),
-                                      depth + 1, default_name=display or default_name or target,
-                                      exact_path=exact_path)
+            elif kind == "subtree" and self.fast:  # as the general path, which reads its mark first
+                return self._subtree_use(body, _mark_of(_MarkOf, (raw, kind)), file, parent_path, index, subtrees,
+                                         expanding, depth, default_name, exact_path)
         return self._build_general(raw, _resolved(mark), file, parent_path, index, subtrees, expanding, depth,
                                    default_name, exact_path)
 
@@ -800,7 +792,7 @@ class _Loader:
         kmark = raw.key_marks.get(kind, raw.mark)  # raw.key_mark(kind), raw.value_mark(kind), inline
         vmark = raw.value_marks.get(kind, kmark)
         if kind == "subtree":
-            return self._subtree_use(body, kmark, vmark, file, parent_path, index, subtrees, expanding, depth,
+            return self._subtree_use(body, vmark, file, parent_path, index, subtrees, expanding, depth,
                                      default_name, exact_path)
         spec = self.registry.get(kind) if isinstance(kind, str) else None
         if spec is None:
@@ -1004,15 +996,16 @@ class _Loader:
                 values.setdefault(spec.argument or spec.name, spec.default)
         return values, ok
 
-    def _subtree_use(self, body: Any, kmark: Mark, vmark: Mark, file: str, parent_path: str,
+    def _subtree_use(self, body: Any, vmark: Mark | _MarkOf, file: str, parent_path: str,
                      index: int | None, subtrees: dict[str, _Subtree], expanding: tuple[str, ...],
                      depth: int, default_name: str | None = None, exact_path: str | None = None) -> Node | None:
+        """A ``subtree:`` node (``vmark``: where its body is, read only for a message)."""
         where = parent_path or "root"
         name_override = None
         if isinstance(body, MarkedDict):
             unknown = [k for k in body if k not in ("tree", "name")]
             if unknown or "tree" not in body:
-                self.error(file, vmark, "subtree takes a name (subtree: NAME) or a mapping {tree: NAME, name: ...}", where)
+                self.error(file, _resolved(vmark), "subtree takes a name (subtree: NAME) or a mapping {tree: NAME, name: ...}", where)
                 return None
             target = body["tree"]
             name_override = body.get("name")
@@ -1022,18 +1015,18 @@ class _Loader:
         else:
             target = body
         if not isinstance(target, str):
-            self.error(file, vmark, f"subtree needs the name of a tree under 'subtrees:', got {_kind_of(target)}", where)
+            self.error(file, _resolved(vmark), f"subtree needs the name of a tree under 'subtrees:', got {_kind_of(target)}", where)
             return None
         st = subtrees.get(target)
         if st is None:
             known = sorted(subtrees)
             hint = _did_you_mean(target, known)
             listing = f" (defined: {', '.join(known)})" if known else " (this file defines no subtrees)"
-            self.error(file, vmark, f"unknown subtree {target!r}{hint}{listing}", where)
+            self.error(file, _resolved(vmark), f"unknown subtree {target!r}{hint}{listing}", where)
             return None
         if target in expanding:
             chain = " -> ".join([*expanding[expanding.index(target):], target])
-            self.error(file, vmark, f"subtree cycle: {chain}", where)
+            self.error(file, _resolved(vmark), f"subtree cycle: {chain}", where)
             return None
         if st.broken:
             return None
