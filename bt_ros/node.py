@@ -106,7 +106,8 @@ class Node:
     #: run only if one of its children can. Believed as ``NEVER_RUNNING`` is.
     RUNNING_FROM_CHILDREN: ClassVar[bool] = False
     #: The children that can ever be RUNNING, when fewer than all can (:func:`can_run`,
-    #: set at bind); None: all of them. ``Tree.running_leaves`` reads only these.
+    #: set by :func:`mark_may_run` when the tree is bound); None: all of them.
+    #: ``Tree.running_leaves`` reads only these.
     may_run: Sequence[Node] | None = None
 
     def __init__(self, name: str) -> None:
@@ -142,20 +143,6 @@ class Node:
     def bind(self, ctx: Context) -> None:
         """Attach the node to the context it will run in (called once, before ticks)."""
         self.ctx = ctx
-        children = self.children
-        if len(children) > 1:  # fixed once built, so decided now (one child: nothing to save)
-            kids: list[Node] = []
-            known = _MODES.get
-            for child in children:  # a never-running leaf of a known class without a call
-                mode = known(child.__class__)
-                if mode is not None and mode[0] == _NEVER:
-                    tick = child.tick
-                    if tick.__class__ is MethodType and tick.__func__ is mode[1]:
-                        continue
-                    kids.append(child)
-                elif can_run(child):
-                    kids.append(child)
-            self.may_run = tuple(kids) if len(kids) < len(children) else None
 
     def tick(self) -> Status:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -240,32 +227,50 @@ def _run_mode(cls: type[Node]) -> tuple[int, Any]:
     return known
 
 
-def can_run(node: Node) -> bool:
-    """Whether a tick can ever leave ``node`` RUNNING, from the kinds of its subtree:
-    False only when it is ``NEVER_RUNNING``, or ``RUNNING_FROM_CHILDREN`` with no child
-    that can run; True when unsure (a plugin's kind, a tick shadowed on the instance at
-    bind, a class whose tick was replaced since). A shadow installed later must return
-    what the class's tick does (tracers and recorders pass it through)."""
-    stack: list[Node] | None = None
-    while True:
+def _never_running(nodes: Sequence[Node], mark: bool = False) -> set[int]:
+    """The ids of those of ``nodes`` (a whole subtree, parents before children, as
+    ``Node.iterate`` lists it) that a tick can never leave RUNNING: ``NEVER_RUNNING``, or
+    ``RUNNING_FROM_CHILDREN`` with no child that can run. Worked out from the leaves up,
+    each node once. Unsure means it may run: a plugin's kind, a tick shadowed on the
+    instance, a class whose tick was replaced since it was asked. ``mark``: also set each
+    node's ``may_run`` (its children are decided by the time it is reached)."""
+    never: set[int] = set()
+    modes = _MODES.get
+    for node in reversed(nodes):
+        children = node.children
+        if mark and len(children) > 1:  # fixed once built (one child: nothing to save)
+            if never.isdisjoint(map(id, children)):
+                node.may_run = None
+            else:
+                node.may_run = tuple(child for child in children if id(child) not in never)
         cls = node.__class__
-        known = _MODES.get(cls)
+        known = modes(cls)
         if known is None:
             known = _run_mode(cls)
-        mode, tick_fn = known
+        mode = known[0]
         if mode == _MAY_RUN:
-            return True
+            continue
         tick = node.tick
-        if tick.__class__ is not MethodType or tick.__func__ is not tick_fn:
-            return True  # shadowed on the instance, or the class's tick replaced: unsure
-        if mode == _FROM_CHILDREN:
-            if stack is None:
-                stack = list(node.children)
-            else:
-                stack.extend(node.children)
-        if not stack:
-            return False
-        node = stack.pop()
+        if tick.__class__ is not MethodType or tick.__func__ is not known[1]:
+            continue  # shadowed on the instance, or the class's tick replaced: unsure
+        if mode == _NEVER or never.issuperset(map(id, children)):
+            never.add(id(node))
+    return never
+
+
+def can_run(node: Node) -> bool:
+    """Whether a tick can ever leave ``node`` RUNNING, from the kinds of its subtree
+    (see _never_running). A shadow installed after this is asked must return what the
+    class's tick does (tracers and recorders pass it through)."""
+    return id(node) not in _never_running(list(node.iterate()))
+
+
+def mark_may_run(nodes: Sequence[Node]) -> None:
+    """Set ``may_run`` on every node of a tree just bound (``nodes``: all of them, parents
+    before children, as ``Tree.nodes``): the children that :func:`can_run`, decided for
+    the whole tree in one pass (asking can_run of each child would walk every subtree
+    once per ancestor)."""
+    _never_running(nodes, mark=True)
 
 
 class Leaf(Node):

@@ -11,7 +11,7 @@ from typing import Any, Callable, Iterator
 
 from bt_ros.blackboard import Blackboard
 from bt_ros.diagnostics import Diagnostic
-from bt_ros.node import Context, Control, Node
+from bt_ros.node import Context, Control, Node, mark_may_run
 from bt_ros.status import FAILURE, IDLE, RUNNING, Status
 
 
@@ -43,6 +43,7 @@ class Tree:
             raise ValueError("the context must use the tree's own blackboard")
         for node in self.nodes:
             node.bind(ctx)
+        mark_may_run(self.nodes)
         self.ctx = ctx
         return ctx
 

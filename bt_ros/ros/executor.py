@@ -39,7 +39,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from bt_ros.bounds import encodable
-from bt_ros.node import Context, Node
+from bt_ros.node import Context, Node, mark_may_run
 from bt_ros.ros.binding import RosBinding
 from bt_ros.ros.diagnostics_wire import DiagnosticsEncoder
 from bt_ros.ros.groot2 import PARAMETERS as GROOT2_PARAMETERS
@@ -551,6 +551,7 @@ class BtExecutor(RosNode):
                          request_tick=self.request_tick, request_tick_at=self.request_tick_at, ros=self.binding)
         for node in tree.nodes:
             node.bind(self._node_context(shared, node))
+        mark_may_run(tree.nodes)
         tree.ctx = shared
 
     def _node_context(self, shared: Context, node: Node) -> Context:
